@@ -1,0 +1,213 @@
+//! The nonlinear dynamic bicycle model with linear tires (EQUATIONS §3), blended
+//! towards the kinematic model at low speed so that Vx may reach zero.
+
+use crate::integrate::OdeState;
+use crate::math::{atan, sin_cos, tan};
+use crate::{DynamicsError, Real, VehicleParams};
+
+/// State of the dynamic model.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DynamicState<T> {
+    /// Inertial X of the CG, m.
+    pub x_m: T,
+    /// Inertial Y of the CG, m.
+    pub y_m: T,
+    /// Heading ψ, counter-clockwise positive, rad.
+    pub yaw_rad: T,
+    /// Lateral velocity Vy at the CG in the vehicle frame (left positive), m/s.
+    pub vy_mps: T,
+    /// Yaw rate r = ψ̇, rad/s.
+    pub yaw_rate_radps: T,
+}
+
+impl<T: Real> OdeState<T> for DynamicState<T> {
+    #[inline(always)]
+    fn add_scaled(self, d: Self, h: T) -> Self {
+        Self {
+            x_m: self.x_m + h * d.x_m,
+            y_m: self.y_m + h * d.y_m,
+            yaw_rad: self.yaw_rad + h * d.yaw_rad,
+            vy_mps: self.vy_mps + h * d.vy_mps,
+            yaw_rate_radps: self.yaw_rate_radps + h * d.yaw_rate_radps,
+        }
+    }
+}
+
+/// The vehicle constants the derivative uses, with the reciprocals precomputed
+/// (divisions are the slowest part of the derivative).
+#[derive(Debug, Clone, Copy)]
+pub struct Chassis<T> {
+    /// lf, m.
+    pub lf_m: T,
+    /// lr, m.
+    pub lr_m: T,
+    /// Cαf, N/rad.
+    pub c_front: T,
+    /// Cαr, N/rad.
+    pub c_rear: T,
+    /// 1/m, 1/kg.
+    pub inv_mass: T,
+    /// 1/Iz, 1/(kg·m²).
+    pub inv_yaw_inertia: T,
+    /// 1/L, 1/m.
+    pub inv_wheelbase: T,
+}
+
+impl Chassis<f64> {
+    /// From validated parameters.
+    pub fn new(p: &VehicleParams) -> Self {
+        Self {
+            lf_m: p.lf_m,
+            lr_m: p.lr_m,
+            c_front: p.c_alpha_front_n_per_rad,
+            c_rear: p.c_alpha_rear_n_per_rad,
+            inv_mass: 1.0 / p.mass_kg,
+            inv_yaw_inertia: 1.0 / p.yaw_inertia_kgm2,
+            inv_wheelbase: 1.0 / p.wheelbase_m(),
+        }
+    }
+}
+
+/// How the model fades to the kinematic one at low speed.
+///
+/// Below `blend_speed_mps` the derivative of (Vy, r) is
+/// `w·f_dynamic + (1 − w)·f_kinematic`, with `w = smoothstep(Vx / blend_speed_mps)`;
+/// `f_kinematic` relaxes Vy and r towards the kinematic model's values
+/// (Vy = Vx·lr·tan δ / L, r = Vx·tan δ / L) with time constant `relaxation_s`.
+/// At and above the blend speed, `w = 1` and the dynamic model is used unchanged.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
+pub struct LowSpeedBlend {
+    /// Speed at and above which the dynamic model is used alone; 0 disables the
+    /// blend (then Vx must stay > 0). m/s, default 3.
+    pub blend_speed_mps: f64,
+    /// Time constant of the relaxation to the kinematic Vy and r, s, default 0.05.
+    pub relaxation_s: f64,
+}
+
+impl Default for LowSpeedBlend {
+    fn default() -> Self {
+        Self { blend_speed_mps: 3.0, relaxation_s: 0.05 }
+    }
+}
+
+/// Below this speed the velocity angles use it instead of Vx (their weight is ~0 there).
+pub const VX_FLOOR_MPS: f64 = 1e-3;
+
+impl LowSpeedBlend {
+    /// No blend: the dynamic model alone.
+    pub const DISABLED: Self = Self { blend_speed_mps: 0.0, relaxation_s: 0.05 };
+
+    /// Checks the fields.
+    pub fn validate(&self) -> Result<(), DynamicsError> {
+        if !(self.blend_speed_mps.is_finite() && self.blend_speed_mps >= 0.0) {
+            return Err(DynamicsError::OutOfRange {
+                field: "blend_speed_mps",
+                value: self.blend_speed_mps,
+                reason: "must be a finite number >= 0",
+            });
+        }
+        if !(self.relaxation_s.is_finite() && self.relaxation_s > 0.0) {
+            return Err(DynamicsError::NotPositive { field: "relaxation_s", value: self.relaxation_s });
+        }
+        Ok(())
+    }
+
+    /// Whether the blend is on.
+    pub fn enabled(&self) -> bool {
+        self.blend_speed_mps > 0.0
+    }
+
+    /// 1/blend speed, or a huge value when the blend is off (so that w = 1 for Vx > 0).
+    pub fn inv_blend_speed(&self) -> f64 {
+        if self.enabled() { 1.0 / self.blend_speed_mps } else { f64::MAX }
+    }
+}
+
+/// Speed and steering held over one sub-step, with everything that follows from them.
+#[derive(Debug, Clone, Copy)]
+pub struct HeldInput<T> {
+    vx: T,
+    inv_vx: T,
+    steer: T,
+    /// Weight of the dynamic model, in [0, 1].
+    w_dynamic: T,
+    /// (1 − w)/τ.
+    kin_gain: T,
+    /// Kinematic targets Vy and r.
+    vy_kin: T,
+    r_kin: T,
+}
+
+impl<T: Real> HeldInput<T> {
+    /// `vx_mps` ≥ 0 and `steer_rad` held over the next sub-step. `inv_blend_speed` and
+    /// `inv_relaxation` come from [`LowSpeedBlend`].
+    #[inline(always)]
+    pub fn new(chassis: &Chassis<T>, vx_mps: T, steer_rad: T, inv_blend_speed: T, inv_relaxation: T) -> Self {
+        let zero = T::splat(0.0);
+        let one = T::splat(1.0);
+        let t = (vx_mps * inv_blend_speed).clamp(zero, one);
+        let w = t * t * (T::splat(3.0) - T::splat(2.0) * t);
+        let tan_steer = tan(steer_rad);
+        let r_kin = vx_mps * tan_steer * chassis.inv_wheelbase;
+        Self {
+            vx: vx_mps,
+            inv_vx: one / vx_mps.max(T::splat(VX_FLOOR_MPS)),
+            steer: steer_rad,
+            w_dynamic: w,
+            kin_gain: (one - w) * inv_relaxation,
+            vy_kin: chassis.lr_m * r_kin,
+            r_kin,
+        }
+    }
+}
+
+/// Tire forces and slip angles at one state (for diagnostics and tests).
+#[derive(Debug, Clone, Copy)]
+pub struct TireForces<T> {
+    /// Front slip angle αf = δ − θvf, rad.
+    pub alpha_front_rad: T,
+    /// Rear slip angle αr = −θvr, rad.
+    pub alpha_rear_rad: T,
+    /// Fyf = Cαf·αf, N.
+    pub fy_front_n: T,
+    /// Fyr = Cαr·αr, N.
+    pub fy_rear_n: T,
+}
+
+
+#[inline(always)]
+fn tire_forces<T: Real>(c: &Chassis<T>, u: &HeldInput<T>, s: &DynamicState<T>) -> TireForces<T> {
+    let theta_front = atan((s.vy_mps + c.lf_m * s.yaw_rate_radps) * u.inv_vx);
+    let theta_rear = atan((s.vy_mps - c.lr_m * s.yaw_rate_radps) * u.inv_vx);
+    let alpha_front_rad = u.steer - theta_front;
+    let alpha_rear_rad = -theta_rear;
+    TireForces {
+        alpha_front_rad,
+        alpha_rear_rad,
+        fy_front_n: c.c_front * alpha_front_rad,
+        fy_rear_n: c.c_rear * alpha_rear_rad,
+    }
+}
+
+/// Tire forces at a state (public for tests and diagnostics).
+pub fn tire_forces_at<T: Real>(c: &Chassis<T>, u: &HeldInput<T>, s: &DynamicState<T>) -> TireForces<T> {
+    tire_forces(c, u, s)
+}
+
+/// ẋ of the dynamic model, blended to the kinematic one at low speed.
+#[inline(always)]
+pub fn derivative<T: Real>(c: &Chassis<T>, u: &HeldInput<T>, s: &DynamicState<T>) -> DynamicState<T> {
+    let f = tire_forces(c, u, s);
+    let vy_dot_dyn = (f.fy_front_n + f.fy_rear_n) * c.inv_mass - u.vx * s.yaw_rate_radps;
+    let r_dot_dyn = (c.lf_m * f.fy_front_n - c.lr_m * f.fy_rear_n) * c.inv_yaw_inertia;
+    let (sin_psi, cos_psi) = sin_cos(s.yaw_rad);
+    DynamicState {
+        x_m: u.vx * cos_psi - s.vy_mps * sin_psi,
+        y_m: u.vx * sin_psi + s.vy_mps * cos_psi,
+        yaw_rad: s.yaw_rate_radps,
+        vy_mps: u.w_dynamic * vy_dot_dyn + u.kin_gain * (u.vy_kin - s.vy_mps),
+        yaw_rate_radps: u.w_dynamic * r_dot_dyn + u.kin_gain * (u.r_kin - s.yaw_rate_radps),
+    }
+}

@@ -1,0 +1,73 @@
+//! Fixed-step integrators: forward Euler and classic fourth-order Runge–Kutta.
+
+use crate::{DynamicsError, Real};
+
+/// A model state that an integrator can advance: a vector space over `T`.
+pub trait OdeState<T: Real>: Copy {
+    /// `self + h·d`, field by field.
+    fn add_scaled(self, d: Self, h: T) -> Self;
+}
+
+/// The integration scheme used over each sub-step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
+pub enum Integrator {
+    /// Forward Euler, first order.
+    Euler,
+    /// Classic Runge–Kutta, fourth order.
+    #[default]
+    Rk4,
+}
+
+impl Integrator {
+    /// Parses `"euler"` or `"rk4"`.
+    pub fn from_name(name: &str) -> Result<Self, DynamicsError> {
+        match name {
+            "euler" => Ok(Self::Euler),
+            "rk4" => Ok(Self::Rk4),
+            _ => Err(DynamicsError::UnknownName {
+                kind: "integrator",
+                name: name.to_owned(),
+                expected: "euler, rk4".to_owned(),
+            }),
+        }
+    }
+
+    /// One step of length `h` of `ẋ = f(x)`.
+    #[inline(always)]
+    pub fn step<T: Real, S: OdeState<T>>(self, x: S, h: T, f: impl Fn(S) -> S) -> S {
+        match self {
+            Self::Euler => x.add_scaled(f(x), h),
+            Self::Rk4 => {
+                let half = h * T::splat(0.5);
+                let k1 = f(x);
+                let k2 = f(x.add_scaled(k1, half));
+                let k3 = f(x.add_scaled(k2, half));
+                let k4 = f(x.add_scaled(k3, h));
+                let sixth = h * T::splat(1.0 / 6.0);
+                let third = h * T::splat(1.0 / 3.0);
+                x.add_scaled(k1, sixth)
+                    .add_scaled(k2, third)
+                    .add_scaled(k3, third)
+                    .add_scaled(k4, sixth)
+            }
+        }
+    }
+
+    /// `substeps` steps of length `dt / substeps` (one control period of `dt`).
+    #[inline(always)]
+    pub fn advance<T: Real, S: OdeState<T>>(
+        self,
+        mut x: S,
+        dt: T,
+        substeps: u32,
+        f: impl Fn(S) -> S,
+    ) -> S {
+        let h = dt / T::splat(f64::from(substeps.max(1)));
+        for _ in 0..substeps.max(1) {
+            x = self.step(x, h, &f);
+        }
+        x
+    }
+}

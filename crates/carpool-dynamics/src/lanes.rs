@@ -1,0 +1,118 @@
+//! [`F64x8`]: eight vehicles' worth of one quantity, operated on lane-wise.
+//!
+//! Plain arrays with element-wise loops: inside a function compiled for AVX2 or
+//! AVX-512 (see `carpool-batch`'s kernel dispatch) LLVM turns each operation into one
+//! or two vector instructions; in a portable build they stay correct SSE2 code.
+
+use core::ops::{Add, Div, Mul, Neg, Sub};
+
+use crate::Real;
+
+/// Number of vehicles in one lane group.
+pub const LANES: usize = 8;
+
+/// Eight `f64` lanes, 64-byte aligned (one AVX-512 register, two AVX2 registers).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(64))]
+pub struct F64x8(pub [f64; LANES]);
+
+impl F64x8 {
+    /// Lane `i`.
+    #[inline(always)]
+    pub fn lane(&self, i: usize) -> f64 {
+        self.0[i]
+    }
+    /// Sets lane `i`.
+    #[inline(always)]
+    pub fn set_lane(&mut self, i: usize, v: f64) {
+        self.0[i] = v;
+    }
+    #[inline(always)]
+    fn map(self, f: impl Fn(f64) -> f64) -> Self {
+        let mut out = [0.0; LANES];
+        for i in 0..LANES {
+            out[i] = f(self.0[i]);
+        }
+        F64x8(out)
+    }
+    #[inline(always)]
+    fn zip(self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+        let mut out = [0.0; LANES];
+        for i in 0..LANES {
+            out[i] = f(self.0[i], o.0[i]);
+        }
+        F64x8(out)
+    }
+}
+
+impl Default for F64x8 {
+    fn default() -> Self {
+        F64x8([0.0; LANES])
+    }
+}
+
+macro_rules! binop {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl $tr for F64x8 {
+            type Output = F64x8;
+            #[inline(always)]
+            fn $f(self, o: F64x8) -> F64x8 {
+                self.zip(o, |a, b| a $op b)
+            }
+        }
+    };
+}
+binop!(Add, add, +);
+binop!(Sub, sub, -);
+binop!(Mul, mul, *);
+binop!(Div, div, /);
+
+impl Neg for F64x8 {
+    type Output = F64x8;
+    #[inline(always)]
+    fn neg(self) -> F64x8 {
+        self.map(|a| -a)
+    }
+}
+
+/// Lane-wise mask: all bits set where true, so a select is a bitwise blend.
+#[derive(Clone, Copy, Debug)]
+pub struct Mask8([u64; LANES]);
+
+impl Real for F64x8 {
+    type Mask = Mask8;
+
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        F64x8([v; LANES])
+    }
+    #[inline(always)]
+    fn lt(self, other: Self) -> Mask8 {
+        let mut m = [0u64; LANES];
+        for i in 0..LANES {
+            m[i] = ((self.0[i] < other.0[i]) as u64).wrapping_neg();
+        }
+        Mask8(m)
+    }
+    #[inline(always)]
+    fn select(mask: Mask8, a: Self, b: Self) -> Self {
+        let mut out = [0.0; LANES];
+        for i in 0..LANES {
+            let bits = (a.0[i].to_bits() & mask.0[i]) | (b.0[i].to_bits() & !mask.0[i]);
+            out[i] = f64::from_bits(bits);
+        }
+        F64x8(out)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        self.map(f64::abs)
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        self.map(f64::sqrt)
+    }
+    #[inline(always)]
+    fn floor(self) -> Self {
+        self.map(f64::floor)
+    }
+}

@@ -1,0 +1,33 @@
+//! Lateral vehicle dynamics: the models of carpool's `EQUATIONS.md`.
+//!
+//! * [`kinematic`]: the kinematic bicycle model with front and rear steering (§1).
+//! * [`ackermann`]: outer/inner wheel angles (§2).
+//! * [`dynamic`]: the nonlinear dynamic bicycle model with linear tires (§3) and the
+//!   low-speed blend to the kinematic model.
+//! * [`linear`]: the linearized lateral model, its A/B matrices and the understeer
+//!   gradient (§4).
+//! * [`integrate`]: forward Euler and classic RK4 with sub-steps.
+//!
+//! Every model is written once, generic over [`Real`], so the same code runs one
+//! vehicle at a time (`f64`) and eight vehicles per SIMD lane group ([`F64x8`]),
+//! with identical bits: no fused multiply-add, no libm inside the models.
+
+pub mod ackermann;
+pub mod dynamic;
+pub mod error;
+pub mod integrate;
+pub mod kinematic;
+pub mod lanes;
+pub mod linear;
+pub mod math;
+pub mod params;
+#[cfg(feature = "serde")]
+pub mod preset;
+pub mod real;
+pub mod simulate;
+
+pub use error::{DynamicsError, SimulateError};
+pub use integrate::Integrator;
+pub use lanes::{F64x8, LANES};
+pub use params::VehicleParams;
+pub use real::Real;

@@ -1,0 +1,145 @@
+//! Branch-free `atan`, `sin`/`cos` and `tan` over [`Real`].
+//!
+//! A libm call inside the vehicle loop would stop it from vectorizing, so the models
+//! use these instead: Cephes' rational `atan` and its `sin`/`cos` polynomials with a
+//! three-part π/4 argument reduction, written with selects instead of branches. Both
+//! stay within a few ulp of glibc over the ranges vehicles see (tested).
+
+use crate::Real;
+
+const FRAC_PI_2: f64 = core::f64::consts::FRAC_PI_2;
+const FRAC_PI_4: f64 = core::f64::consts::FRAC_PI_4;
+/// tan(3π/8).
+const TAN_3PI_8: f64 = 2.414_213_562_373_095;
+/// Low bits of π/2 that `FRAC_PI_2` leaves out.
+const MOREBITS: f64 = 6.123_233_995_736_766e-17;
+
+const ATAN_P: [f64; 5] = [
+    -8.750_608_600_031_904e-1,
+    -1.615_753_718_733_365e1,
+    -7.500_855_792_314_705e1,
+    -1.228_866_684_490_136e2,
+    -6.485_021_904_942_025e1,
+];
+const ATAN_Q: [f64; 5] = [
+    2.485_846_490_142_306e1,
+    1.650_270_098_316_988_5e2,
+    4.328_810_604_912_903e2,
+    4.853_903_996_359_137e2,
+    1.945_506_571_482_614e2,
+];
+
+#[inline(always)]
+fn polevl<T: Real>(x: T, coef: &[f64]) -> T {
+    let mut acc = T::splat(coef[0]);
+    for &c in &coef[1..] {
+        acc = acc * x + T::splat(c);
+    }
+    acc
+}
+
+/// `p1evl`: like [`polevl`] with an implied leading coefficient 1.
+#[inline(always)]
+fn p1evl<T: Real>(x: T, coef: &[f64]) -> T {
+    let mut acc = x + T::splat(coef[0]);
+    for &c in &coef[1..] {
+        acc = acc * x + T::splat(c);
+    }
+    acc
+}
+
+/// Arc tangent, in (−π/2, π/2). NaN in, NaN out.
+#[inline(always)]
+pub fn atan<T: Real>(x: T) -> T {
+    let zero = T::splat(0.0);
+    let one = T::splat(1.0);
+    let ax = x.abs();
+    let big = ax.gt(T::splat(TAN_3PI_8));
+    let mid = ax.gt(T::splat(0.66));
+    // Reduce: big → −1/x, mid → (x−1)/(x+1), else x; one division for all three.
+    let num = T::select(big, -one, T::select(mid, ax - one, ax));
+    let den = T::select(big, ax, T::select(mid, ax + one, one));
+    let xr = num / den;
+    let base = T::select(big, T::splat(FRAC_PI_2), T::select(mid, T::splat(FRAC_PI_4), zero));
+    let more = T::select(big, T::splat(MOREBITS), T::select(mid, T::splat(0.5 * MOREBITS), zero));
+    let z = xr * xr;
+    let r = z * polevl(z, &ATAN_P) / p1evl(z, &ATAN_Q);
+    let y = base + ((xr * r + xr) + more);
+    T::select(x.lt(zero), -y, y)
+}
+
+/// Arc tangent of `y / x` in (−π, π], the quadrant taken from the signs.
+#[inline(always)]
+pub fn atan2<T: Real>(y: T, x: T) -> T {
+    let zero = T::splat(0.0);
+    let pi = T::splat(core::f64::consts::PI);
+    // atan of the smaller ratio keeps the argument in [−1, 1].
+    let swap = x.abs().lt(y.abs());
+    let num = T::select(swap, x, y);
+    let den = T::select(swap, y, x);
+    let den_safe = T::select(den.abs().gt(zero), den, T::splat(1.0));
+    let a = atan(num / den_safe);
+    // swap: atan(y/x) = ±π/2 − atan(x/y)
+    let half = T::select(y.lt(zero), T::splat(-FRAC_PI_2), T::splat(FRAC_PI_2));
+    let base = T::select(swap, half - a, a);
+    // Left half-plane (x < 0, not swapped): add ±π.
+    let shift = T::select(y.lt(zero), -pi, pi);
+    T::select(swap, base, T::select(x.lt(zero), base + shift, base))
+}
+
+const SIN_COEF: [f64; 6] = [
+    1.589_623_015_765_465_7e-10,
+    -2.505_074_776_285_780_7e-8,
+    2.755_731_362_138_572_5e-6,
+    -1.984_126_982_958_953_9e-4,
+    8.333_333_333_322_118e-3,
+    -1.666_666_666_666_663e-1,
+];
+const COS_COEF: [f64; 6] = [
+    -1.135_853_652_138_768_2e-11,
+    2.087_570_084_197_473e-9,
+    -2.755_731_417_929_674e-7,
+    2.480_158_728_885_170_5e-5,
+    -1.388_888_888_887_305_6e-3,
+    4.166_666_666_666_659e-2,
+];
+/// 4/π.
+const FOUR_OVER_PI: f64 = 1.273_239_544_735_162_7;
+/// π/4 split in three parts whose products with a quadrant count are exact.
+const DP1: f64 = 7.853_981_256_484_985e-1;
+const DP2: f64 = 3.774_894_707_930_798e-8;
+const DP3: f64 = 2.695_151_429_079_06e-15;
+
+/// `(sin x, cos x)`. Accurate for |x| up to about 1e8 rad; NaN in, NaN out.
+#[inline(always)]
+pub fn sin_cos<T: Real>(x: T) -> (T, T) {
+    let zero = T::splat(0.0);
+    let one = T::splat(1.0);
+    let ax = x.abs();
+    // Octant count, rounded up to even: y ∈ {0, 2, 4, 6} (mod 8).
+    let mut y = (ax * T::splat(FOUR_OVER_PI)).floor();
+    let odd = y - T::splat(2.0) * (y * T::splat(0.5)).floor();
+    y = y + odd;
+    let z = ((ax - y * T::splat(DP1)) - y * T::splat(DP2)) - y * T::splat(DP3);
+    let zz = z * z;
+    let s = z + z * zz * polevl(zz, &SIN_COEF);
+    let c = one - T::splat(0.5) * zz + zz * zz * polevl(zz, &COS_COEF);
+    // Quadrant q = (y/2) mod 4.
+    let half = y * T::splat(0.5);
+    let q = half - T::splat(4.0) * (half * T::splat(0.25)).floor();
+    let q1 = q.gt(T::splat(0.5));
+    let q2 = q.gt(T::splat(1.5));
+    let q3 = q.gt(T::splat(2.5));
+    // sin: [s, c, −s, −c]; cos: [c, −s, −c, s]
+    let sin_abs = T::select(q3, -c, T::select(q2, -s, T::select(q1, c, s)));
+    let cos_v = T::select(q3, s, T::select(q2, -c, T::select(q1, -s, c)));
+    let sin_v = T::select(x.lt(zero), -sin_abs, sin_abs);
+    (sin_v, cos_v)
+}
+
+/// Tangent, for |x| < π/2.
+#[inline(always)]
+pub fn tan<T: Real>(x: T) -> T {
+    let (s, c) = sin_cos(x);
+    s / c
+}

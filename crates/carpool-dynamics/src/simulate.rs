@@ -1,0 +1,153 @@
+//! Open-loop trajectories of any model: each input row is held for one period `dt_s`.
+
+use crate::dynamic::{self, Chassis, DynamicState, HeldInput, LowSpeedBlend};
+use crate::integrate::Integrator;
+use crate::kinematic::{self, KinematicInput, KinematicState};
+use crate::linear::LinearModel;
+use crate::{DynamicsError, SimulateError, VehicleParams};
+
+/// Which vehicle model to integrate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Model {
+    /// §1. States X, Y, ψ; inputs V, δf, δr.
+    Kinematic,
+    /// §3 (with the low-speed blend unless disabled). States X, Y, ψ, Vy, r; inputs Vx, δ.
+    Dynamic,
+    /// §4 for (Vy, r), pose as in §3. States X, Y, ψ, Vy, r; inputs Vx, δ.
+    Linear,
+}
+
+impl Model {
+    /// Parses `"kinematic"`, `"dynamic"` or `"linear"`.
+    pub fn from_name(name: &str) -> Result<Self, DynamicsError> {
+        match name {
+            "kinematic" => Ok(Self::Kinematic),
+            "dynamic" => Ok(Self::Dynamic),
+            "linear" => Ok(Self::Linear),
+            _ => Err(DynamicsError::UnknownName {
+                kind: "model",
+                name: name.to_owned(),
+                expected: "kinematic, dynamic, linear".to_owned(),
+            }),
+        }
+    }
+
+    /// State names, in column order.
+    pub fn state_names(self) -> &'static [&'static str] {
+        match self {
+            Self::Kinematic => &["x_m", "y_m", "yaw_rad"],
+            Self::Dynamic | Self::Linear => &["x_m", "y_m", "yaw_rad", "vy_mps", "yaw_rate_radps"],
+        }
+    }
+
+    /// Input names, in column order.
+    pub fn input_names(self) -> &'static [&'static str] {
+        match self {
+            Self::Kinematic => &["speed_mps", "delta_front_rad", "delta_rear_rad"],
+            Self::Dynamic | Self::Linear => &["vx_mps", "delta_rad"],
+        }
+    }
+}
+
+/// How to integrate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimulateOptions {
+    /// Period each input row is held for, s (> 0).
+    pub dt_s: f64,
+    /// Scheme used over each sub-step.
+    pub integrator: Integrator,
+    /// Sub-steps per period (≥ 1).
+    pub substeps: u32,
+    /// Low-speed blend of the dynamic model.
+    pub blend: LowSpeedBlend,
+}
+
+fn check_finite(what: &'static str, values: &[f64], cols: usize) -> Result<(), SimulateError> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(SimulateError::BadElement {
+            what,
+            row: i / cols,
+            col: i % cols,
+            value: values[i],
+            reason: "not finite",
+        }),
+    }
+}
+
+/// Integrates `model` from `x0` through the rows of `inputs` (row-major, one row per
+/// period). Returns `(T+1) × n_states` values, row-major, the first row `x0`.
+/// Steering inputs beyond ±`max_steer_rad` are clipped.
+pub fn simulate(
+    model: Model,
+    vehicle: &VehicleParams,
+    x0: &[f64],
+    inputs: &[f64],
+    opts: &SimulateOptions,
+) -> Result<Vec<f64>, SimulateError> {
+    vehicle.validate()?;
+    opts.blend.validate()?;
+    if !(opts.dt_s.is_finite() && opts.dt_s > 0.0) {
+        return Err(DynamicsError::NotPositive { field: "dt_s", value: opts.dt_s }.into());
+    }
+    if opts.substeps == 0 {
+        return Err(DynamicsError::NotPositive { field: "substeps", value: 0.0 }.into());
+    }
+    let (ns, ni) = (model.state_names().len(), model.input_names().len());
+    if x0.len() != ns {
+        return Err(SimulateError::Shape { what: "x0", expected: ns, got: x0.len() });
+    }
+    if inputs.len() % ni != 0 {
+        return Err(SimulateError::Shape { what: "inputs", expected: ni, got: inputs.len() });
+    }
+    check_finite("x0", x0, ns)?;
+    check_finite("inputs", inputs, ni)?;
+    let speed_must_be_positive = match model {
+        Model::Kinematic => false,
+        Model::Dynamic => !opts.blend.enabled(),
+        Model::Linear => true,
+    };
+    for (row, u) in inputs.chunks_exact(ni).enumerate() {
+        let bad = if speed_must_be_positive { u[0] <= 0.0 } else { model != Model::Kinematic && u[0] < 0.0 };
+        if bad {
+            let reason = if speed_must_be_positive {
+                "must be > 0 for this model (the dynamic model without the low-speed blend, or the linear model)"
+            } else {
+                "must be >= 0"
+            };
+            return Err(SimulateError::BadElement { what: "inputs", row, col: 0, value: u[0], reason });
+        }
+    }
+
+    let mut out = Vec::with_capacity(x0.len() + inputs.len() / ni * ns);
+    out.extend_from_slice(x0);
+    let (dt, n) = (opts.dt_s, opts.substeps);
+    let clip = |d: f64| vehicle.clip_steer(d);
+    match model {
+        Model::Kinematic => {
+            let mut s = KinematicState { x_m: x0[0], y_m: x0[1], yaw_rad: x0[2] };
+            for u in inputs.chunks_exact(ni) {
+                let held = KinematicInput::new(vehicle.lf_m, vehicle.lr_m, u[0], clip(u[1]), clip(u[2]));
+                s = opts.integrator.advance(s, dt, n, |x| kinematic::derivative(&held, &x));
+                out.extend_from_slice(&[s.x_m, s.y_m, s.yaw_rad]);
+            }
+        }
+        Model::Dynamic | Model::Linear => {
+            let mut s = DynamicState { x_m: x0[0], y_m: x0[1], yaw_rad: x0[2], vy_mps: x0[3], yaw_rate_radps: x0[4] };
+            let chassis = Chassis::new(vehicle);
+            let (inv_blend, inv_relax) = (opts.blend.inv_blend_speed(), 1.0 / opts.blend.relaxation_s);
+            for u in inputs.chunks_exact(ni) {
+                let steer = clip(u[1]);
+                s = if model == Model::Dynamic {
+                    let held = HeldInput::new(&chassis, u[0], steer, inv_blend, inv_relax);
+                    opts.integrator.advance(s, dt, n, |x| dynamic::derivative(&chassis, &held, &x))
+                } else {
+                    let lin = LinearModel::new(vehicle, u[0])?;
+                    opts.integrator.advance(s, dt, n, |x| lin.derivative(steer, &x))
+                };
+                out.extend_from_slice(&[s.x_m, s.y_m, s.yaw_rad, s.vy_mps, s.yaw_rate_radps]);
+            }
+        }
+    }
+    Ok(out)
+}

@@ -1,0 +1,71 @@
+# carpool: build, test and demo entry points.
+#   make demo   build everything and run the main example
+#   make test   cargo tests (release) + Python tests
+SHELL := /bin/bash
+.SHELLFLAGS := -eu -o pipefail -c
+.DEFAULT_GOAL := build
+
+PYTHON ?= python3
+VENV   := .venv
+VPY    := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+export PIP_DISABLE_PIP_VERSION_CHECK := 1
+
+# The extension is built in its own target dir: maturin and plain cargo set
+# different flags/env for pyo3, so sharing target/ would rebuild pyo3 and
+# everything above it on every switch.
+PY_TARGET_DIR := target-py
+
+# Keep BLAS/OpenMP single-threaded in tests; the 2-core CI box is shared with
+# the Rust rayon pool.
+TEST_ENV := OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
+
+.PHONY: venv build build-cli build-py test demo bench fmt lint clean distclean
+
+venv: $(STAMP)
+.venv: $(STAMP)
+
+$(STAMP): requirements-dev.txt pyproject.toml
+	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install --upgrade pip
+	$(VPY) -m pip install -r requirements-dev.txt
+	touch $@
+
+build: build-cli build-py
+
+build-cli:
+	cargo build --release -p carpool-cli
+
+# `maturin develop` installs carpool into the venv (editable: python/ is on
+# the path, the compiled _core lands in python/carpool/).
+build-py: $(STAMP)
+	VIRTUAL_ENV=$(CURDIR)/$(VENV) CARGO_TARGET_DIR=$(PY_TARGET_DIR) \
+		$(VENV)/bin/maturin develop --release
+
+# Release: the physics tests are heavy; this also reuses target/release from
+# build-cli. Rust first, then Python; either failing fails the target.
+test: $(STAMP) build
+	cargo test --workspace --release
+	$(TEST_ENV) $(VPY) -m pytest -q tests
+
+demo: $(STAMP) build
+	$(VPY) python/examples/demo.py
+
+bench: build
+	cargo bench --workspace
+
+fmt:
+	cargo fmt --all
+
+lint:
+	cargo clippy --workspace --all-targets -- -D warnings
+
+clean:
+	cargo clean
+	rm -rf $(PY_TARGET_DIR) .pytest_cache
+	rm -f python/carpool/_core*.so python/carpool/_core*.pyd
+	find python tests -name __pycache__ -type d -prune -exec rm -rf {} + 2>/dev/null || true
+
+distclean: clean
+	rm -rf $(VENV)

@@ -1,0 +1,3 @@
+import carpool
+
+print(carpool.__version__)

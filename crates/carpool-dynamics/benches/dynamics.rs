@@ -2,7 +2,7 @@
 
 use std::hint::black_box;
 
-use carpool_dynamics::dynamic::{self, Chassis, DynamicState, HeldInput, LowSpeedBlend};
+use carpool_dynamics::dynamic::{self, Chassis, DynamicState, HeldInput, LowSpeedBlend, Steer};
 use carpool_dynamics::{F64x8, Integrator, LANES, Real, preset};
 use criterion::{Criterion, criterion_group, criterion_main};
 
@@ -11,15 +11,13 @@ fn bench(c: &mut Criterion) {
     let chassis = Chassis::new(&p);
     let blend = LowSpeedBlend::default();
     let (ib, ir) = (blend.inv_blend_speed(), 1.0 / blend.relaxation_s);
-    let held = HeldInput::new(&chassis, 20.0, 0.02, ib, ir);
+    let held = HeldInput::new(&chassis, 20.0, Steer::new(0.02), ib, ir);
     let s = DynamicState { x_m: 1.0, y_m: 2.0, yaw_rad: 0.3, vy_mps: 0.1, yaw_rate_radps: 0.05 };
     c.bench_function("dynamic_derivative_f64", |b| {
         b.iter(|| dynamic::derivative(black_box(&chassis), black_box(&held), black_box(&s)))
     });
     c.bench_function("dynamic_rk4_step_f64 (h = 0.01 s)", |b| {
-        b.iter(|| {
-            Integrator::Rk4.step(black_box(s), 0.01, |x| dynamic::derivative(&chassis, &held, &x))
-        })
+        b.iter(|| Integrator::Rk4.step(black_box(s), 0.01, |x| dynamic::derivative(&chassis, &held, &x)))
     });
     // Eight vehicles per call; divide by LANES for per-vehicle cost (portable build).
     let cx = Chassis {
@@ -31,7 +29,8 @@ fn bench(c: &mut Criterion) {
         inv_yaw_inertia: F64x8::splat(chassis.inv_yaw_inertia),
         inv_wheelbase: F64x8::splat(chassis.inv_wheelbase),
     };
-    let hx = HeldInput::new(&cx, F64x8::splat(20.0), F64x8::splat(0.02), F64x8::splat(ib), F64x8::splat(ir));
+    let hx =
+        HeldInput::new(&cx, F64x8::splat(20.0), Steer::new(F64x8::splat(0.02)), F64x8::splat(ib), F64x8::splat(ir));
     let sx = DynamicState {
         x_m: F64x8::splat(1.0),
         y_m: F64x8::splat(2.0),

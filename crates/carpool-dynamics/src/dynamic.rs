@@ -1,7 +1,7 @@
 //! The nonlinear dynamic bicycle model with linear tires (EQUATIONS §3), blended
 //! towards the kinematic model at low speed so that Vx may reach zero.
 
-use crate::integrate::OdeState;
+use crate::integrate::{OdeState, OdeSystem};
 use crate::math::{atan, sin_cos, tan};
 use crate::{DynamicsError, Real, VehicleParams};
 
@@ -125,6 +125,23 @@ impl LowSpeedBlend {
     }
 }
 
+/// A steering angle with its tangent (computed once per control period, not per sub-step).
+#[derive(Debug, Clone, Copy)]
+pub struct Steer<T> {
+    /// Road-wheel angle δ, rad.
+    pub rad: T,
+    /// tan δ.
+    pub tan: T,
+}
+
+impl<T: Real> Steer<T> {
+    /// δ and its tangent (|δ| < π/2).
+    #[inline(always)]
+    pub fn new(rad: T) -> Self {
+        Self { rad, tan: tan(rad) }
+    }
+}
+
 /// Speed and steering held over one sub-step, with everything that follows from them.
 #[derive(Debug, Clone, Copy)]
 pub struct HeldInput<T> {
@@ -141,20 +158,19 @@ pub struct HeldInput<T> {
 }
 
 impl<T: Real> HeldInput<T> {
-    /// `vx_mps` ≥ 0 and `steer_rad` held over the next sub-step. `inv_blend_speed` and
+    /// `vx_mps` ≥ 0 and `steer` held over the next sub-step. `inv_blend_speed` and
     /// `inv_relaxation` come from [`LowSpeedBlend`].
     #[inline(always)]
-    pub fn new(chassis: &Chassis<T>, vx_mps: T, steer_rad: T, inv_blend_speed: T, inv_relaxation: T) -> Self {
+    pub fn new(chassis: &Chassis<T>, vx_mps: T, steer: Steer<T>, inv_blend_speed: T, inv_relaxation: T) -> Self {
         let zero = T::splat(0.0);
         let one = T::splat(1.0);
         let t = (vx_mps * inv_blend_speed).clamp(zero, one);
         let w = t * t * (T::splat(3.0) - T::splat(2.0) * t);
-        let tan_steer = tan(steer_rad);
-        let r_kin = vx_mps * tan_steer * chassis.inv_wheelbase;
+        let r_kin = vx_mps * steer.tan * chassis.inv_wheelbase;
         Self {
             vx: vx_mps,
             inv_vx: one / vx_mps.max(T::splat(VX_FLOOR_MPS)),
-            steer: steer_rad,
+            steer: steer.rad,
             w_dynamic: w,
             kin_gain: (one - w) * inv_relaxation,
             vy_kin: chassis.lr_m * r_kin,
@@ -176,7 +192,6 @@ pub struct TireForces<T> {
     pub fy_rear_n: T,
 }
 
-
 #[inline(always)]
 fn tire_forces<T: Real>(c: &Chassis<T>, u: &HeldInput<T>, s: &DynamicState<T>) -> TireForces<T> {
     let theta_front = atan((s.vy_mps + c.lf_m * s.yaw_rate_radps) * u.inv_vx);
@@ -194,6 +209,22 @@ fn tire_forces<T: Real>(c: &Chassis<T>, u: &HeldInput<T>, s: &DynamicState<T>) -
 /// Tire forces at a state (public for tests and diagnostics).
 pub fn tire_forces_at<T: Real>(c: &Chassis<T>, u: &HeldInput<T>, s: &DynamicState<T>) -> TireForces<T> {
     tire_forces(c, u, s)
+}
+
+/// The dynamic model with its input held: an [`OdeSystem`] for the integrators.
+#[derive(Debug, Clone, Copy)]
+pub struct HeldDynamics<'a, T> {
+    /// Vehicle constants.
+    pub chassis: &'a Chassis<T>,
+    /// Held input.
+    pub input: &'a HeldInput<T>,
+}
+
+impl<T: Real> OdeSystem<T, DynamicState<T>> for HeldDynamics<'_, T> {
+    #[inline(always)]
+    fn derivative(&self, x: &DynamicState<T>) -> DynamicState<T> {
+        derivative(self.chassis, self.input, x)
+    }
 }
 
 /// ẋ of the dynamic model, blended to the kinematic one at low speed.

@@ -4,7 +4,7 @@
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DynamicsError {
     /// A parameter that must be a positive finite number was not.
-    #[error("invalid vehicle parameter `{field}` = {value}: must be a finite number > 0")]
+    #[error("invalid value `{field}` = {value}: must be a finite number > 0")]
     NotPositive { field: &'static str, value: f64 },
     /// A parameter was outside the range it must lie in.
     #[error("invalid value `{field}` = {value}: {reason}")]

@@ -18,11 +18,7 @@ pub struct KinematicState<T> {
 impl<T: Real> OdeState<T> for KinematicState<T> {
     #[inline(always)]
     fn add_scaled(self, d: Self, h: T) -> Self {
-        Self {
-            x_m: self.x_m + h * d.x_m,
-            y_m: self.y_m + h * d.y_m,
-            yaw_rad: self.yaw_rad + h * d.yaw_rad,
-        }
+        Self { x_m: self.x_m + h * d.x_m, y_m: self.y_m + h * d.y_m, yaw_rad: self.yaw_rad + h * d.yaw_rad }
     }
 }
 
@@ -77,9 +73,5 @@ pub fn derivative<T: Real>(u: &KinematicInput<T>, s: &KinematicState<T>) -> Kine
     // cos(ψ+β), sin(ψ+β) by the angle-sum identities: no second sin/cos.
     let c = cos_psi * u.cos_beta - sin_psi * u.sin_beta;
     let sn = sin_psi * u.cos_beta + cos_psi * u.sin_beta;
-    KinematicState {
-        x_m: u.speed_mps * c,
-        y_m: u.speed_mps * sn,
-        yaw_rad: u.yaw_rate_radps,
-    }
+    KinematicState { x_m: u.speed_mps * c, y_m: u.speed_mps * sn, yaw_rad: u.yaw_rate_radps }
 }

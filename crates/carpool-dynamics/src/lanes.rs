@@ -27,22 +27,6 @@ impl F64x8 {
     pub fn set_lane(&mut self, i: usize, v: f64) {
         self.0[i] = v;
     }
-    #[inline(always)]
-    fn map(self, f: impl Fn(f64) -> f64) -> Self {
-        let mut out = [0.0; LANES];
-        for i in 0..LANES {
-            out[i] = f(self.0[i]);
-        }
-        F64x8(out)
-    }
-    #[inline(always)]
-    fn zip(self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
-        let mut out = [0.0; LANES];
-        for i in 0..LANES {
-            out[i] = f(self.0[i], o.0[i]);
-        }
-        F64x8(out)
-    }
 }
 
 impl Default for F64x8 {
@@ -51,16 +35,32 @@ impl Default for F64x8 {
     }
 }
 
+// Explicit loops, no closures: a closure is a separate function that might not be
+// inlined into (and so not compiled for) the dispatch target.
 macro_rules! binop {
     ($tr:ident, $f:ident, $op:tt) => {
         impl $tr for F64x8 {
             type Output = F64x8;
             #[inline(always)]
             fn $f(self, o: F64x8) -> F64x8 {
-                self.zip(o, |a, b| a $op b)
+                let mut out = [0.0; LANES];
+                for i in 0..LANES {
+                    out[i] = self.0[i] $op o.0[i];
+                }
+                F64x8(out)
             }
         }
     };
+}
+
+macro_rules! unop {
+    ($self:ident, $f:expr) => {{
+        let mut out = [0.0; LANES];
+        for i in 0..LANES {
+            out[i] = $f($self.0[i]);
+        }
+        F64x8(out)
+    }};
 }
 binop!(Add, add, +);
 binop!(Sub, sub, -);
@@ -71,7 +71,7 @@ impl Neg for F64x8 {
     type Output = F64x8;
     #[inline(always)]
     fn neg(self) -> F64x8 {
-        self.map(|a| -a)
+        unop!(self, |a: f64| -a)
     }
 }
 
@@ -105,14 +105,14 @@ impl Real for F64x8 {
     }
     #[inline(always)]
     fn abs(self) -> Self {
-        self.map(f64::abs)
+        unop!(self, f64::abs)
     }
     #[inline(always)]
     fn sqrt(self) -> Self {
-        self.map(f64::sqrt)
+        unop!(self, f64::sqrt)
     }
     #[inline(always)]
     fn floor(self) -> Self {
-        self.map(f64::floor)
+        unop!(self, f64::floor)
     }
 }

@@ -24,6 +24,7 @@ pub mod params;
 #[cfg(feature = "serde")]
 pub mod preset;
 pub mod real;
+pub mod simd;
 pub mod simulate;
 
 pub use error::{DynamicsError, SimulateError};

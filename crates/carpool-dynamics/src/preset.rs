@@ -37,8 +37,8 @@ pub fn names() -> Vec<&'static str> {
 
 /// Parses and validates preset TOML; `origin` names the file in errors.
 pub fn parse(origin: &str, text: &str) -> Result<VehicleParams, PresetError> {
-    let p: VehicleParams = toml::from_str(text)
-        .map_err(|e| PresetError::Parse { path: origin.to_owned(), message: e.to_string() })?;
+    let p: VehicleParams =
+        toml::from_str(text).map_err(|e| PresetError::Parse { path: origin.to_owned(), message: e.to_string() })?;
     p.validate().map_err(|source| PresetError::Invalid { path: origin.to_owned(), source })?;
     Ok(p)
 }

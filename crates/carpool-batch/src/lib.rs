@@ -1,0 +1,21 @@
+//! The batch engine: N independent envs of one [`BlockTask`], stepped in parallel on
+//! the engine's own rayon pool, writing straight into buffers the caller owns.
+//!
+//! * [`engine`]: [`Engine`], `reset` and `step`.
+//! * [`autoreset`]: the three autoreset modes.
+//! * [`buffers`]: the caller's output buffers and their checks.
+//! * [`seeding`]: how reset seeds map to per-env streams.
+//!
+//! [`BlockTask`]: carpool_env::BlockTask
+
+pub mod autoreset;
+pub mod buffers;
+pub mod engine;
+pub mod error;
+pub mod seeding;
+
+pub use autoreset::AutoresetMode;
+pub use buffers::StepBuffers;
+pub use engine::{Engine, EngineConfig};
+pub use error::BatchError;
+pub use seeding::Seeds;

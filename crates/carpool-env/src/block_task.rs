@@ -1,0 +1,84 @@
+//! The interface between a task and the batch engine (which knows nothing of the task).
+//!
+//! Envs come in blocks of [`LANES`]: a block holds its envs' physics as structure of
+//! arrays, so the task steps a whole block with vector instructions. Each env also
+//! has its own bookkeeping (`Lane`) and random stream. The engine owns the storage,
+//! splits blocks over threads, and handles time limits and autoreset; the task only
+//! resets one env and steps one block, writing into the rows it is given.
+
+use carpool_dynamics::LANES;
+
+use crate::rng::EnvRng;
+use crate::spec::EnvSpec;
+
+/// The output rows of one block (at most [`LANES`] envs; fewer in the last block).
+#[derive(Debug)]
+pub struct BlockOut<'a> {
+    /// Observations, `rows × obs_dim`.
+    pub obs: &'a mut [f32],
+    /// Rewards, `rows`.
+    pub reward: &'a mut [f32],
+    /// Reward terms, `rows × n_terms`.
+    pub terms: &'a mut [f32],
+    /// Episode ended by the task (off lane, numerical failure), `rows`.
+    pub terminated: &'a mut [bool],
+    /// Episode cut short by the task (end of an open road), `rows`; the engine adds the
+    /// time limit.
+    pub truncated: &'a mut [bool],
+    /// Task-defined status bits per env (see the task's docs), `rows`.
+    pub status: &'a mut [u8],
+}
+
+/// A task the batch engine can run.
+pub trait BlockTask: Send + Sync {
+    /// Physics of [`LANES`] envs, structure of arrays.
+    type Block: Send + Sync;
+    /// One env's bookkeeping.
+    type Lane: Send + Sync;
+
+    /// Spaces and names.
+    fn spec(&self) -> &EnvSpec;
+
+    /// Names of the per-env physical parameters [`BlockTask::write_params`] reports.
+    fn param_names(&self) -> &[&'static str];
+
+    /// A block whose lanes hold a valid (finite) dummy state.
+    fn new_block(&self) -> Self::Block;
+
+    /// A lane before its first reset.
+    fn new_lane(&self) -> Self::Lane;
+
+    /// Starts a new episode for lane `index` of `block`: draws its parameters and start
+    /// from `rng`, and writes its first observation to `obs` (`obs_dim` values).
+    fn reset_lane(
+        &self,
+        block: &mut Self::Block,
+        index: usize,
+        lane: &mut Self::Lane,
+        rng: &mut EnvRng,
+        obs: &mut [f32],
+    );
+
+    /// Steps the first `lanes.len()` lanes of `block` with `actions`
+    /// (`lanes.len() × action_dim`, already checked finite). Lanes whose bit in `skip`
+    /// is set must be left untouched and their rows unwritten (the engine resets them).
+    /// Must be `#[inline(always)]`: it is compiled once per SIMD level.
+    fn step_block(
+        &self,
+        block: &mut Self::Block,
+        lanes: &mut [Self::Lane],
+        rngs: &mut [EnvRng],
+        actions: &[f32],
+        skip: u8,
+        out: BlockOut<'_>,
+    );
+
+    /// The bare physics of one control period for every lane of `block`, with steering
+    /// held (for benchmarks that separate physics from the task around it).
+    fn integrate_block(&self, block: &mut Self::Block);
+
+    /// Writes lane's current parameters, in [`BlockTask::param_names`] order.
+    fn write_params(&self, lane: &Self::Lane, out: &mut [f64]);
+}
+
+const _: () = assert!(LANES <= 8, "skip masks are u8");

@@ -1,0 +1,324 @@
+//! The lane-keeping task's configuration, read from TOML (`configs/tasks/`).
+//!
+//! Every field has a default (the values of `configs/tasks/lane_keeping.toml`);
+//! unknown keys are errors. Overrides use dotted paths (`reward.lateral = 2.0`).
+
+use std::path::Path;
+
+use carpool_dynamics::Integrator;
+use carpool_dynamics::dynamic::LowSpeedBlend;
+use serde::{Deserialize, Serialize};
+
+use crate::EnvError;
+use crate::randomization::RandomizationConfig;
+use crate::road::RoadSpec;
+
+/// What to do with a non-finite action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NonFiniteAction {
+    /// Reject the whole step with an error naming the env and value (default).
+    #[default]
+    Error,
+    /// Replace the bad component by 0 and step.
+    Zero,
+}
+
+/// The road every env drives on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RoadConfig {
+    /// How many distinct roads the pool holds (generated roads differ; fixed ones repeat).
+    pub pool_size: usize,
+    /// Seed of the road pool (roads are part of the task, not of the env seed).
+    pub seed: u64,
+    /// The road itself; it carries the lane width (default 3.5 m); the episode ends when
+    /// |e_y| exceeds half of it.
+    pub spec: RoadSpec,
+}
+
+impl Default for RoadConfig {
+    fn default() -> Self {
+        Self { pool_size: 16, seed: 0, spec: default_road_spec() }
+    }
+}
+
+/// The default road: random open roads of straights and arcs joined by clothoids, long
+/// enough for a 1000-step episode at 20 m/s plus preview, curves no tighter than 60 m.
+pub fn default_road_spec() -> RoadSpec {
+    RoadSpec::Generated {
+        length_m: 1500.0,
+        max_curvature_1pm: 1.0 / 60.0,
+        max_curvature_rate_1pm2: 1.0 / (60.0 * 40.0),
+        min_segment_length_m: 30.0,
+        max_segment_length_m: 150.0,
+        straight_probability: 0.3,
+        lane_width_m: 3.5,
+        ds_m: 0.5,
+    }
+}
+
+/// Where an episode starts relative to the road.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitConfig {
+    /// Lateral offset drawn uniformly in ±this, m (default 0.5).
+    pub lateral_offset_m: f64,
+    /// Heading offset drawn uniformly in ±this, rad (default 0.05).
+    pub heading_offset_rad: f64,
+}
+
+impl Default for InitConfig {
+    fn default() -> Self {
+        Self { lateral_offset_m: 0.5, heading_offset_rad: 0.05 }
+    }
+}
+
+/// How actions become steering (and acceleration).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActionConfig {
+    /// Largest steering rate of the actuator, rad/s; 0 = unlimited (default 0).
+    pub steer_rate_limit_radps: f64,
+    /// First-order actuator time constant, s; 0 = none (default 0).
+    pub actuator_lag_s: f64,
+    /// Add a second action component, longitudinal acceleration (default false).
+    pub longitudinal: bool,
+    /// Acceleration at action 1, m/s² (default 3).
+    pub max_accel_mps2: f64,
+    /// Speed cap when accelerating, m/s (default 40).
+    pub max_speed_mps: f64,
+    /// Policy for NaN/inf actions (default error).
+    pub non_finite: NonFiniteAction,
+}
+
+impl Default for ActionConfig {
+    fn default() -> Self {
+        Self {
+            steer_rate_limit_radps: 0.0,
+            actuator_lag_s: 0.0,
+            longitudinal: false,
+            max_accel_mps2: 3.0,
+            max_speed_mps: 40.0,
+            non_finite: NonFiniteAction::Error,
+        }
+    }
+}
+
+/// What the agent sees.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObservationConfig {
+    /// Distances ahead of the projection at which road curvature is observed, m.
+    pub preview_distances_m: Vec<f64>,
+    /// Divide each component by its scale (`EnvSpec` documents them) (default false).
+    pub normalize: bool,
+}
+
+impl Default for ObservationConfig {
+    fn default() -> Self {
+        Self { preview_distances_m: vec![0.0, 10.0, 20.0, 40.0], normalize: false }
+    }
+}
+
+/// Weights of the reward terms; the reward is their sum.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardConfig {
+    /// Weight of −(e_y / half lane width)² (default 1).
+    pub lateral: f64,
+    /// Weight of −e_ψ² with e_ψ in rad (default 1).
+    pub heading: f64,
+    /// Weight of −(Δδ / max steer)², the change of steering per step (default 1).
+    pub steer_rate: f64,
+    /// Weight of distance along the road per step over the nominal distance (default 1).
+    pub progress: f64,
+    /// Paid once (negated) when the vehicle leaves the lane or fails (default 50).
+    pub off_lane_penalty: f64,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self { lateral: 1.0, heading: 1.0, steer_rate: 1.0, progress: 1.0, off_lane_penalty: 50.0 }
+    }
+}
+
+/// The whole lane-keeping task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TaskConfig {
+    /// Environment id reported in the spec.
+    pub id: String,
+    /// Control period, s (default 0.05).
+    pub dt_s: f64,
+    /// Integrator of each sub-step (default rk4).
+    pub integrator: Integrator,
+    /// Sub-steps per control period (default 5).
+    pub substeps: u32,
+    /// Episode length before truncation, steps (default 1000).
+    pub max_episode_steps: u32,
+    /// Low-speed blend of the dynamic model.
+    pub low_speed_blend: LowSpeedBlend,
+    /// Vehicle preset name or preset file (default "sedan").
+    pub vehicle: String,
+    /// Nominal speed, m/s (default 20).
+    pub speed_mps: f64,
+    /// Roads.
+    pub road: RoadConfig,
+    /// Start of an episode.
+    pub init: InitConfig,
+    /// Actions.
+    pub action: ActionConfig,
+    /// Observations.
+    pub observation: ObservationConfig,
+    /// Reward.
+    pub reward: RewardConfig,
+    /// Domain randomization.
+    pub randomization: RandomizationConfig,
+}
+
+impl Default for TaskConfig {
+    fn default() -> Self {
+        Self {
+            id: "carpool/LaneKeeping-v0".to_owned(),
+            dt_s: 0.05,
+            integrator: Integrator::Rk4,
+            substeps: 5,
+            max_episode_steps: 1000,
+            low_speed_blend: LowSpeedBlend::default(),
+            vehicle: "sedan".to_owned(),
+            speed_mps: 20.0,
+            road: RoadConfig::default(),
+            init: InitConfig::default(),
+            action: ActionConfig::default(),
+            observation: ObservationConfig::default(),
+            reward: RewardConfig::default(),
+            randomization: RandomizationConfig::default(),
+        }
+    }
+}
+
+/// Sets `path` (dotted) in a TOML table to `value`, creating intermediate tables.
+pub fn set_path(root: &mut toml::Table, path: &str, value: toml::Value) -> Result<(), EnvError> {
+    let mut parts = path.split('.').peekable();
+    let mut table = root;
+    while let Some(key) = parts.next() {
+        if key.is_empty() {
+            return Err(EnvError::invalid("override", path, "", "empty key segment"));
+        }
+        if parts.peek().is_none() {
+            table.insert(key.to_owned(), value);
+            return Ok(());
+        }
+        let entry = table.entry(key.to_owned()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        table = match entry {
+            toml::Value::Table(t) => t,
+            other => {
+                return Err(EnvError::invalid("override", path, other.to_string(), "is not a table"));
+            }
+        };
+    }
+    Ok(())
+}
+
+impl TaskConfig {
+    /// Parses TOML text; `origin` names it in errors.
+    pub fn from_toml_str(origin: &str, text: &str) -> Result<Self, EnvError> {
+        let table: toml::Table =
+            toml::from_str(text).map_err(|e| EnvError::Config { origin: origin.to_owned(), message: e.to_string() })?;
+        Self::from_table(origin, table)
+    }
+
+    /// From a parsed table (after overrides), validated.
+    pub fn from_table(origin: &str, table: toml::Table) -> Result<Self, EnvError> {
+        let cfg: TaskConfig = table
+            .try_into()
+            .map_err(|e: toml::de::Error| EnvError::Config { origin: origin.to_owned(), message: e.to_string() })?;
+        cfg.validate(origin)?;
+        Ok(cfg)
+    }
+
+    /// Reads a TOML file.
+    pub fn from_file(path: &Path) -> Result<Self, EnvError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| EnvError::Config { origin: origin.clone(), message: e.to_string() })?;
+        Self::from_toml_str(&origin, &text)
+    }
+
+    /// This config as a TOML table (to apply overrides on top of it).
+    pub fn to_table(&self) -> toml::Table {
+        toml::Table::try_from(self).expect("a TaskConfig always serializes")
+    }
+
+    /// The resolved config as TOML text.
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string_pretty(self).expect("a TaskConfig always serializes")
+    }
+
+    /// Checks every value the types do not.
+    pub fn validate(&self, origin: &str) -> Result<(), EnvError> {
+        let positive = [
+            ("dt_s", self.dt_s),
+            ("action.max_accel_mps2", self.action.max_accel_mps2),
+            ("action.max_speed_mps", self.action.max_speed_mps),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(EnvError::invalid(origin, key, v, "must be a finite number > 0"));
+            }
+        }
+        let non_negative = [
+            ("speed_mps", self.speed_mps),
+            ("init.lateral_offset_m", self.init.lateral_offset_m),
+            ("init.heading_offset_rad", self.init.heading_offset_rad),
+            ("action.steer_rate_limit_radps", self.action.steer_rate_limit_radps),
+            ("action.actuator_lag_s", self.action.actuator_lag_s),
+            ("reward.off_lane_penalty", self.reward.off_lane_penalty),
+        ];
+        for (key, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(EnvError::invalid(origin, key, v, "must be a finite number >= 0"));
+            }
+        }
+        for (key, v) in [
+            ("reward.lateral", self.reward.lateral),
+            ("reward.heading", self.reward.heading),
+            ("reward.steer_rate", self.reward.steer_rate),
+            ("reward.progress", self.reward.progress),
+        ] {
+            if !v.is_finite() {
+                return Err(EnvError::invalid(origin, key, v, "must be finite"));
+            }
+        }
+        if self.substeps == 0 {
+            return Err(EnvError::invalid(origin, "substeps", 0, "must be >= 1"));
+        }
+        if self.max_episode_steps == 0 {
+            return Err(EnvError::invalid(origin, "max_episode_steps", 0, "must be >= 1"));
+        }
+        if self.road.pool_size == 0 {
+            return Err(EnvError::invalid(origin, "road.pool_size", 0, "must be >= 1"));
+        }
+        if self.speed_mps <= 0.0 && !self.low_speed_blend.enabled() {
+            return Err(EnvError::invalid(
+                origin,
+                "speed_mps",
+                self.speed_mps,
+                "must be > 0 when the low-speed blend is disabled",
+            ));
+        }
+        self.low_speed_blend.validate().map_err(|e| EnvError::invalid(origin, "low_speed_blend", &e, "invalid"))?;
+        for (i, d) in self.observation.preview_distances_m.iter().enumerate() {
+            if !(d.is_finite() && *d >= 0.0) {
+                return Err(EnvError::invalid(
+                    origin,
+                    &format!("observation.preview_distances_m[{i}]"),
+                    d,
+                    "must be a finite distance >= 0",
+                ));
+            }
+        }
+        self.randomization.validate(origin)
+    }
+}

@@ -1,0 +1,460 @@
+//! The lane-keeping task: keep a randomized vehicle on the centreline of a curved road.
+//!
+//! Action: steering command in [−1, 1] (× max steer), optionally a second component of
+//! longitudinal acceleration in [−1, 1] (× max acceleration). The command passes an
+//! optional rate limit and first-order lag; the resulting road-wheel angle is held over
+//! the control period. Observation: see [`observation`]. Reward: see [`reward`].
+//! Terminated when the CG leaves the lane or the state fails numerically; truncated at
+//! the end of an open road (the engine adds the time limit).
+
+pub mod observation;
+pub mod reward;
+pub mod vehicle_block;
+
+use std::sync::Arc;
+
+use carpool_dynamics::dynamic::DynamicState;
+use carpool_dynamics::{F64x8, LANES, VehicleParams, preset};
+use rand::RngExt;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::EnvError;
+use crate::block_task::{BlockOut, BlockTask};
+use crate::config::TaskConfig;
+use crate::randomization::{EpisodeParams, Nominal, RandomizationConfig};
+use crate::rng::{EnvRng, task_stream};
+use crate::road::{Road, RoadCursor, wrap_angle};
+use crate::spec::EnvSpec;
+use observation::{
+    E_PSI, E_Y, FIRST_PREVIEW, ObsLayout, SPEED, STATUS_NUMERICAL_FAILURE, STATUS_OFF_LANE, STATUS_ROAD_END, STEER, VY,
+    YAW_RATE,
+};
+use reward::{StepOutcome, TERM_NAMES};
+use vehicle_block::{PeriodIntegrator, VehicleBlock};
+
+/// Above these |Vy| (m/s) or |r| (rad/s) a vehicle counts as numerically failed.
+const ABSURD_VY_MPS: f64 = 1e3;
+const ABSURD_YAW_RATE_RADPS: f64 = 1e3;
+
+/// Names of the per-env parameters, in [`BlockTask::write_params`] order.
+pub const PARAM_NAMES: [&str; 14] = [
+    "mass_kg",
+    "yaw_inertia_kgm2",
+    "lf_m",
+    "lr_m",
+    "c_alpha_front_n_per_rad",
+    "c_alpha_rear_n_per_rad",
+    "track_width_m",
+    "max_steer_rad",
+    "speed_mps",
+    "friction",
+    "obs_noise",
+    "actuator_lag_s",
+    "preset_index",
+    "road_index",
+];
+
+/// One env's bookkeeping.
+#[derive(Debug, Clone)]
+pub struct LaneState {
+    /// Parameters of the current episode.
+    pub params: EpisodeParams,
+    /// Index of the road in the pool.
+    pub road: u32,
+    /// Projection hint.
+    pub cursor: RoadCursor,
+    /// Arc length at the last projection, m.
+    pub s_m: f64,
+    /// Fraction of the gap to the command the actuator closes per period.
+    lag_alpha: f64,
+}
+
+/// The lane-keeping task, shared read-only by every env of a batch.
+#[derive(Debug)]
+pub struct LaneKeeping {
+    config: TaskConfig,
+    spec: EnvSpec,
+    layout: ObsLayout,
+    nominal: Nominal,
+    roads: Vec<Arc<Road>>,
+    period: PeriodIntegrator,
+    /// Room an open road keeps after the start: one episode at top speed plus preview.
+    start_reserve_m: f64,
+    /// max_steer_rad × rate limit × dt per period; 0 = none.
+    rate_limit_rad_per_period: f64,
+    /// Distance a vehicle at the nominal speed covers in a period (progress unit), m.
+    nominal_step_m: f64,
+}
+
+fn load_vehicle(name: &str) -> Result<VehicleParams, EnvError> {
+    Ok(preset::load(name)?)
+}
+
+impl LaneKeeping {
+    /// Builds the task: loads vehicles, builds the road pool, derives the spec.
+    pub fn new(config: TaskConfig) -> Result<Self, EnvError> {
+        config.validate("config")?;
+        let vehicle = load_vehicle(&config.vehicle)?;
+        let mut presets = Vec::new();
+        let mut cum = 0.0;
+        for p in &config.randomization.presets {
+            cum += p.weight;
+            presets.push((load_vehicle(&p.name)?, cum));
+        }
+        if presets.is_empty() {
+            presets.push((vehicle, 1.0));
+        }
+        let nominal =
+            Nominal { vehicle, presets, speed_mps: config.speed_mps, actuator_lag_s: config.action.actuator_lag_s };
+
+        let road_spec = &config.road.spec;
+        let mut roads: Vec<Arc<Road>> = Vec::with_capacity(config.road.pool_size);
+        for k in 0..config.road.pool_size {
+            if k > 0 && !road_spec.is_random() {
+                roads.push(roads[0].clone());
+            } else {
+                roads.push(Arc::new(road_spec.build(&mut task_stream(config.road.seed, k as u64))?));
+            }
+        }
+
+        let max_steer = nominal.presets.iter().map(|p| p.0.max_steer_rad).fold(vehicle.max_steer_rad, f64::max);
+        let half_lane = 0.5 * road_spec.lane_width_m();
+        let layout = ObsLayout::new(
+            &config.observation.preview_distances_m,
+            config.observation.normalize,
+            half_lane,
+            max_steer,
+            config.speed_mps,
+        );
+        let (obs_low, obs_high) = layout.bounds(max_steer);
+        let mut action_names = vec!["steer".to_owned()];
+        if config.action.longitudinal {
+            action_names.push("accel".to_owned());
+        }
+        let adim = action_names.len();
+        let spec = EnvSpec {
+            id: config.id.clone(),
+            obs_names: layout.names.clone(),
+            obs_low,
+            obs_high,
+            action_names,
+            action_low: vec![-1.0; adim],
+            action_high: vec![1.0; adim],
+            reward_terms: TERM_NAMES.iter().map(|s| (*s).to_owned()).collect(),
+            max_episode_steps: config.max_episode_steps,
+            dt_s: config.dt_s,
+        };
+        let top_speed = if config.action.longitudinal { config.action.max_speed_mps } else { config.speed_mps };
+        let top_speed = match &config.randomization.speed {
+            Some(d) if config.randomization.enabled => {
+                top_speed.max(if d.relative { d.high * config.speed_mps } else { d.high })
+            }
+            _ => top_speed,
+        };
+        let max_preview = config.observation.preview_distances_m.iter().copied().fold(0.0, f64::max);
+        let start_reserve_m = f64::from(config.max_episode_steps) * config.dt_s * top_speed + max_preview + 5.0;
+        let period = PeriodIntegrator {
+            integrator: config.integrator,
+            substeps: config.substeps,
+            h_s: config.dt_s / f64::from(config.substeps),
+            inv_blend_speed: config.low_speed_blend.inv_blend_speed(),
+            inv_relaxation: 1.0 / config.low_speed_blend.relaxation_s,
+            max_speed_mps: config.action.max_speed_mps.max(top_speed),
+        };
+        Ok(Self {
+            rate_limit_rad_per_period: config.action.steer_rate_limit_radps * config.dt_s,
+            nominal_step_m: config.speed_mps.max(1.0) * config.dt_s,
+            config,
+            spec,
+            layout,
+            nominal,
+            roads,
+            period,
+            start_reserve_m,
+        })
+    }
+
+    /// The resolved configuration.
+    pub fn config(&self) -> &TaskConfig {
+        &self.config
+    }
+
+    /// The road pool.
+    pub fn roads(&self) -> &[Arc<Road>] {
+        &self.roads
+    }
+
+    /// The observation layout (scales, names).
+    pub fn layout(&self) -> &ObsLayout {
+        &self.layout
+    }
+
+    /// Lane `i`'s vehicle as it is now (for rendering and controllers).
+    pub fn snapshot(&self, block: &VehicleBlock, i: usize, lane: &LaneState) -> VehicleSnapshot {
+        VehicleSnapshot {
+            state: block.lane_state(i),
+            vx_mps: block.vx_mps.lane(i),
+            steer_rad: block.steer_rad.lane(i),
+            road: lane.road,
+            s_m: lane.s_m,
+            vehicle: lane.params.vehicle,
+        }
+    }
+
+    /// Writes lane `i`'s observation (with noise drawn from `rng` when configured).
+    /// Returns `(e_y, e_ψ, beyond_end)` for the reward and flags.
+    #[inline]
+    fn observe(&self, b: &VehicleBlock, i: usize, lane: &mut LaneState, rng: &mut EnvRng, obs: &mut [f32]) -> Observed {
+        let s = b.lane_state(i);
+        let vx = b.vx_mps.lane(i);
+        let road = &self.roads[lane.road as usize];
+        let p = road.project(s.x_m, s.y_m, &mut lane.cursor);
+        let e_psi = wrap_angle(s.yaw_rad - p.heading_rad);
+        let mut raw = [0.0f64; 32];
+        let n = self.layout.dim();
+        raw[E_Y] = p.e_y_m;
+        raw[E_PSI] = e_psi;
+        raw[VY] = s.vy_mps;
+        raw[YAW_RATE] = s.yaw_rate_radps;
+        raw[STEER] = b.steer_rad.lane(i);
+        raw[SPEED] = vx;
+        for (k, d) in self.layout.preview_m.iter().enumerate() {
+            raw[FIRST_PREVIEW + k] = road.curvature_at(p.s_m + d);
+        }
+        let noise = lane.params.obs_noise;
+        for k in 0..n {
+            let mut v = raw[k];
+            if noise > 0.0 {
+                let z: f64 = StandardNormal.sample(rng);
+                v += noise * self.layout.scale[k] * z;
+            }
+            obs[k] = (v * self.layout.out_gain[k]) as f32;
+        }
+        let ds = p.s_m - lane.s_m;
+        let len = road.length_m();
+        let ds = if road.is_closed() && ds < -0.5 * len {
+            ds + len
+        } else if road.is_closed() && ds > 0.5 * len {
+            ds - len
+        } else {
+            ds
+        };
+        lane.s_m = p.s_m;
+        Observed {
+            e_y_m: p.e_y_m,
+            e_psi_rad: e_psi,
+            ds_m: ds,
+            beyond_end: p.beyond_end,
+            half_lane_m: 0.5 * road.lane_width_m(),
+        }
+    }
+}
+
+struct Observed {
+    e_y_m: f64,
+    e_psi_rad: f64,
+    ds_m: f64,
+    beyond_end: bool,
+    half_lane_m: f64,
+}
+
+/// One env's vehicle at a moment (for rendering and controllers).
+#[derive(Debug, Clone, Copy)]
+pub struct VehicleSnapshot {
+    /// Pose and lateral states.
+    pub state: DynamicState<f64>,
+    /// Longitudinal speed, m/s.
+    pub vx_mps: f64,
+    /// Road-wheel angle, rad.
+    pub steer_rad: f64,
+    /// Road index in the pool.
+    pub road: u32,
+    /// Arc length at the last projection, m.
+    pub s_m: f64,
+    /// The vehicle's parameters this episode.
+    pub vehicle: VehicleParams,
+}
+
+impl BlockTask for LaneKeeping {
+    type Block = VehicleBlock;
+    type Lane = LaneState;
+
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn param_names(&self) -> &[&'static str] {
+        &PARAM_NAMES
+    }
+
+    fn new_block(&self) -> VehicleBlock {
+        VehicleBlock::parked(&self.nominal.vehicle)
+    }
+
+    fn new_lane(&self) -> LaneState {
+        LaneState {
+            params: RandomizationConfig::nominal(&self.nominal),
+            road: 0,
+            cursor: RoadCursor::NONE,
+            s_m: 0.0,
+            lag_alpha: 1.0,
+        }
+    }
+
+    fn reset_lane(&self, b: &mut VehicleBlock, i: usize, lane: &mut LaneState, rng: &mut EnvRng, obs: &mut [f32]) {
+        let params = self.config.randomization.draw(&self.nominal, rng);
+        let road_index = rng.random_range(0..self.roads.len() as u32);
+        let road = &self.roads[road_index as usize];
+        let s0 = road.random_start_s(rng, self.start_reserve_m);
+        let init = &self.config.init;
+        let e_y0 = init.lateral_offset_m * (2.0 * rng.random::<f64>() - 1.0);
+        let e_psi0 = init.heading_offset_rad * (2.0 * rng.random::<f64>() - 1.0);
+        let pose = road.pose_at(s0);
+        let (x, y) = pose.offset(e_y0);
+        b.set_lane_state(
+            i,
+            &DynamicState {
+                x_m: x,
+                y_m: y,
+                yaw_rad: pose.heading_rad + e_psi0,
+                vy_mps: 0.0,
+                yaw_rate_radps: params.speed_mps * pose.curvature_1pm,
+            },
+        );
+        b.vx_mps.set_lane(i, params.speed_mps);
+        b.steer_rad.set_lane(i, 0.0);
+        b.accel_mps2.set_lane(i, 0.0);
+        b.set_chassis(i, &params.vehicle);
+        let tau = params.actuator_lag_s;
+        *lane = LaneState {
+            params,
+            road: road_index,
+            cursor: road.cursor_at(s0),
+            s_m: pose.s_m,
+            lag_alpha: if tau > 0.0 { 1.0 - (-self.config.dt_s / tau).exp() } else { 1.0 },
+        };
+        self.observe(b, i, lane, rng, obs);
+    }
+
+    #[inline(always)]
+    fn step_block(
+        &self,
+        b: &mut VehicleBlock,
+        lanes: &mut [LaneState],
+        rngs: &mut [EnvRng],
+        actions: &[f32],
+        skip: u8,
+        out: BlockOut<'_>,
+    ) {
+        let adim = self.spec.action_dim();
+        let mut prev_steer = [0.0f64; LANES];
+        for (i, lane) in lanes.iter().enumerate() {
+            let prev = b.steer_rad.lane(i);
+            prev_steer[i] = prev;
+            if skip & (1 << i) != 0 {
+                continue;
+            }
+            let a = &actions[i * adim..(i + 1) * adim];
+            let max_steer = lane.params.vehicle.max_steer_rad;
+            let mut target = f64::from(a[0]).clamp(-1.0, 1.0) * max_steer;
+            if self.rate_limit_rad_per_period > 0.0 {
+                let r = self.rate_limit_rad_per_period;
+                target = target.clamp(prev - r, prev + r);
+            }
+            b.steer_rad.set_lane(i, prev + lane.lag_alpha * (target - prev));
+            if adim > 1 {
+                b.accel_mps2.set_lane(i, f64::from(a[1]).clamp(-1.0, 1.0) * self.config.action.max_accel_mps2);
+            }
+        }
+
+        self.period.advance(b);
+
+        let odim = self.spec.obs_dim();
+        let nterms = TERM_NAMES.len();
+        for (i, lane) in lanes.iter_mut().enumerate() {
+            if skip & (1 << i) != 0 {
+                continue;
+            }
+            let obs = &mut out.obs[i * odim..(i + 1) * odim];
+            let terms = &mut out.terms[i * nterms..(i + 1) * nterms];
+            let s = b.lane_state(i);
+            let sane =
+                [s.x_m, s.y_m, s.yaw_rad, s.vy_mps, s.yaw_rate_radps, b.vx_mps.lane(i)].iter().all(|v| v.is_finite())
+                    && s.vy_mps.abs() < ABSURD_VY_MPS
+                    && s.yaw_rate_radps.abs() < ABSURD_YAW_RATE_RADPS;
+            if !sane {
+                obs.fill(0.0);
+                let t = self.config.reward.terms(&StepOutcome {
+                    lateral_frac: 0.0,
+                    e_psi_rad: 0.0,
+                    steer_change_frac: 0.0,
+                    progress_frac: 0.0,
+                    failed: true,
+                });
+                write_terms(terms, &t, &mut out.reward[i]);
+                out.terminated[i] = true;
+                out.truncated[i] = false;
+                out.status[i] = STATUS_NUMERICAL_FAILURE;
+                continue;
+            }
+            let o = self.observe(b, i, lane, &mut rngs[i], obs);
+            let off_lane = o.e_y_m.abs() > o.half_lane_m;
+            let t = self.config.reward.terms(&StepOutcome {
+                lateral_frac: o.e_y_m / o.half_lane_m,
+                e_psi_rad: o.e_psi_rad,
+                steer_change_frac: (b.steer_rad.lane(i) - prev_steer[i]) / lane.params.vehicle.max_steer_rad,
+                progress_frac: o.ds_m / self.nominal_step_m,
+                failed: off_lane,
+            });
+            write_terms(terms, &t, &mut out.reward[i]);
+            out.terminated[i] = off_lane;
+            out.truncated[i] = !off_lane && o.beyond_end;
+            out.status[i] = if off_lane {
+                STATUS_OFF_LANE
+            } else if o.beyond_end {
+                STATUS_ROAD_END
+            } else {
+                0
+            };
+        }
+    }
+
+    #[inline(always)]
+    fn integrate_block(&self, b: &mut VehicleBlock) {
+        self.period.advance(b);
+    }
+
+    fn write_params(&self, lane: &LaneState, out: &mut [f64]) {
+        let p = &lane.params;
+        let v = &p.vehicle;
+        let vals = [
+            v.mass_kg,
+            v.yaw_inertia_kgm2,
+            v.lf_m,
+            v.lr_m,
+            v.c_alpha_front_n_per_rad,
+            v.c_alpha_rear_n_per_rad,
+            v.track_width_m,
+            v.max_steer_rad,
+            p.speed_mps,
+            p.friction,
+            p.obs_noise,
+            p.actuator_lag_s,
+            f64::from(p.preset_index),
+            f64::from(lane.road),
+        ];
+        out[..vals.len()].copy_from_slice(&vals);
+    }
+}
+
+#[inline(always)]
+fn write_terms(out: &mut [f32], terms: &[f64; 5], reward: &mut f32) {
+    let mut sum = 0.0;
+    for (o, t) in out.iter_mut().zip(terms) {
+        *o = *t as f32;
+        sum += *t;
+    }
+    *reward = sum as f32;
+}
+
+const _: () = assert!(std::mem::size_of::<F64x8>() == 64);

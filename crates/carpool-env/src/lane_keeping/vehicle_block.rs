@@ -1,0 +1,118 @@
+//! Eight vehicles' physics as structure of arrays, and their integration over one
+//! control period: the part of a step that runs on SIMD lanes.
+
+use carpool_dynamics::dynamic::{Chassis, DynamicState, HeldDynamics, HeldInput, Steer};
+use carpool_dynamics::{F64x8, Integrator, Real, VehicleParams};
+
+/// The physics state of [`carpool_dynamics::LANES`] vehicles.
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+pub struct VehicleBlock {
+    /// Pose, lateral velocity and yaw rate.
+    pub state: DynamicState<F64x8>,
+    /// Longitudinal speed Vx, m/s.
+    pub vx_mps: F64x8,
+    /// Road-wheel steering angle held over the period, rad.
+    pub steer_rad: F64x8,
+    /// Longitudinal acceleration held over the period, m/s².
+    pub accel_mps2: F64x8,
+    /// Vehicle constants.
+    pub chassis: Chassis<F64x8>,
+}
+
+impl VehicleBlock {
+    /// Every lane parked at the origin with `vehicle`'s constants: finite forever.
+    pub fn parked(vehicle: &VehicleParams) -> Self {
+        let c = Chassis::new(vehicle);
+        let z = F64x8::splat(0.0);
+        Self {
+            state: DynamicState { x_m: z, y_m: z, yaw_rad: z, vy_mps: z, yaw_rate_radps: z },
+            vx_mps: z,
+            steer_rad: z,
+            accel_mps2: z,
+            chassis: Chassis {
+                lf_m: F64x8::splat(c.lf_m),
+                lr_m: F64x8::splat(c.lr_m),
+                c_front: F64x8::splat(c.c_front),
+                c_rear: F64x8::splat(c.c_rear),
+                inv_mass: F64x8::splat(c.inv_mass),
+                inv_yaw_inertia: F64x8::splat(c.inv_yaw_inertia),
+                inv_wheelbase: F64x8::splat(c.inv_wheelbase),
+            },
+        }
+    }
+
+    /// Sets lane `i`'s vehicle constants.
+    pub fn set_chassis(&mut self, i: usize, vehicle: &VehicleParams) {
+        let c = Chassis::new(vehicle);
+        let t = &mut self.chassis;
+        t.lf_m.set_lane(i, c.lf_m);
+        t.lr_m.set_lane(i, c.lr_m);
+        t.c_front.set_lane(i, c.c_front);
+        t.c_rear.set_lane(i, c.c_rear);
+        t.inv_mass.set_lane(i, c.inv_mass);
+        t.inv_yaw_inertia.set_lane(i, c.inv_yaw_inertia);
+        t.inv_wheelbase.set_lane(i, c.inv_wheelbase);
+    }
+
+    /// Lane `i`'s dynamic state.
+    pub fn lane_state(&self, i: usize) -> DynamicState<f64> {
+        let s = &self.state;
+        DynamicState {
+            x_m: s.x_m.lane(i),
+            y_m: s.y_m.lane(i),
+            yaw_rad: s.yaw_rad.lane(i),
+            vy_mps: s.vy_mps.lane(i),
+            yaw_rate_radps: s.yaw_rate_radps.lane(i),
+        }
+    }
+
+    /// Sets lane `i`'s dynamic state.
+    pub fn set_lane_state(&mut self, i: usize, v: &DynamicState<f64>) {
+        let s = &mut self.state;
+        s.x_m.set_lane(i, v.x_m);
+        s.y_m.set_lane(i, v.y_m);
+        s.yaw_rad.set_lane(i, v.yaw_rad);
+        s.vy_mps.set_lane(i, v.vy_mps);
+        s.yaw_rate_radps.set_lane(i, v.yaw_rate_radps);
+    }
+}
+
+/// How one control period is integrated (the same for every env of a task).
+#[derive(Debug, Clone, Copy)]
+pub struct PeriodIntegrator {
+    /// Scheme of each sub-step.
+    pub integrator: Integrator,
+    /// Sub-steps per period.
+    pub substeps: u32,
+    /// Sub-step length, s.
+    pub h_s: f64,
+    /// 1/blend speed (see `LowSpeedBlend`).
+    pub inv_blend_speed: f64,
+    /// 1/relaxation time of the low-speed blend.
+    pub inv_relaxation: f64,
+    /// Speed cap, m/s.
+    pub max_speed_mps: f64,
+}
+
+impl PeriodIntegrator {
+    /// Advances every lane of `b` by one period: steering and acceleration are held,
+    /// Vx changes between sub-steps (clamped to [0, max speed]).
+    #[inline(always)]
+    pub fn advance(&self, b: &mut VehicleBlock) {
+        let h = F64x8::splat(self.h_s);
+        let (ib, ir) = (F64x8::splat(self.inv_blend_speed), F64x8::splat(self.inv_relaxation));
+        let (zero, vmax) = (F64x8::splat(0.0), F64x8::splat(self.max_speed_mps));
+        let steer = Steer::new(b.steer_rad);
+        let chassis = b.chassis;
+        let mut state = b.state;
+        let mut vx = b.vx_mps;
+        for _ in 0..self.substeps {
+            let held = HeldInput::new(&chassis, vx, steer, ib, ir);
+            state = self.integrator.step_system(&HeldDynamics { chassis: &chassis, input: &held }, state, h);
+            vx = (vx + b.accel_mps2 * h).clamp(zero, vmax);
+        }
+        b.state = state;
+        b.vx_mps = vx;
+    }
+}

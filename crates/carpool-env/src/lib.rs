@@ -1,0 +1,22 @@
+//! The lane-keeping environment: roads, road errors, the task and its randomization.
+//!
+//! * [`road`]: centreline tables, builders, projection to road errors (EQUATIONS §5).
+//! * [`lane_keeping`]: the task — observation, action, reward, termination.
+//! * [`randomization`]: per-env parameter draws at reset.
+//! * [`config`]: the task's TOML configuration.
+//! * [`block_task`]: what the batch engine needs of a task.
+
+pub mod block_task;
+pub mod config;
+pub mod error;
+pub mod lane_keeping;
+pub mod randomization;
+pub mod rng;
+pub mod road;
+pub mod spec;
+
+pub use block_task::{BlockOut, BlockTask};
+pub use config::TaskConfig;
+pub use error::EnvError;
+pub use lane_keeping::LaneKeeping;
+pub use spec::EnvSpec;

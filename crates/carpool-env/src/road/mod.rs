@@ -1,0 +1,38 @@
+//! Roads: centreline tables, their builders, and the projection of a vehicle onto its road.
+//!
+//! * [`Road`]: an immutable table of samples at uniform arc-length spacing joined by exact
+//!   arcs, shared by all envs as `Arc<Road>`; [`Road::project`] gives the errors of
+//!   EQUATIONS §5 (s, e_y, road heading, curvature) in O(1) per step from a per-env
+//!   [`RoadCursor`]; [`Road::curvature_at`] and [`Road::pose_at`] give the preview ahead.
+//! * [`RoadSpec`]: how to build one (segments, a CSV point file, or the random generator),
+//!   from TOML with [`RoadSpec::from_toml_file`].
+//! * [`RoadPool`]: the K roads envs draw from on reset.
+
+mod error;
+pub mod generate;
+pub mod points;
+mod pool;
+mod spec;
+mod table;
+
+pub use error::RoadError;
+pub use pool::{RoadPool, RoadPoolSpec, road_stream};
+pub use spec::{DEFAULT_DS_M, DEFAULT_LANE_WIDTH_M, RoadSpec, Segment, TurnDirection};
+pub use table::{
+    FALLBACK_LATERAL_LANES, MAX_TURN_PER_INTERVAL_RAD, MAX_WALK_STEPS, ProjectTrace, Projection, Road, RoadCursor,
+    RoadPose, RoadSample, StartPose, wrap_angle,
+};
+
+impl RoadPoolSpec {
+    /// A pool spec of `count` roads from `road`.
+    pub fn new(road: RoadSpec, count: usize) -> Self {
+        Self { count, road }
+    }
+}
+
+// The table is shared between threads by reference: keep it so.
+const _: fn() = || {
+    fn assert_send_sync<T: Send + Sync>() {}
+    assert_send_sync::<Road>();
+    assert_send_sync::<RoadPool>();
+};

@@ -1,0 +1,104 @@
+//! The pool of roads that envs draw from on reset.
+
+use std::sync::Arc;
+
+use rand::{Rng, RngExt};
+use rand_pcg::Pcg64Mcg;
+
+use super::error::RoadError;
+use super::spec::RoadSpec;
+use super::table::Road;
+
+fn default_count() -> usize {
+    1
+}
+
+/// How to build a [`RoadPool`]: K roads from one spec. TOML: `count = 16` and a `[road]`
+/// table holding a [`RoadSpec`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoadPoolSpec {
+    /// Number of roads K (≥ 1). For a fixed (non-generated) road all K share one table.
+    #[serde(default = "default_count")]
+    pub count: usize,
+    /// The road spec each road is built from.
+    pub road: RoadSpec,
+}
+
+/// K roads, shared read-only by all envs (`Arc<Road>`): an env keeps only the index of its
+/// road and a [`super::RoadCursor`], so per-env memory does not grow with road length.
+#[derive(Debug, Clone)]
+pub struct RoadPool {
+    roads: Vec<Arc<Road>>,
+}
+
+/// splitmix64's finalizer: a bijective mix of 64 bits.
+fn mix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The random stream that generated road `k` of a pool seeded `seed` is drawn from. Both
+/// halves of the 128-bit state depend on (seed, k), so nearby seeds and indices give
+/// unrelated streams.
+pub fn road_stream(seed: u64, k: u64) -> Pcg64Mcg {
+    let hi = mix64(seed ^ mix64(k));
+    let lo = mix64(hi ^ k.wrapping_mul(0xD1B5_4A32_D192_ED03));
+    Pcg64Mcg::new((u128::from(hi) << 64) | u128::from(lo))
+}
+
+impl RoadPool {
+    /// Builds the K roads of `spec`. Generated road k is drawn from [`road_stream`]`(seed, k)`
+    /// so the pool is the same bits for the same seed, whatever order roads are used in; a
+    /// fixed road is built once and shared.
+    pub fn build(spec: &RoadPoolSpec, seed: u64) -> Result<Self, RoadError> {
+        if spec.count == 0 {
+            return Err(RoadError::not_positive("count", 0.0));
+        }
+        let roads = if spec.road.is_random() {
+            (0..spec.count)
+                .map(|k| spec.road.build(&mut road_stream(seed, k as u64)).map(Arc::new))
+                .collect::<Result<Vec<_>, _>>()?
+        } else {
+            let road = Arc::new(spec.road.build(&mut road_stream(seed, 0))?);
+            vec![road; spec.count]
+        };
+        Ok(Self { roads })
+    }
+
+    /// A pool of given roads (at least one).
+    pub fn from_roads(roads: Vec<Arc<Road>>) -> Result<Self, RoadError> {
+        if roads.is_empty() {
+            return Err(RoadError::not_positive("count", 0.0));
+        }
+        Ok(Self { roads })
+    }
+
+    /// Road k, if k < len.
+    pub fn get(&self, k: usize) -> Option<&Arc<Road>> {
+        self.roads.get(k)
+    }
+
+    /// Number of roads K (≥ 1).
+    pub fn len(&self) -> usize {
+        self.roads.len()
+    }
+
+    /// Always false: a pool holds at least one road.
+    pub fn is_empty(&self) -> bool {
+        self.roads.is_empty()
+    }
+
+    /// All roads, in index order.
+    pub fn roads(&self) -> &[Arc<Road>] {
+        &self.roads
+    }
+
+    /// Draws a road index uniformly (for a reset), with the road.
+    pub fn draw<R: Rng + ?Sized>(&self, rng: &mut R) -> (usize, &Arc<Road>) {
+        let k = rng.random_range(0..self.roads.len());
+        (k, &self.roads[k])
+    }
+}

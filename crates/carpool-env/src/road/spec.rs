@@ -1,0 +1,288 @@
+//! Road specifications (serde/TOML) and how each becomes a table.
+
+use std::path::{Path, PathBuf};
+
+use rand::Rng;
+
+use super::error::{RoadError, finite, positive};
+use super::generate::Generator;
+use super::table::{Closure, Piece, Road, StartPose};
+
+/// Default lane width, m.
+pub const DEFAULT_LANE_WIDTH_M: f64 = 3.5;
+/// Default table spacing, m.
+pub const DEFAULT_DS_M: f64 = 0.5;
+
+fn default_lane_width_m() -> f64 {
+    DEFAULT_LANE_WIDTH_M
+}
+fn default_ds_m() -> f64 {
+    DEFAULT_DS_M
+}
+
+/// Which way an arc turns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TurnDirection {
+    /// Counter-clockwise: positive curvature.
+    Left,
+    /// Clockwise: negative curvature.
+    Right,
+}
+
+/// One piece of a segment-list road.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Segment {
+    /// A straight line.
+    Straight {
+        /// Length, m (> 0).
+        length_m: f64,
+    },
+    /// A constant-radius arc; give exactly one of `angle_rad`, `angle_deg`, `length_m`.
+    Arc {
+        /// Radius, m (> 0).
+        radius_m: f64,
+        /// Angle turned, rad (> 0).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        angle_rad: Option<f64>,
+        /// Angle turned, degrees (> 0).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        angle_deg: Option<f64>,
+        /// Arc length, m (> 0).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        length_m: Option<f64>,
+        /// Which way it turns.
+        direction: TurnDirection,
+    },
+    /// A clothoid: curvature changes linearly in arc length.
+    Clothoid {
+        /// Length, m (> 0).
+        length_m: f64,
+        /// Signed curvature at the start, 1/m (left positive).
+        curvature_start_1pm: f64,
+        /// Signed curvature at the end, 1/m (left positive).
+        curvature_end_1pm: f64,
+    },
+}
+
+impl Segment {
+    /// The curvature piece of this segment; `at` names it in errors (`segments[3]`).
+    pub(crate) fn piece(&self, at: &str) -> Result<Piece, RoadError> {
+        let f = |name: &str| format!("{at}.{name}");
+        Ok(match *self {
+            Segment::Straight { length_m } => {
+                let l = positive(&f("length_m"), length_m)?;
+                Piece { length_m: l, kappa_start_1pm: 0.0, kappa_end_1pm: 0.0 }
+            }
+            Segment::Arc { radius_m, angle_rad, angle_deg, length_m, direction } => {
+                let r = positive(&f("radius_m"), radius_m)?;
+                let l = match (angle_rad, angle_deg, length_m) {
+                    (Some(a), None, None) => r * positive(&f("angle_rad"), a)?,
+                    (None, Some(a), None) => r * positive(&f("angle_deg"), a)?.to_radians(),
+                    (None, None, Some(l)) => positive(&f("length_m"), l)?,
+                    _ => {
+                        return Err(RoadError::OutOfRange {
+                            field: at.to_string(),
+                            value: f64::NAN,
+                            reason: "an arc needs exactly one of `angle_rad`, `angle_deg`, \
+                                     `length_m`"
+                                .into(),
+                        });
+                    }
+                };
+                let k = match direction {
+                    TurnDirection::Left => 1.0 / r,
+                    TurnDirection::Right => -1.0 / r,
+                };
+                Piece { length_m: l, kappa_start_1pm: k, kappa_end_1pm: k }
+            }
+            Segment::Clothoid { length_m, curvature_start_1pm, curvature_end_1pm } => Piece {
+                length_m: positive(&f("length_m"), length_m)?,
+                kappa_start_1pm: finite(&f("curvature_start_1pm"), curvature_start_1pm)?,
+                kappa_end_1pm: finite(&f("curvature_end_1pm"), curvature_end_1pm)?,
+            },
+        })
+    }
+}
+
+/// How to build a road. TOML: a table with `kind = "segments" | "csv" | "generated"`.
+///
+/// Every kind carries `lane_width_m` (default 3.5) and `ds_m`, the table spacing (default
+/// 0.5; the table uses the largest spacing ≤ it that divides the length).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum RoadSpec {
+    /// A list of straights, arcs and clothoids, joined end to end.
+    Segments {
+        /// The segments, in order along the road.
+        segments: Vec<Segment>,
+        /// Whether the road is a closed circuit. A closed list must end at its start (within
+        /// 1e-6 × length in position and 1e-9 rad of heading mod 2π), else
+        /// [`RoadError::NotClosed`].
+        #[serde(default)]
+        closed: bool,
+        /// Pose of the start; default the origin, heading +x.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        start: Option<StartPose>,
+        /// Lane width, m.
+        #[serde(default = "default_lane_width_m")]
+        lane_width_m: f64,
+        /// Requested table spacing, m.
+        #[serde(default = "default_ds_m")]
+        ds_m: f64,
+    },
+    /// A centreline given as points in a CSV file (see [`super::points`]).
+    Csv {
+        /// The file; relative paths in a TOML file are relative to that file's folder.
+        path: PathBuf,
+        /// Whether the last point joins back to the first.
+        #[serde(default)]
+        closed: bool,
+        /// Lane width, m.
+        #[serde(default = "default_lane_width_m")]
+        lane_width_m: f64,
+        /// Requested table spacing, m.
+        #[serde(default = "default_ds_m")]
+        ds_m: f64,
+    },
+    /// A random open road: a sequence of straights and arcs joined by clothoids, drawn from
+    /// the caller's stream (see [`super::generate`]). Always open.
+    Generated {
+        /// Total length, m (> 0).
+        length_m: f64,
+        /// Largest |curvature|, 1/m (> 0).
+        max_curvature_1pm: f64,
+        /// Largest |dκ/ds|, 1/m² (> 0): curvature changes only along clothoids this steep or
+        /// gentler.
+        max_curvature_rate_1pm2: f64,
+        /// Shortest straight or arc between transitions, m (> 0).
+        #[serde(default = "super::generate::default_min_segment_length_m")]
+        min_segment_length_m: f64,
+        /// Longest straight or arc between transitions, m (≥ the shortest).
+        #[serde(default = "super::generate::default_max_segment_length_m")]
+        max_segment_length_m: f64,
+        /// Probability that a constant-curvature stretch is a straight, in [0, 1].
+        #[serde(default = "super::generate::default_straight_probability")]
+        straight_probability: f64,
+        /// Lane width, m.
+        #[serde(default = "default_lane_width_m")]
+        lane_width_m: f64,
+        /// Requested table spacing, m.
+        #[serde(default = "default_ds_m")]
+        ds_m: f64,
+    },
+}
+
+impl Default for RoadSpec {
+    /// The default random road generator (the values of `configs/roads/generated.toml`):
+    /// 1500 m, enough for 1000 steps at 20 m/s and 0.05 s plus preview; radius ≥ 60 m;
+    /// curvature rate ≤ 1/(60·40) 1/m², i.e. a full 60 m turn-in over at least 40 m.
+    fn default() -> Self {
+        RoadSpec::Generated {
+            length_m: 1500.0,
+            max_curvature_1pm: 1.0 / 60.0,
+            max_curvature_rate_1pm2: 1.0 / 2400.0,
+            min_segment_length_m: super::generate::default_min_segment_length_m(),
+            max_segment_length_m: super::generate::default_max_segment_length_m(),
+            straight_probability: super::generate::default_straight_probability(),
+            lane_width_m: DEFAULT_LANE_WIDTH_M,
+            ds_m: DEFAULT_DS_M,
+        }
+    }
+}
+
+impl RoadSpec {
+    /// Reads a road spec from a TOML file. Errors name the file and, from the parser, the key
+    /// and value. A relative CSV `path` is resolved against the TOML file's folder.
+    pub fn from_toml_file(path: impl AsRef<Path>) -> Result<Self, RoadError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| RoadError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        let mut spec = Self::from_toml_str(&text).map_err(|e| match e {
+            RoadError::Toml { message, .. } => RoadError::Toml { path: path.to_path_buf(), message },
+            other => other,
+        })?;
+        if let RoadSpec::Csv { path: csv, .. } = &mut spec {
+            // `join` keeps an absolute path as it is.
+            *csv = path.parent().unwrap_or(Path::new("")).join(&*csv);
+        }
+        Ok(spec)
+    }
+
+    /// Parses a road spec from TOML text (a CSV `path` is kept as written).
+    pub fn from_toml_str(text: &str) -> Result<Self, RoadError> {
+        toml::from_str(text).map_err(|e| RoadError::Toml { path: PathBuf::from("<string>"), message: e.to_string() })
+    }
+
+    /// Whether building draws from the random stream (generated roads). Fixed roads build the
+    /// same table whatever the stream.
+    pub fn is_random(&self) -> bool {
+        matches!(self, RoadSpec::Generated { .. })
+    }
+
+    /// The lane width of roads built from this spec, m.
+    pub fn lane_width_m(&self) -> f64 {
+        match self {
+            RoadSpec::Segments { lane_width_m, .. }
+            | RoadSpec::Csv { lane_width_m, .. }
+            | RoadSpec::Generated { lane_width_m, .. } => *lane_width_m,
+        }
+    }
+
+    /// Builds the road. Only [`RoadSpec::Generated`] draws from `rng`.
+    pub fn build<R: Rng + ?Sized>(&self, rng: &mut R) -> Result<Road, RoadError> {
+        match self {
+            RoadSpec::Segments { segments, closed, start, lane_width_m, ds_m } => {
+                positive("lane_width_m", *lane_width_m)?;
+                positive("ds_m", *ds_m)?;
+                let pieces = segments
+                    .iter()
+                    .enumerate()
+                    .map(|(j, s)| s.piece(&format!("segments[{j}]")))
+                    .collect::<Result<Vec<_>, _>>()?;
+                let closure = if *closed { Closure::Strict } else { Closure::Open };
+                Road::from_pieces(start.unwrap_or_default(), &pieces, *ds_m, *lane_width_m, closure, "segments")
+            }
+            RoadSpec::Csv { path, closed, lane_width_m, ds_m } => {
+                positive("lane_width_m", *lane_width_m)?;
+                positive("ds_m", *ds_m)?;
+                let points = super::points::read_points(path)?;
+                let (start, pieces) = super::points::pieces_from_points(path, &points, *closed)?;
+                let closure = if *closed { Closure::Spread } else { Closure::Open };
+                Road::from_pieces(start, &pieces, *ds_m, *lane_width_m, closure, "point pieces")
+            }
+            RoadSpec::Generated {
+                length_m,
+                max_curvature_1pm,
+                max_curvature_rate_1pm2,
+                min_segment_length_m,
+                max_segment_length_m,
+                straight_probability,
+                lane_width_m,
+                ds_m,
+            } => {
+                positive("lane_width_m", *lane_width_m)?;
+                positive("ds_m", *ds_m)?;
+                let generator = Generator {
+                    length_m: *length_m,
+                    max_curvature_1pm: *max_curvature_1pm,
+                    max_curvature_rate_1pm2: *max_curvature_rate_1pm2,
+                    min_segment_length_m: *min_segment_length_m,
+                    max_segment_length_m: *max_segment_length_m,
+                    straight_probability: *straight_probability,
+                };
+                generator.validate(*ds_m)?;
+                let pieces = generator.draw_pieces(rng);
+                Road::from_pieces(
+                    StartPose::default(),
+                    &pieces,
+                    *ds_m,
+                    *lane_width_m,
+                    Closure::Open,
+                    "generated pieces",
+                )
+            }
+        }
+    }
+}

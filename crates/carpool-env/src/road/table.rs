@@ -1,0 +1,713 @@
+//! The road table: uniform arc-length samples joined by exact circular arcs, and the
+//! projection of a point onto it.
+
+use std::f64::consts::TAU;
+use std::fmt;
+
+use carpool_dynamics::math::{atan2, sin_cos};
+use rand::{Rng, RngExt};
+
+use super::error::{RoadError, positive};
+
+/// Most interval steps the per-step walk takes before it gives up and falls back to the
+/// global search. A vehicle at 40 m/s with a 0.1 s period moves 4 m = 8 intervals at the
+/// default 0.5 m spacing, so 16 keeps every plausible step on the fast path.
+pub const MAX_WALK_STEPS: u32 = 16;
+
+/// A projection whose |e_y| exceeds this many lane widths is re-checked by the global search:
+/// on a curved road a far point can sit in the normal slab of a nearby interval (across an
+/// oval, say) after a teleport the walk cannot see, and the walk alone would accept it.
+pub const FALLBACK_LATERAL_LANES: f64 = 2.0;
+
+/// Below this |κ| (1/m) the projection uses the series form of `atan2(κa, 1−κb)/κ`, which
+/// is exact at κ = 0 and loses nothing to the division by a tiny κ.
+const TINY_CURVATURE_1PM: f64 = 1e-9;
+
+/// Largest turn per table interval, rad (|κ|·ds). Beyond it the piecewise-arc table stops
+/// being a useful approximation of a clothoid and the walk's slabs get thin.
+pub const MAX_TURN_PER_INTERVAL_RAD: f64 = 0.5;
+
+/// Wraps an angle to (−π, π], rad. NaN in, NaN out.
+#[inline]
+pub fn wrap_angle(rad: f64) -> f64 {
+    // floor instead of rem_euclid: one instruction rather than a libm fmod call.
+    let r = rad - TAU * ((rad + std::f64::consts::PI) * (1.0 / TAU)).floor();
+    if r <= -std::f64::consts::PI { r + TAU } else { r }
+}
+
+/// The pose the road starts at (of its first sample).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartPose {
+    /// x of the first centreline point, m.
+    #[serde(default)]
+    pub x_m: f64,
+    /// y of the first centreline point, m.
+    #[serde(default)]
+    pub y_m: f64,
+    /// Heading of the centreline at the start, counter-clockwise from +x, rad.
+    #[serde(default)]
+    pub heading_rad: f64,
+}
+
+impl Default for StartPose {
+    fn default() -> Self {
+        Self { x_m: 0.0, y_m: 0.0, heading_rad: 0.0 }
+    }
+}
+
+/// One piece of a road's curvature profile: curvature changes linearly in arc length from
+/// `kappa_start_1pm` to `kappa_end_1pm` over `length_m` (equal ends: straight or arc).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Piece {
+    /// Arc length of the piece, m.
+    pub length_m: f64,
+    /// Curvature at the start, 1/m (left positive).
+    pub kappa_start_1pm: f64,
+    /// Curvature at the end, 1/m.
+    pub kappa_end_1pm: f64,
+}
+
+impl Piece {
+    /// Heading change over the first `u` m of the piece, rad (exact).
+    #[inline]
+    fn turn(&self, u: f64) -> f64 {
+        let dk = self.kappa_end_1pm - self.kappa_start_1pm;
+        self.kappa_start_1pm * u + dk * u * u / (2.0 * self.length_m)
+    }
+}
+
+/// How a closed road's closure is treated when the table is built.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Closure {
+    /// An open road: two ends.
+    Open,
+    /// A closed road whose pieces must close exactly (a segment list): a miss is an error.
+    Strict,
+    /// A closed road whose pieces close only approximately by construction (a point list):
+    /// the residual is spread along the road.
+    Spread,
+}
+
+/// One table sample: the centreline pose at s = i·ds and the curvature of the interval that
+/// starts here. 48 bytes, so one interval's data is one cache line's worth or less.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoadSample {
+    /// x of the centreline point, m.
+    pub x_m: f64,
+    /// y of the centreline point, m.
+    pub y_m: f64,
+    /// Heading of the centreline, rad, continuous along the road (not wrapped).
+    pub heading_rad: f64,
+    /// cos of the heading (stored so that a projection needs no trigonometry but one atan2).
+    pub cos_heading: f64,
+    /// sin of the heading.
+    pub sin_heading: f64,
+    /// Curvature of the interval [s_i, s_i + ds], an exact circular arc (0: straight), 1/m,
+    /// left turns positive. On the last sample of an open road: that of the last interval.
+    pub curvature_1pm: f64,
+}
+
+/// A centreline pose at some arc length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoadPose {
+    /// Arc length along the road (wrapped into [0, length) on closed roads), m.
+    pub s_m: f64,
+    /// x of the centreline point, m.
+    pub x_m: f64,
+    /// y of the centreline point, m.
+    pub y_m: f64,
+    /// Heading of the centreline, rad (continuous along the road, not wrapped).
+    pub heading_rad: f64,
+    /// Curvature of the road here, 1/m, left turns positive.
+    pub curvature_1pm: f64,
+}
+
+impl RoadPose {
+    /// The point `offset_m` to the left of this pose (negative: right), as (x_m, y_m):
+    /// lane edges are at ±lane_width/2.
+    pub fn offset(&self, offset_m: f64) -> (f64, f64) {
+        let (s, c) = sin_cos::<f64>(self.heading_rad);
+        (self.x_m - offset_m * s, self.y_m + offset_m * c)
+    }
+}
+
+/// A vehicle point projected onto the road (EQUATIONS §5).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Projection {
+    /// Arc length of the foot point, m. Closed roads: in [0, length). Open roads: may be < 0
+    /// or > length when the point is past an end (then `beyond_end`).
+    pub s_m: f64,
+    /// Signed lateral distance from the centreline to the point, left positive, m.
+    pub e_y_m: f64,
+    /// Road heading at the foot point, rad (continuous along the road, not wrapped); the
+    /// heading error is `wrap_angle(psi - heading_rad)`.
+    pub heading_rad: f64,
+    /// Road curvature at the foot point, 1/m.
+    pub curvature_1pm: f64,
+    /// Open roads only: the point is before the start (s < 0) or past the end (s > length);
+    /// the foot point is then on the end interval's arc continued. Always false when closed.
+    pub beyond_end: bool,
+}
+
+impl Projection {
+    const NAN: Self =
+        Self { s_m: f64::NAN, e_y_m: f64::NAN, heading_rad: f64::NAN, curvature_1pm: f64::NAN, beyond_end: false };
+}
+
+/// The per-env hint of where on its road the vehicle was: the index of an interval. Tiny
+/// and `Copy`; this is all the per-env state a road needs, whatever the road's length.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RoadCursor {
+    index: u32,
+}
+
+impl RoadCursor {
+    /// No hint: the next projection does the global search.
+    pub const NONE: Self = Self { index: u32::MAX };
+
+    /// Forgets the hint (after a reset or a teleport).
+    pub fn reset(&mut self) {
+        *self = Self::NONE;
+    }
+
+    /// The interval index of the hint, if any.
+    pub fn index(&self) -> Option<usize> {
+        (self.index != u32::MAX).then_some(self.index as usize)
+    }
+}
+
+impl Default for RoadCursor {
+    fn default() -> Self {
+        Self::NONE
+    }
+}
+
+/// How a projection was found (for tests and diagnostics).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ProjectTrace {
+    /// Interval steps taken by the walk (both walks, if it fell back).
+    pub interval_steps: u32,
+    /// Whether the global search ran (no hint, the walk bound was hit, or a far lateral
+    /// result was re-checked).
+    pub fell_back: bool,
+}
+
+/// A road: its centreline as a table of samples at uniform arc-length spacing, and its lane
+/// width. Immutable; share it between envs as `Arc<Road>`.
+///
+/// Interval i, [s_i, s_i + ds], is an exact circular arc of curvature κ_i from sample i (a
+/// straight when κ_i = 0), so straights and constant-radius arcs are represented exactly.
+/// The sample headings are the exact headings of the road's curvature profile, and κ_i is
+/// the mean curvature over the interval, (θ_{i+1} − θ_i)/ds: a clothoid becomes piecewise
+/// arcs with its midpoint curvature (position error O(ds²) per unit length), and an interval
+/// holding a boundary between pieces gets their length-weighted mean curvature (position error
+/// ≤ ds²·|Δκ|/8 at that boundary, heading still exact at the samples).
+#[derive(Clone)]
+pub struct Road {
+    /// n + 1 samples (n intervals); on a closed road the last equals the first (heading
+    /// +2πk).
+    samples: Vec<RoadSample>,
+    intervals: usize,
+    ds_m: f64,
+    inv_ds: f64,
+    length_m: f64,
+    inv_length: f64,
+    closed: bool,
+    lane_width_m: f64,
+    fallback_lateral_m: f64,
+}
+
+impl fmt::Debug for Road {
+    // The table can be thousands of samples: summarize it.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Road")
+            .field("length_m", &self.length_m)
+            .field("ds_m", &self.ds_m)
+            .field("intervals", &self.intervals)
+            .field("closed", &self.closed)
+            .field("lane_width_m", &self.lane_width_m)
+            .finish_non_exhaustive()
+    }
+}
+
+/// sin(h)/h, accurate near 0.
+#[inline]
+fn sinc(h: f64) -> f64 {
+    if h.abs() < 1e-4 {
+        let h2 = h * h;
+        1.0 - h2 / 6.0 + h2 * h2 / 120.0
+    } else {
+        sin_cos::<f64>(h).0 / h
+    }
+}
+
+/// Displacement along an arc of curvature `kappa` and length `len` from heading `theta`:
+/// chord length len·sinc(κ·len/2) in direction θ + κ·len/2. Exact for arcs and straights.
+#[inline]
+fn arc_step(theta: f64, kappa: f64, len: f64) -> (f64, f64) {
+    let half = 0.5 * kappa * len;
+    let chord = len * sinc(half);
+    let (s, c) = sin_cos::<f64>(theta + half);
+    (chord * c, chord * s)
+}
+
+/// End pose (x, y, heading) of the exact curve of `pieces` from `start`. Arcs in closed form;
+/// clothoids by 5-point Gauss–Legendre on ≤ 1 m sub-pieces (error far below 1e-12 m at road
+/// curvatures), so the closure check judges the road as specified, not its table.
+pub(crate) fn exact_end(start: StartPose, pieces: &[Piece]) -> (f64, f64, f64) {
+    const GL_X: [f64; 5] =
+        [-0.906_179_845_938_664, -0.538_469_310_105_683, 0.0, 0.538_469_310_105_683, 0.906_179_845_938_664];
+    const GL_W: [f64; 5] = [
+        0.236_926_885_056_189_1,
+        0.478_628_670_499_366_5,
+        0.568_888_888_888_888_9,
+        0.478_628_670_499_366_5,
+        0.236_926_885_056_189_1,
+    ];
+    let (mut x, mut y, mut th) = (start.x_m, start.y_m, start.heading_rad);
+    for p in pieces {
+        if p.kappa_start_1pm == p.kappa_end_1pm {
+            let (dx, dy) = arc_step(th, p.kappa_start_1pm, p.length_m);
+            x += dx;
+            y += dy;
+        } else {
+            let m = (p.length_m.ceil() as usize).max(1);
+            let h = p.length_m / m as f64;
+            for k in 0..m {
+                let mid = (k as f64 + 0.5) * h;
+                for (gx, gw) in GL_X.iter().zip(GL_W) {
+                    let u = mid + 0.5 * h * gx;
+                    let (s, c) = sin_cos::<f64>(th + p.turn(u));
+                    x += 0.5 * h * gw * c;
+                    y += 0.5 * h * gw * s;
+                }
+            }
+        }
+        th += p.turn(p.length_m);
+    }
+    (x, y, th)
+}
+
+impl Road {
+    /// Builds the table of a curvature profile. `pieces` have been validated (positive
+    /// finite lengths, finite curvatures); `label` names them in errors (`segments`).
+    pub(crate) fn from_pieces(
+        start: StartPose,
+        pieces: &[Piece],
+        ds_m: f64,
+        lane_width_m: f64,
+        closure: Closure,
+        label: &str,
+    ) -> Result<Self, RoadError> {
+        positive("ds_m", ds_m)?;
+        positive("lane_width_m", lane_width_m)?;
+        for (field, v) in [("start.x_m", start.x_m), ("start.y_m", start.y_m)] {
+            super::error::finite(field, v)?;
+        }
+        super::error::finite("start.heading_rad", start.heading_rad)?;
+        if pieces.is_empty() {
+            return Err(RoadError::Empty {
+                field: "segments".into(),
+                reason: "a road needs at least one segment".into(),
+            });
+        }
+        let kmax = MAX_TURN_PER_INTERVAL_RAD / ds_m;
+        for (j, p) in pieces.iter().enumerate() {
+            for (end, k) in [("start", p.kappa_start_1pm), ("end", p.kappa_end_1pm)] {
+                if k.abs() > kmax {
+                    return Err(RoadError::Curvature {
+                        field: format!("{label}[{j}] curvature at its {end}"),
+                        value: k,
+                        reason: format!(
+                            "|curvature| must be <= {MAX_TURN_PER_INTERVAL_RAD}/ds_m = {kmax} \
+                             (radius >= {} m) at ds_m = {ds_m}",
+                            1.0 / kmax
+                        ),
+                    });
+                }
+            }
+        }
+        // Piece start arc lengths and headings, exact.
+        let mut starts = Vec::with_capacity(pieces.len() + 1);
+        let (mut s_acc, mut th_acc) = (0.0_f64, start.heading_rad);
+        for p in pieces {
+            starts.push((s_acc, th_acc));
+            s_acc += p.length_m;
+            th_acc += p.turn(p.length_m);
+        }
+        let length_m = s_acc;
+        let heading_end = th_acc;
+        let closed = closure != Closure::Open;
+
+        // Closure of the road as specified.
+        let total_turn = heading_end - start.heading_rad;
+        let winding = (total_turn / TAU).round();
+        let heading_resid = total_turn - winding * TAU;
+        if closure == Closure::Strict {
+            let (xe, ye, _) = exact_end(start, pieces);
+            let miss = (xe - start.x_m).hypot(ye - start.y_m);
+            let (pos_tol, head_tol) = (1e-6 * length_m, 1e-9);
+            if !(miss <= pos_tol && heading_resid.abs() <= head_tol) {
+                return Err(RoadError::NotClosed {
+                    position_miss_m: miss,
+                    position_tol_m: pos_tol,
+                    heading_miss_rad: heading_resid,
+                    heading_tol_rad: head_tol,
+                });
+            }
+        }
+
+        // Uniform spacing: the largest ds ≤ the requested one that divides the length, so
+        // every interval is the same length and a closed road wraps onto sample 0 exactly.
+        let n_f = (length_m / ds_m - 1e-9).ceil().max(if closed { 3.0 } else { 1.0 });
+        if n_f >= (u32::MAX - 1) as f64 {
+            return Err(RoadError::OutOfRange {
+                field: "length_m / ds_m".into(),
+                value: n_f,
+                reason: format!("more than {} table intervals", u32::MAX - 2),
+            });
+        }
+        let n = n_f as usize;
+        let ds = length_m / n as f64;
+
+        // Exact headings at the samples.
+        let mut theta = Vec::with_capacity(n + 1);
+        let mut j = 0;
+        for i in 0..n {
+            let s = i as f64 * ds;
+            while j + 1 < pieces.len() && s >= starts[j + 1].0 {
+                j += 1;
+            }
+            let u = (s - starts[j].0).clamp(0.0, pieces[j].length_m);
+            theta.push(starts[j].1 + pieces[j].turn(u));
+        }
+        theta.push(heading_end);
+        if closed {
+            // Spread the heading residual (≤ 1e-9 rad for Strict) so the road closes exactly.
+            for (i, th) in theta.iter_mut().enumerate() {
+                *th -= heading_resid * (i as f64 / n as f64);
+            }
+            theta[n] = theta[0] + winding * TAU;
+        }
+
+        // Integrate exact arcs between the samples.
+        let mut samples = Vec::with_capacity(n + 1);
+        let (mut x, mut y) = (start.x_m, start.y_m);
+        for i in 0..=n {
+            let th = theta[i];
+            let kappa = if i < n { (theta[i + 1] - th) / ds } else { 0.0 };
+            let (sn, cs) = sin_cos::<f64>(th);
+            samples.push(RoadSample {
+                x_m: x,
+                y_m: y,
+                heading_rad: th,
+                cos_heading: cs,
+                sin_heading: sn,
+                curvature_1pm: kappa,
+            });
+            if i < n {
+                let (dx, dy) = arc_step(th, kappa, ds);
+                x += dx;
+                y += dy;
+            }
+        }
+        samples[n].curvature_1pm = if closed { samples[0].curvature_1pm } else { samples[n - 1].curvature_1pm };
+        if closed {
+            // The table's own closure gap (O(ds²·Δκ) per off-grid piece boundary, a fraction
+            // of a millimetre): spread linearly so sample n coincides with sample 0.
+            let (gx, gy) = (samples[n].x_m - samples[0].x_m, samples[n].y_m - samples[0].y_m);
+            for (i, smp) in samples.iter_mut().enumerate() {
+                let f = i as f64 / n as f64;
+                smp.x_m -= gx * f;
+                smp.y_m -= gy * f;
+            }
+            samples[n].x_m = samples[0].x_m;
+            samples[n].y_m = samples[0].y_m;
+        }
+        Ok(Self {
+            samples,
+            intervals: n,
+            ds_m: ds,
+            inv_ds: 1.0 / ds,
+            length_m,
+            inv_length: 1.0 / length_m,
+            closed,
+            lane_width_m,
+            fallback_lateral_m: FALLBACK_LATERAL_LANES * lane_width_m,
+        })
+    }
+
+    /// Total centreline length, m.
+    pub fn length_m(&self) -> f64 {
+        self.length_m
+    }
+
+    /// Whether the road is a closed circuit (s wraps at `length_m`).
+    pub fn is_closed(&self) -> bool {
+        self.closed
+    }
+
+    /// Lane width, m: the lane edges are at e_y = ±lane_width/2.
+    pub fn lane_width_m(&self) -> f64 {
+        self.lane_width_m
+    }
+
+    /// Actual sample spacing, m: the largest spacing ≤ the requested one that divides the
+    /// length into whole intervals.
+    pub fn ds_m(&self) -> f64 {
+        self.ds_m
+    }
+
+    /// Number of intervals n (there are n + 1 samples).
+    pub fn interval_count(&self) -> usize {
+        self.intervals
+    }
+
+    /// The raw table, n + 1 samples (on a closed road the last repeats the first).
+    pub fn table(&self) -> &[RoadSample] {
+        &self.samples
+    }
+
+    /// The centreline at every sample, s = 0, ds, …, length (closed: the last repeats the
+    /// first, so a renderer can draw a closed polyline). Use [`RoadPose::offset`] for the lane
+    /// edges.
+    pub fn samples(&self) -> impl ExactSizeIterator<Item = RoadPose> + '_ {
+        self.samples.iter().enumerate().map(move |(i, smp)| RoadPose {
+            s_m: i as f64 * self.ds_m,
+            x_m: smp.x_m,
+            y_m: smp.y_m,
+            heading_rad: smp.heading_rad,
+            curvature_1pm: smp.curvature_1pm,
+        })
+    }
+
+    /// The arc length `s_m` brought onto the road: wrapped into [0, length) when closed,
+    /// clamped to [0, length] when open. NaN stays NaN.
+    #[inline]
+    pub fn normalize_s(&self, s_m: f64) -> f64 {
+        if self.closed {
+            // floor instead of rem_euclid (a libm fmod call): this is on the step path.
+            let s = s_m - self.length_m * (s_m * self.inv_length).floor();
+            // Rounding can land on either edge of [0, length).
+            if s >= self.length_m || s < 0.0 { 0.0 } else { s }
+        } else {
+            s_m.clamp(0.0, self.length_m)
+        }
+    }
+
+    /// Interval holding the (normalized) arc length s, and the arc length into it.
+    #[inline]
+    fn locate(&self, s_m: f64) -> (usize, f64) {
+        let s = self.normalize_s(s_m);
+        // `as usize` saturates (NaN → 0), so the index is always in range.
+        let i = ((s * self.inv_ds) as usize).min(self.intervals - 1);
+        (i, s - i as f64 * self.ds_m)
+    }
+
+    /// Road curvature at arc length `s_m`, 1/m. O(1). Closed roads wrap s; open roads clamp
+    /// it to [0, length].
+    #[inline]
+    pub fn curvature_at(&self, s_m: f64) -> f64 {
+        self.samples[self.locate(s_m).0].curvature_1pm
+    }
+
+    /// Centreline pose at arc length `s_m`, exact on the table's arcs. O(1). Closed roads
+    /// wrap s; open roads clamp it to [0, length].
+    pub fn pose_at(&self, s_m: f64) -> RoadPose {
+        let (i, u) = self.locate(s_m);
+        let smp = &self.samples[i];
+        let k = smp.curvature_1pm;
+        let (dx, dy) = arc_step(smp.heading_rad, k, u);
+        RoadPose {
+            s_m: i as f64 * self.ds_m + u,
+            x_m: smp.x_m + dx,
+            y_m: smp.y_m + dy,
+            heading_rad: smp.heading_rad + k * u,
+            curvature_1pm: k,
+        }
+    }
+
+    /// A cursor pointing at arc length `s_m` (for a reset at a known start position, so that
+    /// the first projection needs no global search).
+    pub fn cursor_at(&self, s_m: f64) -> RoadCursor {
+        RoadCursor { index: self.locate(s_m).0 as u32 }
+    }
+
+    /// A uniformly random start arc length, m: in [0, length) on a closed road, in
+    /// [0, length − reserve_m] on an open one (`reserve_m` keeps room for the episode and
+    /// the preview; clamped so the range is never empty).
+    pub fn random_start_s<R: Rng + ?Sized>(&self, rng: &mut R, reserve_m: f64) -> f64 {
+        let u: f64 = rng.random();
+        if self.closed {
+            self.normalize_s(u * self.length_m)
+        } else {
+            u * (self.length_m - reserve_m.max(0.0)).max(0.0)
+        }
+    }
+
+    /// Local projection onto interval i: (s into the interval, e_y).
+    #[inline(always)]
+    fn local(&self, i: usize, x: f64, y: f64) -> (f64, f64) {
+        let smp = &self.samples[i];
+        let (dx, dy) = (x - smp.x_m, y - smp.y_m);
+        let a = dx * smp.cos_heading + dy * smp.sin_heading;
+        let b = dy * smp.cos_heading - dx * smp.sin_heading;
+        let k = smp.curvature_1pm;
+        let q = 1.0 - k * b;
+        let ka = k * a;
+        let s_loc = if k.abs() < TINY_CURVATURE_1PM {
+            // atan2(κa, q)/κ = a/q − κ²a³/(3q³) + …; the dropped term is < 1e-18·a³.
+            a / q
+        } else {
+            atan2::<f64>(ka, q) / k
+        };
+        // Signed distance to the circle through the interval, in a form that is exact for
+        // κ = 0 and cancels nothing for small κ: (2b − κ(a²+b²)) / (1 + |1 − κ(b + i·a)|).
+        let e_y = (2.0 * b - k * (a * a + b * b)) / (1.0 + (q * q + ka * ka).sqrt());
+        (s_loc, e_y)
+    }
+
+    /// Signed distance of the point ahead of sample j's normal line, m.
+    #[inline(always)]
+    fn ahead_of(&self, j: usize, x: f64, y: f64) -> f64 {
+        let smp = &self.samples[j];
+        (x - smp.x_m) * smp.cos_heading + (y - smp.y_m) * smp.sin_heading
+    }
+
+    /// Walks from interval `i` towards the point, at most `max_steps` steps. `Ok` with the
+    /// settled interval and its local result, or `Err(i)` where the bound was hit.
+    ///
+    /// Interval i holds the points between the normal lines at samples i and i + 1 (for
+    /// an arc these are its radii, so this is exactly 0 ≤ s_loc ≤ ds). Neighbours share
+    /// a normal line, so the walk cannot oscillate, and each step costs two dot products;
+    /// the full local projection runs once, where the walk settles.
+    #[inline]
+    fn walk(&self, mut i: usize, x: f64, y: f64, max_steps: u32, steps: &mut u32) -> Result<(usize, f64, f64), usize> {
+        let n = self.intervals;
+        let mut taken = 0;
+        loop {
+            let dir: i8 = if self.ahead_of(i, x, y) < 0.0 {
+                -1
+            } else if self.ahead_of(i + 1, x, y) > 0.0 {
+                1
+            } else {
+                0
+            };
+            let at_end = !self.closed && ((dir < 0 && i == 0) || (dir > 0 && i == n - 1));
+            if dir == 0 || at_end {
+                let (s_loc, e_y) = self.local(i, x, y);
+                return Ok((i, s_loc, e_y));
+            }
+            if taken == max_steps {
+                return Err(i);
+            }
+            i = if dir < 0 {
+                if i == 0 { n - 1 } else { i - 1 }
+            } else if i == n - 1 {
+                0
+            } else {
+                i + 1
+            };
+            taken += 1;
+            *steps += 1;
+        }
+    }
+
+    /// The nearest sample's interval: the global search, O(n). Only for the fallback.
+    fn nearest_interval(&self, x: f64, y: f64) -> usize {
+        let mut best = (f64::INFINITY, 0usize);
+        for (i, smp) in self.samples[..self.intervals].iter().enumerate() {
+            let d2 = (x - smp.x_m).powi(2) + (y - smp.y_m).powi(2);
+            if d2 < best.0 {
+                best = (d2, i);
+            }
+        }
+        // Open roads: the end point belongs to the last interval.
+        if !self.closed {
+            let e = &self.samples[self.intervals];
+            if (x - e.x_m).powi(2) + (y - e.y_m).powi(2) < best.0 {
+                best.1 = self.intervals - 1;
+            }
+        }
+        best.1
+    }
+
+    fn finish(&self, i: usize, s_loc: f64, e_y: f64, cursor: &mut RoadCursor) -> Projection {
+        let smp = &self.samples[i];
+        let mut s = i as f64 * self.ds_m + s_loc;
+        let mut beyond_end = false;
+        if self.closed {
+            if s < 0.0 {
+                s += self.length_m;
+            } else if s >= self.length_m {
+                s -= self.length_m;
+            }
+        } else {
+            beyond_end = s < 0.0 || s > self.length_m;
+        }
+        cursor.index = i as u32;
+        Projection {
+            s_m: s,
+            e_y_m: e_y,
+            heading_rad: smp.heading_rad + smp.curvature_1pm * s_loc,
+            curvature_1pm: smp.curvature_1pm,
+            beyond_end,
+        }
+    }
+
+    /// Projects the point (x_m, y_m) onto the road, starting from `cursor` and updating it.
+    ///
+    /// O(1) per step: it walks interval by interval from the hint (at most
+    /// [`MAX_WALK_STEPS`]). With no hint, when the bound is hit (a jump), or when the result
+    /// is more than [`FALLBACK_LATERAL_LANES`] lane widths off the centreline, it falls back
+    /// to a global search (nearest sample, O(n), then the walk). A non-finite point gives a
+    /// NaN projection and leaves the cursor as it was.
+    #[inline]
+    pub fn project(&self, x_m: f64, y_m: f64, cursor: &mut RoadCursor) -> Projection {
+        self.project_traced(x_m, y_m, cursor).0
+    }
+
+    /// [`Road::project`] that also reports how the projection was found.
+    pub fn project_traced(&self, x_m: f64, y_m: f64, cursor: &mut RoadCursor) -> (Projection, ProjectTrace) {
+        let mut trace = ProjectTrace::default();
+        if !(x_m.is_finite() && y_m.is_finite()) {
+            return (Projection::NAN, trace);
+        }
+        let n = self.intervals;
+        let local = match cursor.index() {
+            Some(i) if i < n => self.walk(i, x_m, y_m, MAX_WALK_STEPS, &mut trace.interval_steps).ok(),
+            _ => None,
+        };
+        let settled = match local {
+            Some(r) if r.2.abs() <= self.fallback_lateral_m => r,
+            _ => {
+                trace.fell_back = true;
+                let start = self.nearest_interval(x_m, y_m);
+                let global = match self.walk(start, x_m, y_m, MAX_WALK_STEPS, &mut trace.interval_steps) {
+                    Ok(r) => r,
+                    // Cannot happen from the nearest sample on a road whose intervals are
+                    // shorter than the walk's reach; settle where it stopped, still correct
+                    // to within the slab.
+                    Err(i) => {
+                        let (s_loc, e_y) = self.local(i, x_m, y_m);
+                        (i, s_loc, e_y)
+                    }
+                };
+                match local {
+                    Some(r) if r.2.abs() <= global.2.abs() => r,
+                    _ => global,
+                }
+            }
+        };
+        (self.finish(settled.0, settled.1, settled.2, cursor), trace)
+    }
+
+    /// Projects with no hint (after a reset): the global search, O(n). Returns the projection
+    /// and the cursor to pass to the following [`Road::project`] calls.
+    pub fn project_fresh(&self, x_m: f64, y_m: f64) -> (Projection, RoadCursor) {
+        let mut cursor = RoadCursor::NONE;
+        let p = self.project(x_m, y_m, &mut cursor);
+        (p, cursor)
+    }
+}

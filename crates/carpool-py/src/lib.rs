@@ -1,0 +1,18 @@
+//! `carpool._core`: the pyo3 extension module behind the `carpool` Python package.
+//!
+//! Thin by design: convert arguments, release the GIL, call the carpool crates,
+//! map their typed errors to Python exceptions ([`errors`]). No physics here.
+
+pub mod dynamics;
+pub mod errors;
+
+use pyo3::prelude::*;
+
+/// The extension module.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    errors::register(m)?;
+    dynamics::register(m)?;
+    Ok(())
+}

@@ -1,0 +1,184 @@
+"""Vehicle models of carpool: open-loop simulation, linearization, Ackermann geometry, presets.
+
+All quantities are SI: m, s, kg, rad, N, N/rad (see ``EQUATIONS.md``).
+
+Models and their columns:
+
+===========  ===========================================  ==========================================
+model        states (columns of ``x0`` and the result)    inputs (columns of ``inputs``)
+===========  ===========================================  ==========================================
+kinematic    X [m], Y [m], ψ [rad]                        speed_mps, delta_front_rad, delta_rear_rad
+dynamic      X [m], Y [m], ψ [rad], Vy [m/s], r [rad/s]   vx_mps, delta_rad
+linear       X [m], Y [m], ψ [rad], Vy [m/s], r [rad/s]   vx_mps, delta_rad
+===========  ===========================================  ==========================================
+
+* ``kinematic``: §1, the kinematic bicycle with front and rear steering.
+* ``dynamic``: §3, the nonlinear dynamic bicycle with linear tires; below
+  ``blend_speed_mps`` it blends smoothly to the kinematic model so that Vx may reach 0.
+* ``linear``: §4 for (Vy, r); X, Y, ψ are integrated from them as in §3. Vx must be > 0.
+
+A *vehicle* is a preset name (see :func:`vehicles`), a path to a preset TOML file, or a
+dict with exactly the keys of :data:`VEHICLE_KEYS`. Steering inputs beyond
+``max_steer_rad`` are clipped to it. Bad input raises :class:`carpool.ConfigError` /
+:class:`carpool.InputError` (both ``ValueError``) or :class:`carpool.InputTypeError`
+(a ``TypeError``), with the offending value named.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Final, Union
+
+import numpy as np
+import numpy.typing as npt
+
+from carpool import _core
+
+Vehicle = Union[str, "os.PathLike[str]", dict[str, float]]
+"""A preset name, a path to a preset TOML file, or a dict of the vehicle keys."""
+
+MODELS: Final = ("kinematic", "dynamic", "linear")
+"""The model names accepted by :func:`simulate`."""
+
+INTEGRATORS: Final = ("euler", "rk4")
+"""The integrator names accepted by :func:`simulate`."""
+
+VEHICLE_KEYS: Final = (
+    "mass_kg",
+    "yaw_inertia_kgm2",
+    "lf_m",
+    "lr_m",
+    "c_alpha_front_n_per_rad",
+    "c_alpha_rear_n_per_rad",
+    "track_width_m",
+    "max_steer_rad",
+)
+"""The keys of a vehicle dict, in order."""
+
+STATE_NAMES: Final = {
+    "kinematic": ("x_m", "y_m", "yaw_rad"),
+    "dynamic": ("x_m", "y_m", "yaw_rad", "vy_mps", "yaw_rate_radps"),
+    "linear": ("x_m", "y_m", "yaw_rad", "vy_mps", "yaw_rate_radps"),
+}
+"""State column names per model."""
+
+INPUT_NAMES: Final = {
+    "kinematic": ("speed_mps", "delta_front_rad", "delta_rear_rad"),
+    "dynamic": ("vx_mps", "delta_rad"),
+    "linear": ("vx_mps", "delta_rad"),
+}
+"""Input column names per model."""
+
+DEFAULT_BLEND_SPEED_MPS: Final = 3.0
+"""Default speed below which the dynamic model blends to the kinematic one, m/s."""
+
+
+def simulate(
+    model: str,
+    vehicle: Vehicle,
+    x0: npt.ArrayLike,
+    inputs: npt.ArrayLike,
+    dt_s: float,
+    integrator: str = "rk4",
+    substeps: int = 1,
+    blend_speed_mps: float = DEFAULT_BLEND_SPEED_MPS,
+) -> npt.NDArray[np.float64]:
+    """Integrate ``model`` from ``x0`` through the rows of ``inputs``.
+
+    Each input row is held for one period ``dt_s`` [s], integrated in ``substeps``
+    equal sub-steps of ``integrator`` (``"rk4"`` or ``"euler"``).
+
+    Args:
+        model: ``"kinematic"``, ``"dynamic"`` or ``"linear"``.
+        vehicle: preset name, TOML path or dict of :data:`VEHICLE_KEYS`.
+        x0: initial state, shape ``(n_states,)``: kinematic ``(X, Y, ψ)``;
+            dynamic/linear ``(X, Y, ψ, Vy, r)`` [m, m, rad, m/s, rad/s].
+        inputs: shape ``(T, n_inputs)``: kinematic columns ``speed_mps,
+            delta_front_rad, delta_rear_rad``; dynamic/linear ``vx_mps, delta_rad``.
+            Any float or integer array (converted to float64). Speeds must be
+            ``>= 0`` (``> 0`` for ``linear``, and for ``dynamic`` with the blend off).
+        dt_s: period of each input row, s (> 0).
+        integrator: ``"rk4"`` (default) or ``"euler"``.
+        substeps: sub-steps per period (>= 1).
+        blend_speed_mps: dynamic model only: below this speed it blends to the
+            kinematic model; 0 disables the blend.
+
+    Returns:
+        float64 array of shape ``(T + 1, n_states)``; row 0 is ``x0``.
+    """
+    return _core.simulate(model, vehicle, x0, inputs, dt_s, integrator, substeps, blend_speed_mps)
+
+
+def derivative(
+    model: str,
+    vehicle: Vehicle,
+    state: npt.ArrayLike,
+    input: npt.ArrayLike,
+    blend_speed_mps: float = DEFAULT_BLEND_SPEED_MPS,
+) -> npt.NDArray[np.float64]:
+    """The time derivative ẋ of ``model`` at ``state`` under one ``input`` row.
+
+    Shapes and columns as in :func:`simulate` (``state``: ``(n_states,)``, ``input``:
+    ``(n_inputs,)``); steering is clipped the same way. Units: the state's per second.
+    """
+    return _core.derivative(model, vehicle, state, input, blend_speed_mps)
+
+
+def linearize(
+    vehicle: Vehicle, vx_mps: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """``(A, B)`` of the linear lateral model ẋ = A·x + B·δ, x = (Vy [m/s], r [rad/s]), §4.
+
+    Args:
+        vehicle: preset name, TOML path or dict.
+        vx_mps: longitudinal speed Vx to linearize at, m/s (> 0).
+
+    Returns:
+        ``A`` of shape ``(2, 2)`` and ``B`` of shape ``(2,)`` (per rad of δ).
+    """
+    return _core.linearize(vehicle, vx_mps)
+
+
+def ackermann(vehicle: Vehicle, radius_m: float) -> tuple[float, float]:
+    """Front-wheel angles ``(delta_outer_rad, delta_inner_rad)`` for a path of radius ``radius_m``.
+
+    δo = L/(R + lw/2), δi = L/(R − lw/2) (§2); the inner wheel steers more. The radius
+    must exceed half the track width.
+    """
+    return _core.ackermann(vehicle, radius_m)
+
+
+def understeer_gradient(vehicle: Vehicle) -> float:
+    """Understeer gradient K = m·(lr·Cαr − lf·Cαf)/(L·Cαf·Cαr), rad per m/s² (> 0: understeer)."""
+    return _core.understeer_gradient(vehicle)
+
+
+def vehicles() -> list[str]:
+    """Names of the built-in vehicle presets (``compact``, ``sedan``, ``suv``, ``light_truck``)."""
+    return _core.vehicles()
+
+
+def load_vehicle(name_or_path: str | os.PathLike[str]) -> dict[str, float]:
+    """A vehicle preset as a dict of :data:`VEHICLE_KEYS`: a built-in name or a TOML file path.
+
+    Errors (unknown key, missing key, invalid value) name the file, key and value.
+    """
+    return _core.load_vehicle(name_or_path)
+
+
+__all__ = [
+    "DEFAULT_BLEND_SPEED_MPS",
+    "INPUT_NAMES",
+    "INTEGRATORS",
+    "MODELS",
+    "STATE_NAMES",
+    "VEHICLE_KEYS",
+    "Vehicle",
+    "ackermann",
+    "derivative",
+    "linearize",
+    "load_vehicle",
+    "simulate",
+    "understeer_gradient",
+    "vehicles",
+]

@@ -10,6 +10,7 @@ use carpool_env::{BlockOut, BlockTask, EnvSpec};
 use rayon::prelude::*;
 
 use crate::buffers::check_len;
+use crate::pool::ShardPool;
 use crate::{AutoresetMode, BatchError, Seeds, StepBuffers};
 
 /// How an engine is set up.
@@ -57,7 +58,7 @@ pub struct Engine<T: BlockTask> {
     chunk_blocks: usize,
     simd: SimdLevel,
     num_threads: usize,
-    pool: Option<rayon::ThreadPool>,
+    pool: Option<ShardPool>,
     blocks: Vec<T::Block>,
     lanes: Vec<T::Lane>,
     rngs: Vec<EnvRng>,
@@ -251,17 +252,7 @@ impl<T: BlockTask> Engine<T> {
         if config.chunk_envs == 0 {
             return Err(BatchError::InvalidSetting { name: "chunk_envs", value: "0".into(), reason: "must be >= 1" });
         }
-        let pool = if num_threads > 1 {
-            Some(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(num_threads)
-                    .thread_name(|i| format!("carpool-{i}"))
-                    .build()
-                    .map_err(|e| BatchError::ThreadPool(e.to_string()))?,
-            )
-        } else {
-            None
-        };
+        let pool = if num_threads > 1 { Some(ShardPool::new(num_threads)?) } else { None };
         let spec = task.spec();
         let n_blocks = n.div_ceil(LANES);
         Ok(Self {
@@ -333,11 +324,38 @@ impl<T: BlockTask> Engine<T> {
         F: Fn(usize, Shard<'_, T>) + Sync + Send,
     {
         let (cb, cl) = (self.chunk_blocks, self.chunk_blocks * LANES);
-        let make = |(c, ((((blocks, lanes), rngs), steps), pending_reset))| {
+        // Annotated parameters make the closure generic over the slices' lifetimes.
+        type Parts<'s, T> = (
+            usize,
+            (
+                (
+                    ((&'s mut [<T as BlockTask>::Block], &'s mut [<T as BlockTask>::Lane]), &'s mut [EnvRng]),
+                    &'s mut [u32],
+                ),
+                &'s mut [bool],
+            ),
+        );
+        let make = |(c, ((((blocks, lanes), rngs), steps), pending_reset)): Parts<'_, T>| {
             f(c * cl, Shard { blocks, lanes, rngs, steps, pending_reset })
         };
+        let chunk_blocks_total = self.blocks.len().div_ceil(cb);
         match &self.pool {
-            None => self
+            // One shard, or no pool: run here, with no hand-off.
+            Some(pool) if chunk_blocks_total > 1 => {
+                let (blocks, lanes, rngs) = (&mut self.blocks, &mut self.lanes, &mut self.rngs);
+                let (steps, pending) = (&mut self.steps, &mut self.pending_reset);
+                pool.run(&mut || {
+                    blocks
+                        .par_chunks_mut(cb)
+                        .zip(lanes.par_chunks_mut(cl))
+                        .zip(rngs.par_chunks_mut(cl))
+                        .zip(steps.par_chunks_mut(cl))
+                        .zip(pending.par_chunks_mut(cl))
+                        .enumerate()
+                        .for_each(&make)
+                });
+            }
+            _ => self
                 .blocks
                 .chunks_mut(cb)
                 .zip(self.lanes.chunks_mut(cl))
@@ -345,17 +363,7 @@ impl<T: BlockTask> Engine<T> {
                 .zip(self.steps.chunks_mut(cl))
                 .zip(self.pending_reset.chunks_mut(cl))
                 .enumerate()
-                .for_each(make),
-            Some(pool) => pool.install(|| {
-                self.blocks
-                    .par_chunks_mut(cb)
-                    .zip(self.lanes.par_chunks_mut(cl))
-                    .zip(self.rngs.par_chunks_mut(cl))
-                    .zip(self.steps.par_chunks_mut(cl))
-                    .zip(self.pending_reset.par_chunks_mut(cl))
-                    .enumerate()
-                    .for_each(make)
-            }),
+                .for_each(&make),
         }
     }
 

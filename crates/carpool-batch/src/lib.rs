@@ -12,6 +12,7 @@ pub mod autoreset;
 pub mod buffers;
 pub mod engine;
 pub mod error;
+mod pool;
 pub mod seeding;
 
 pub use autoreset::AutoresetMode;

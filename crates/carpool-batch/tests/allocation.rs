@@ -1,0 +1,61 @@
+//! The step path allocates nothing: a counting global allocator proves it.
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use carpool_batch::AutoresetMode;
+use carpool_env::{BlockTask, TaskConfig};
+use common::{Outputs, actions, engine, task};
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: forwarded unchanged.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: forwarded unchanged.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: forwarded unchanged.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn steps_allocate_nothing_with_one_and_two_threads() {
+    let t = task(TaskConfig::default());
+    let spec = t.spec().clone();
+    for threads in [1, 2] {
+        for mode in [AutoresetMode::NextStep, AutoresetMode::SameStep] {
+            let n = 1000;
+            let mut e = engine(&t, n, threads, mode);
+            let mut out = Outputs::new(n, spec.obs_dim(), spec.n_terms());
+            e.reset(carpool_batch::Seeds::Base(1), None, &mut out.obs).unwrap();
+            let all: Vec<Vec<f32>> = (0..400).map(|s| actions(n, spec.action_dim(), s)).collect();
+            // Warm up: the pool's threads and queues allocate once.
+            for a in &all[..50] {
+                e.step(a, out.buffers()).unwrap();
+            }
+            let before = ALLOCATIONS.load(Ordering::SeqCst);
+            let mut dones = 0;
+            for a in &all[50..] {
+                e.step(a, out.buffers()).unwrap();
+                dones += out.terminated.iter().filter(|d| **d).count();
+            }
+            let after = ALLOCATIONS.load(Ordering::SeqCst);
+            assert!(dones > 0, "no episode ended: resets were not exercised");
+            assert_eq!(after - before, 0, "{threads} threads, {mode:?}: {} allocations in 350 steps", after - before);
+        }
+    }
+}

@@ -20,9 +20,11 @@
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
+use carpool_batch::BatchError;
 use carpool_dynamics::params::VEHICLE_FIELDS;
 use carpool_dynamics::preset::PresetError;
 use carpool_dynamics::{DynamicsError, SimulateError};
+use carpool_env::EnvError;
 use pyo3::exceptions::{PyException, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
@@ -148,6 +150,12 @@ pub enum CoreError {
     /// From `carpool_dynamics::preset`.
     #[error(transparent)]
     Preset(#[from] PresetError),
+    /// From `carpool-batch`: a shape, a non-finite action, an engine setting.
+    #[error(transparent)]
+    Batch(#[from] BatchError),
+    /// From `carpool-env`: a task configuration, preset or road.
+    #[error(transparent)]
+    Env(#[from] EnvError),
     /// An invalid configuration, found by the conversion layer.
     #[error("{0}")]
     Config(String),
@@ -184,6 +192,18 @@ fn dynamics_kind(e: &DynamicsError) -> ErrorKind {
     }
 }
 
+fn batch_kind(e: &BatchError) -> ErrorKind {
+    match e {
+        BatchError::ActionShape { .. }
+        | BatchError::NonFiniteAction { .. }
+        | BatchError::BufferShape { .. }
+        | BatchError::MissingBuffer { .. }
+        | BatchError::PerEnvLength { .. } => ErrorKind::Input,
+        BatchError::InvalidSetting { .. } => ErrorKind::Config,
+        BatchError::ThreadPool(_) => ErrorKind::Internal,
+    }
+}
+
 impl CoreError {
     /// The Python class this error maps to.
     pub fn kind(&self) -> ErrorKind {
@@ -192,6 +212,9 @@ impl CoreError {
             Self::Simulate(SimulateError::Invalid(e)) => dynamics_kind(e),
             Self::Simulate(SimulateError::Shape { .. } | SimulateError::BadElement { .. }) => ErrorKind::Input,
             Self::Preset(_) | Self::Config(_) => ErrorKind::Config,
+            Self::Batch(e) => batch_kind(e),
+            // Everything the env crate rejects is part of a configuration.
+            Self::Env(_) => ErrorKind::Config,
             Self::Input(_) => ErrorKind::Input,
             Self::InputType(_) => ErrorKind::InputType,
             Self::Closed(_) => ErrorKind::Closed,

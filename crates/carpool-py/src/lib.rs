@@ -4,6 +4,7 @@
 //! map their typed errors to Python exceptions ([`errors`]). No physics here.
 
 pub mod dynamics;
+pub mod engine;
 pub mod errors;
 
 use pyo3::prelude::*;
@@ -14,5 +15,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     dynamics::register(m)?;
+    engine::register(m)?;
     Ok(())
 }

@@ -1,0 +1,116 @@
+//! The lane-keeping task through the engine: exactness, randomization, parameters.
+
+mod common;
+
+use carpool_batch::{AutoresetMode, Seeds};
+use carpool_dynamics::preset;
+use carpool_env::randomization::RandomizationConfig;
+use carpool_env::road::{RoadSpec, Segment};
+use carpool_env::{BlockTask, TaskConfig};
+use common::{Outputs, engine, task};
+
+fn straight_road() -> RoadSpec {
+    RoadSpec::Segments {
+        segments: vec![Segment::Straight { length_m: 3000.0 }],
+        closed: false,
+        start: None,
+        lane_width_m: 3.5,
+        ds_m: 0.5,
+    }
+}
+
+#[test]
+fn zero_steer_on_a_straight_road_stays_exactly_on_the_centreline() {
+    let mut cfg = TaskConfig::default();
+    cfg.road.spec = straight_road();
+    cfg.init.lateral_offset_m = 0.0;
+    cfg.init.heading_offset_rad = 0.0;
+    let t = task(cfg);
+    let spec = t.spec().clone();
+    let (n, od) = (9, spec.obs_dim());
+    let mut e = engine(&t, n, 1, AutoresetMode::NextStep);
+    let mut out = Outputs::new(n, od, spec.n_terms());
+    e.reset(Seeds::Base(0), None, &mut out.obs).unwrap();
+    for _ in 0..200 {
+        e.step(&vec![0.0; n], out.buffers()).unwrap();
+        for i in 0..n {
+            let row = &out.obs[i * od..(i + 1) * od];
+            assert_eq!(&row[..5], &[0.0; 5], "e_y, e_psi, vy, r, steer");
+            // progress ≈ 1 per step at the nominal speed; no other term.
+            let terms = &out.terms[i * 5..(i + 1) * 5];
+            assert!((terms[3] - 1.0).abs() < 1e-6 && terms[..3] == [0.0; 3], "{terms:?}");
+        }
+    }
+}
+
+#[test]
+fn randomization_off_gives_exactly_the_preset() {
+    let mut cfg = TaskConfig::default();
+    cfg.vehicle = "suv".into();
+    cfg.randomization.enabled = false;
+    let t = task(cfg);
+    let mut e = engine(&t, 5, 1, AutoresetMode::NextStep);
+    let mut obs = vec![0.0; 5 * t.spec().obs_dim()];
+    e.reset(Seeds::Base(1), None, &mut obs).unwrap();
+    let np = t.param_names().len();
+    let mut p = vec![0.0; 5 * np];
+    e.params(&mut p).unwrap();
+    let suv = preset::load("suv").unwrap();
+    for row in p.chunks(np) {
+        for (k, (name, value)) in suv.fields().iter().enumerate() {
+            assert_eq!(row[k], *value, "{name}");
+        }
+    }
+}
+
+#[test]
+fn randomized_parameters_stay_in_bounds_vary_and_repeat() {
+    let mut cfg = TaskConfig::default();
+    cfg.randomization = RandomizationConfig::default();
+    let t = task(cfg);
+    let n = 400;
+    let np = t.param_names().len();
+    let draw = |seed| {
+        let mut e = engine(&t, n, 2, AutoresetMode::NextStep);
+        let mut obs = vec![0.0; n * t.spec().obs_dim()];
+        e.reset(Seeds::Base(seed), None, &mut obs).unwrap();
+        let mut p = vec![0.0; n * np];
+        e.params(&mut p).unwrap();
+        p
+    };
+    let (a, b, c) = (draw(1), draw(1), draw(2));
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+    let sedan = preset::load("sedan").unwrap();
+    let column = |k: usize| a.chunks(np).map(move |r| r[k]);
+    let cf: Vec<f64> = column(4).map(|v| v / sedan.c_alpha_front_n_per_rad).collect();
+    assert!(cf.iter().all(|f| (0.7..=1.3).contains(f)), "front stiffness factor out of [0.7, 1.3]");
+    assert!(cf.iter().cloned().fold(f64::INFINITY, f64::min) < 0.75 && cf.iter().cloned().fold(0.0, f64::max) > 1.25);
+    let m: Vec<f64> = column(0).map(|v| v / sedan.mass_kg).collect();
+    assert!(m.iter().all(|f| (0.8..=1.25).contains(f)));
+    // Yaw inertia follows mass, times a factor in [0.9, 1.1].
+    for (row, mf) in a.chunks(np).zip(&m) {
+        let f = row[1] / (sedan.yaw_inertia_kgm2 * mf);
+        assert!((0.9 - 1e-12..=1.1 + 1e-12).contains(&f), "{f}");
+    }
+}
+
+#[test]
+fn weighted_presets_are_drawn_by_weight() {
+    let cfg = TaskConfig::from_toml_str(
+        "t.toml",
+        "[randomization]\npresets = [{ name = \"compact\", weight = 3.0 }, { name = \"light_truck\", weight = 1.0 }]",
+    )
+    .unwrap();
+    let t = task(cfg);
+    let n = 2000;
+    let np = t.param_names().len();
+    let mut e = engine(&t, n, 2, AutoresetMode::NextStep);
+    let mut obs = vec![0.0; n * t.spec().obs_dim()];
+    e.reset(Seeds::Base(8), None, &mut obs).unwrap();
+    let mut p = vec![0.0; n * np];
+    e.params(&mut p).unwrap();
+    let idx = t.param_names().iter().position(|s| *s == "preset_index").unwrap();
+    let compact = p.chunks(np).filter(|r| r[idx] == 0.0).count() as f64 / n as f64;
+    assert!((compact - 0.75).abs() < 0.04, "compact fraction {compact}");
+}

@@ -1,0 +1,183 @@
+"""``carpool.LaneKeepingEnv``: one lane-keeping vehicle as a ``gymnasium.Env``.
+
+The same Rust engine as :class:`carpool.VectorEnv`, with one env and autoreset
+disabled. Registered as ``carpool/LaneKeeping-v0`` (randomized vehicle) and
+``carpool/LaneKeepingNominal-v0`` (the nominal vehicle, no randomization).
+
+Observation (float32, SI units, see :attr:`LaneKeepingEnv.obs_names`): lateral
+error ``e_y_m`` (m), heading error ``e_psi_rad`` (rad), lateral velocity
+``vy_mps`` (m/s), yaw rate ``yaw_rate_radps`` (rad/s), road-wheel angle
+``steer_rad`` (rad), speed ``speed_mps`` (m/s) and the road curvature ahead
+``curvature_<d>m_1pm`` (1/m). Action (float32): steering command in [-1, 1].
+Episodes end when the vehicle leaves its lane (terminated) or after
+``max_episode_steps`` steps of ``dt_s`` s each (truncated, by the engine itself:
+the registered ids set no ``TimeLimit``, so the limit is not applied twice).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium
+import numpy as np
+import numpy.typing as npt
+from gymnasium.utils import seeding
+
+from carpool._core import BatchEngine, ClosedError, InputError, InputTypeError
+from carpool.vector_env import _INT_PARAMS, _check_info_keys, _entropy_seed, _new_core, make_spaces
+
+__all__ = ["LaneKeepingEnv"]
+
+
+class LaneKeepingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
+    """One lane-keeping vehicle (see the module docs).
+
+    Args:
+        config: None (default task), a path to a task TOML file, or a dict.
+        render_mode: None (rendering is not implemented yet).
+        info_keys: Extra data in the infos, any of ``carpool.vector_env.INFO_KEYS``:
+            ``"reward_terms"`` (dict of float, step only), ``"params"`` (dict of the
+            physical parameters, reset and step), ``"status"`` (int bits, step only).
+        num_threads: Engine threads (default 1: one env needs no pool).
+        **overrides: Config keys on top of ``config`` (as :class:`carpool.VectorEnv`).
+
+    ``reset(seed=s)`` gives the same episode as env 0 of a ``VectorEnv`` reset with
+    ``seed=s``.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(
+        self,
+        config: str | os.PathLike[str] | Mapping[str, Any] | None = None,
+        render_mode: str | None = None,
+        info_keys: Sequence[str] | None = (),
+        num_threads: int | None = 1,
+        **overrides: Any,
+    ) -> None:
+        if render_mode is not None:
+            raise ValueError(
+                f"render_mode {render_mode!r} is not supported (rendering is not implemented yet); "
+                "supported: [None]"
+            )
+        self.render_mode = render_mode
+        self._info_keys = _check_info_keys(info_keys)
+        self._core: BatchEngine = _new_core(1, config, overrides, num_threads, "disabled", 0)
+        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self._core.dt_s)}
+        self.observation_space, self.action_space = make_spaces(self._core)
+        self._od = len(self._core.obs_names)
+        self._ad = len(self._core.action_names)
+        self._term_names = tuple(self._core.reward_terms)
+        self._param_names = tuple(self._core.param_names)
+        self._obs = np.zeros((1, self._od), np.float32)
+        self._terms = np.zeros((1, len(self._term_names)), np.float32) if "reward_terms" in self._info_keys else None
+        self._status = np.zeros(1, np.uint8) if "status" in self._info_keys else None
+        self._was_reset = False
+        self._closed = False
+
+    @property
+    def obs_names(self) -> list[str]:
+        """Names of the observation components (units in the names)."""
+        return list(self._core.obs_names)
+
+    @property
+    def reward_terms(self) -> list[str]:
+        """Names of the reward terms; the reward is their sum."""
+        return list(self._term_names)
+
+    @property
+    def dt_s(self) -> float:
+        """Control period, s."""
+        return float(self._core.dt_s)
+
+    @property
+    def max_episode_steps(self) -> int:
+        """Steps after which the engine truncates an episode."""
+        return int(self._core.max_episode_steps)
+
+    def config_toml(self) -> str:
+        """The resolved task configuration as TOML text."""
+        return self._core.config_toml()
+
+    def get_params(self) -> dict[str, float]:
+        """The vehicle's current physical parameters (keys as ``VectorEnv.get_params``)."""
+        if self._closed:
+            raise ClosedError("get_params() called on a closed carpool.LaneKeepingEnv")
+        buf = np.empty((1, len(self._param_names)), np.float64)
+        self._core.params(buf)
+        return {
+            k: (int(buf[0, j]) if k in _INT_PARAMS else float(buf[0, j])) for j, k in enumerate(self._param_names)
+        }
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Starts an episode; ``seed`` (int) reseeds the vehicle's stream."""
+        if self._closed:
+            raise ClosedError("reset() called on a closed carpool.LaneKeepingEnv")
+        if options:
+            raise ValueError(f"unknown reset options {sorted(options)}; this env takes none")
+        if seed is not None:
+            if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+                raise InputTypeError(f"seed must be an int or None, got {type(seed).__name__} {seed!r}")
+            if not 0 <= int(seed) < 2**64:
+                raise InputError(f"seed must be in [0, 2**64), got {seed}")
+        super().reset(seed=None if seed is None else int(seed))
+        if seed is None and not self._was_reset:
+            seed = _entropy_seed()
+            self._np_random, self._np_random_seed = seeding.np_random(seed)
+        obs = np.empty((1, self._od), np.float32)
+        if seed is None:
+            self._core.reset(obs)
+        else:
+            self._core.reset(obs, seed=int(seed))
+        self._obs = obs
+        self._was_reset = True
+        info: dict[str, Any] = {}
+        if "params" in self._info_keys:
+            info["params"] = self.get_params()
+        return obs[0], info
+
+    def step(self, action: npt.ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """One control period with ``action`` (float (action_dim,), finite)."""
+        if self._closed:
+            raise ClosedError("step() called on a closed carpool.LaneKeepingEnv")
+        if not self._was_reset:
+            raise RuntimeError("call reset() before step() on a carpool.LaneKeepingEnv")
+        a = action
+        if isinstance(a, np.ndarray):
+            if not a.flags.c_contiguous:
+                raise InputError("action must be a C-contiguous array; pass numpy.ascontiguousarray(action)")
+        else:
+            a = np.asarray(a)
+        if a.dtype.kind != "f":
+            raise InputTypeError(f"action must be a float array (float32; float64 is converted), got dtype {a.dtype}")
+        if a.shape != (self._ad,):
+            raise InputError(f"action must have shape ({self._ad},), got {a.shape}")
+        a = np.ascontiguousarray(a, dtype=np.float32).reshape(1, self._ad)
+        obs = np.empty((1, self._od), np.float32)
+        rew = np.empty(1, np.float32)
+        term = np.empty(1, np.bool_)
+        trunc = np.empty(1, np.bool_)
+        self._core.step(a, obs, rew, term, trunc, self._terms, self._status)
+        self._obs = obs
+        info: dict[str, Any] = {}
+        if self._terms is not None:
+            info["reward_terms"] = {k: float(self._terms[0, j]) for j, k in enumerate(self._term_names)}
+        if "params" in self._info_keys:
+            info["params"] = self.get_params()
+        if self._status is not None:
+            info["status"] = int(self._status[0])
+        return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), info
+
+    def render(self) -> None:
+        """Rendering is not implemented yet: returns None."""
+        return None
+
+    def close(self) -> None:
+        """Drops the engine; later calls raise ``ClosedError``."""
+        if not self._closed:
+            self._core.close()
+            self._closed = True

@@ -1,0 +1,214 @@
+"""stable-baselines3 adapter: :class:`CarpoolVecEnv`, a ``VecEnv`` over the Rust engine.
+
+SB3 needs SAME_STEP semantics: a done step returns the first observation of the
+next episode, and each done env's info holds ``"terminal_observation"`` (the
+last observation of the ended episode) and ``"TimeLimit.truncated"`` (True when
+the episode was cut by the time limit or the road's end rather than terminated;
+PPO bootstraps the value there, SAC keeps the true next observation).
+
+Every step returns new arrays (SB3 keeps references to them and adds to rewards in
+place). The list of per-env info dicts is built fresh every step (SB3's wrappers
+write into them: ``VecMonitor`` adds ``"episode"``); only the envs that ended get
+keys, so the cost stays small at large N (about 70 ns per env, 0.3 ms at N = 4096 on
+the 2-core CI box; see ``benches/bench_python.py``).
+
+Usage::
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+    from carpool.sb3 import CarpoolVecEnv
+
+    venv = VecNormalize(VecMonitor(CarpoolVecEnv(64, seed=0)))
+    PPO("MlpPolicy", venv).learn(100_000)
+"""
+
+from __future__ import annotations
+
+import os
+from itertools import repeat
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+from carpool.vector_env import VectorEnv
+
+__all__ = ["CarpoolVecEnv"]
+
+
+class CarpoolVecEnv(VecEnv):
+    """An SB3 ``VecEnv`` of N lane-keeping vehicles stepped by the Rust engine.
+
+    Args:
+        num_envs: N, or an existing :class:`carpool.VectorEnv` in SAME_STEP mode
+            with ``copy=True`` to wrap (then give no other arguments).
+        config, num_threads, info_keys, env_index_offset, **overrides: as
+            :class:`carpool.VectorEnv`.
+        seed: Seed of the first reset (as ``seed()`` before it).
+
+    ``seed(s)`` and ``set_options(...)`` apply at the next ``reset()``; ``seed(s)``
+    seeds the engine with the int s (env i: the stream of (s, i)), so the same seed
+    gives the same bits. ``get_attr``/``set_attr``/``env_method`` act on the one
+    underlying :class:`carpool.VectorEnv` and return one entry per requested index.
+    With ``info_keys``, each env's info also carries its ``reward_terms`` and
+    ``status`` (step values; in a done env's info those of the done step) and its
+    ``params`` (dicts of floats), at a cost per env and step.
+    """
+
+    def __init__(
+        self,
+        num_envs: int | VectorEnv,
+        config: str | os.PathLike[str] | Mapping[str, Any] | None = None,
+        seed: int | None = None,
+        num_threads: int | None = None,
+        info_keys: Sequence[str] | None = (),
+        env_index_offset: int = 0,
+        **overrides: Any,
+    ) -> None:
+        if isinstance(num_envs, VectorEnv):
+            if config is not None or seed is not None or num_threads is not None or overrides or info_keys:
+                raise ValueError("give either an existing carpool.VectorEnv or construction arguments, not both")
+            venv = num_envs
+            if venv.autoreset_mode != AutoresetMode.SAME_STEP:
+                raise ValueError(
+                    "CarpoolVecEnv needs a VectorEnv in AutoresetMode.SAME_STEP (SB3's done semantics), "
+                    f"got {venv.autoreset_mode}"
+                )
+            if not venv.copy:
+                raise ValueError("CarpoolVecEnv needs a VectorEnv with copy=True (SB3 keeps references)")
+        else:
+            venv = VectorEnv(
+                num_envs,
+                config=config,
+                num_threads=num_threads,
+                autoreset_mode=AutoresetMode.SAME_STEP,
+                copy=True,
+                info_keys=info_keys,
+                env_index_offset=env_index_offset,
+                **overrides,
+            )
+        self.venv = venv
+        self.render_mode = venv.render_mode  # VecEnv.__init__ reads it via get_attr
+        self._actions: np.ndarray | None = None
+        self._base_seed: int | None = None
+        super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+        if seed is not None:
+            self.seed(seed)
+
+    # ------------------------------------------------------------ seeding
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seeds for the next reset: env i gets the stream of (seed, i).
+
+        Returns ``[seed + i]`` as SB3 does (the engine derives per-env streams from
+        (seed, index) instead, which never alias across seeds). None: a random seed.
+        """
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+        self._base_seed = int(seed)
+        self._seeds = [self._base_seed + i for i in range(self.num_envs)]
+        return self._seeds
+
+    def _reset_seed_arg(self) -> int | list[int | None] | None:
+        if self._base_seed is not None and self._seeds == [self._base_seed + i for i in range(self.num_envs)]:
+            return self._base_seed
+        if any(s is not None for s in self._seeds):
+            return list(self._seeds)
+        return None
+
+    def _reset_options_arg(self) -> dict[str, Any] | None:
+        opts = self._options
+        if not any(opts):
+            return None
+        first = opts[0]
+        if any(o != first for o in opts[1:]):
+            raise ValueError("CarpoolVecEnv applies one set of reset options to all envs; got different ones per env")
+        return dict(first)
+
+    # --------------------------------------------------------------- core
+    def reset(self) -> VecEnvObs:
+        obs, infos = self.venv.reset(seed=self._reset_seed_arg(), options=self._reset_options_arg())
+        self.reset_infos = _unbatch(infos, self.num_envs) if infos else [{} for _ in range(self.num_envs)]
+        self._reset_seeds()
+        self._base_seed = None
+        self._reset_options()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        actions, self._actions = self._actions, None
+        if actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        obs, rew, term, trunc, vinfo = self.venv.step(actions)
+        dones = term | trunc
+        n = self.num_envs
+        if self.venv.info_keys:
+            infos = _unbatch({k: v for k, v in vinfo.items() if not k.startswith(("final_", "_final_"))}, n)
+        else:
+            # One fresh dict per env (SB3's wrappers write into them); `repeat` is the
+            # cheapest loop for it (about 70 ns per env here).
+            infos = [{} for _ in repeat(None, n)]
+        if "final_obs" in vinfo:
+            final_obs = vinfo["final_obs"]
+            final_info = _unbatch(vinfo["final_info"], n) if self.venv.info_keys else None
+            for i in np.flatnonzero(dones).tolist():
+                info = infos[i]
+                if final_info is not None:
+                    info.update(final_info[i])
+                info["terminal_observation"] = final_obs[i]
+                info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+        return obs, rew, dones, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    # ------------------------------------------------------------ attributes
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """``getattr(vector_env, attr_name)`` once per requested index."""
+        value = getattr(self.venv, attr_name)
+        return [value for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Sets the attribute on the one underlying VectorEnv (shared by all envs)."""
+        list(self._get_indices(indices))
+        setattr(self.venv, attr_name, value)
+
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
+        """Calls the method once on the VectorEnv; its result repeated per index."""
+        result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
+        return [result for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        """The envs are native, never wrapped by a gymnasium wrapper: all False."""
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None for _ in range(self.num_envs)]
+
+    def get_params(self) -> dict[str, np.ndarray]:
+        """Each env's physical parameters (see :meth:`carpool.VectorEnv.get_params`)."""
+        return self.venv.get_params()
+
+
+def _unbatch(infos: Mapping[str, Any], n: int) -> list[dict[str, Any]]:
+    """Gymnasium's masked batched info dict → a list of n per-env dicts."""
+    out: list[dict[str, Any]] = [{} for _ in range(n)]
+    for key, value in infos.items():
+        if key.startswith("_"):
+            continue
+        mask = infos.get("_" + key)
+        rows: Iterable[int] = np.flatnonzero(mask).tolist() if mask is not None else range(n)
+        if isinstance(value, dict):
+            sub = _unbatch(value, n)
+            for i in rows:
+                out[i][key] = sub[i]
+        else:
+            for i in rows:
+                v = value[i]
+                out[i][key] = v.item() if isinstance(v, np.generic) else v
+    return out

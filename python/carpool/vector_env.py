@@ -1,0 +1,596 @@
+"""``carpool.VectorEnv``: the Rust batch engine as a Gymnasium 1.x vector env.
+
+N independent lane-keeping vehicles are stepped in parallel by the Rust engine
+(``carpool._core.BatchEngine``) on its own thread pool, with the GIL released;
+the engine writes observations, rewards and flags straight into numpy arrays
+(no copy between engine and Python).
+
+Units: observations are in SI units as named by :attr:`VectorEnv.obs_names`
+(``e_y_m`` in m, ``e_psi_rad`` in rad, ``vy_mps`` in m/s, ``yaw_rate_radps`` in
+rad/s, ``steer_rad`` in rad, ``speed_mps`` in m/s, road curvature previews
+``curvature_<d>m_1pm`` in 1/m), unless the config sets
+``observation.normalize``. The action is the steering command in [-1, 1] (times
+the vehicle's maximum road-wheel angle), plus a longitudinal acceleration
+command in [-1, 1] when ``action.longitudinal`` is set. One step lasts
+:attr:`VectorEnv.dt_s` seconds.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import gymnasium
+import numpy as np
+import numpy.typing as npt
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from carpool._core import BatchEngine, ClosedError, InputError, InputTypeError
+
+__all__ = ["INFO_KEYS", "VectorEnv", "make_spaces", "AutoresetMode"]
+
+#: What ``info_keys`` may request in the infos of ``reset``/``step``.
+#:
+#: * ``"reward_terms"``: a dict of the per-term rewards (float32), keyed by
+#:   :attr:`VectorEnv.reward_terms`; their sum is the reward. Step infos only.
+#: * ``"params"``: a dict of each env's current physical parameters (float64;
+#:   ``preset_index``/``road_index`` int64), keyed like :meth:`VectorEnv.get_params`.
+#:   In every reset and step info.
+#: * ``"status"``: the task's status bits (uint8; ``carpool.STATUS_OFF_LANE`` = 1,
+#:   ``STATUS_NUMERICAL_FAILURE`` = 2, ``STATUS_ROAD_END`` = 4). Step infos only.
+INFO_KEYS = ("reward_terms", "params", "status")
+
+_F32_MAX = float(np.finfo(np.float32).max)
+_INT_PARAMS = ("preset_index", "road_index")
+_MODES = {
+    "next_step": AutoresetMode.NEXT_STEP,
+    "same_step": AutoresetMode.SAME_STEP,
+    "disabled": AutoresetMode.DISABLED,
+}
+
+
+def _autoreset_mode(mode: Any) -> AutoresetMode:
+    if isinstance(mode, AutoresetMode):
+        return mode
+    if isinstance(mode, str):
+        key = mode.strip().lower().replace("-", "_")
+        key = {"nextstep": "next_step", "samestep": "same_step"}.get(key, key)
+        if key in _MODES:
+            return _MODES[key]
+    raise ValueError(
+        f"autoreset_mode must be a gymnasium.vector.AutoresetMode (or 'next_step', 'same_step', "
+        f"'disabled'), got {mode!r}"
+    )
+
+
+def _core_mode(mode: AutoresetMode) -> str:
+    return {
+        AutoresetMode.NEXT_STEP: "next_step",
+        AutoresetMode.SAME_STEP: "same_step",
+        AutoresetMode.DISABLED: "disabled",
+    }[mode]
+
+
+def make_spaces(core: BatchEngine) -> tuple[spaces.Box, spaces.Box]:
+    """The single-env observation and action spaces of an engine (float32 Boxes).
+
+    Components the task leaves unbounded (±inf) get ±float32-max bounds, so that the
+    spaces are finite (Gymnasium's checker warns on infinite bounds); every finite
+    observation lies inside.
+    """
+    low = np.asarray(core.obs_low, dtype=np.float32)
+    high = np.asarray(core.obs_high, dtype=np.float32)
+    low[np.isneginf(low)] = -_F32_MAX
+    high[np.isposinf(high)] = _F32_MAX
+    obs_space = spaces.Box(low, high, dtype=np.float32)
+    act_space = spaces.Box(
+        np.asarray(core.action_low, dtype=np.float32),
+        np.asarray(core.action_high, dtype=np.float32),
+        dtype=np.float32,
+    )
+    return obs_space, act_space
+
+
+def _check_info_keys(info_keys: Iterable[str] | str | None) -> tuple[str, ...]:
+    if info_keys is None:
+        return ()
+    if isinstance(info_keys, str):
+        info_keys = (info_keys,)
+    keys = tuple(info_keys)
+    bad = [k for k in keys if k not in INFO_KEYS]
+    if bad:
+        raise ValueError(f"unknown info_keys {bad}; available: {list(INFO_KEYS)}")
+    return keys
+
+
+def _new_core(
+    num_envs: int,
+    config: str | os.PathLike[str] | Mapping[str, Any] | None,
+    overrides: Mapping[str, Any],
+    num_threads: int | None,
+    autoreset: str,
+    env_index_offset: int,
+) -> BatchEngine:
+    if config is not None and not isinstance(config, (str, os.PathLike, Mapping)):
+        raise InputTypeError(
+            f"config must be None, a path to a task TOML file or a dict, got {type(config).__name__}"
+        )
+    if isinstance(config, Mapping) and not isinstance(config, dict):
+        config = dict(config)
+    return BatchEngine(
+        num_envs,
+        config=config,
+        overrides=dict(overrides) or None,
+        num_threads=num_threads,
+        autoreset=autoreset,
+        env_index_offset=env_index_offset,
+    )
+
+
+def _entropy_seed() -> int:
+    """A fresh 64-bit seed from the OS (what an unseeded first reset uses)."""
+    return int(np.random.SeedSequence().generate_state(1, np.uint64)[0])
+
+
+class VectorEnv(gymnasium.vector.VectorEnv):
+    """N lane-keeping vehicles stepped by the Rust engine, as a Gymnasium vector env.
+
+    Args:
+        num_envs: Number of envs N (>= 1).
+        config: The task: None (the default lane-keeping task), a path to a task TOML
+            file, or a dict of config keys (missing keys take their defaults).
+        seed: Seed of the first :meth:`reset` that is given no seed (as EnvPool's
+            ``seed``); None: that reset draws a seed from the OS.
+        num_threads: Worker threads of the engine's pool; None: one per core.
+        autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default), ``SAME_STEP`` or
+            ``DISABLED`` (then reset ended envs with ``options={"reset_mask": ...}``).
+        copy: True (default): every ``reset``/``step`` returns new arrays that no later
+            call writes into (safe for learners that keep references, such as
+            stable-baselines3). False: the engine writes into the same preallocated
+            buffers every step, so the arrays returned by one step are **overwritten
+            by the next** (copy them yourself if you keep them); fastest.
+        render_mode: None (rendering is not implemented yet).
+        info_keys: Extra per-env data to report in the infos, any of
+            :data:`INFO_KEYS`; default none (``infos`` is ``{}`` except for the
+            SAME_STEP final observations), to keep the step light.
+        env_index_offset: Global index of env 0, for the seed streams of a fleet of
+            engines: env i of this engine draws from the stream of
+            (seed, env_index_offset + i).
+        **overrides: Config keys set on top of ``config``: dotted paths such as
+            ``**{"reward.lateral": 2.0}``, plain keys such as ``speed_mps=15.0``, or
+            nested dicts such as ``reward={"lateral": 2.0}`` (merged key by key; a dict
+            with a ``kind`` key, such as a road spec, replaces the table). Unknown keys
+            raise ``ConfigError`` naming the key.
+
+    Seeding: ``reset(seed=s)`` with an int gives env i the stream derived from
+    (s, env_index_offset + i); this is **not** the same as ``reset(seed=[s, s+1, ...])``,
+    which gives env i the stream of (seeds[i], 0). Streams of different indices and
+    different seeds never coincide, so seed s + k of a neighbouring worker does not
+    alias the streams of this one (RLlib-style per-worker seeding relies on this).
+    ``None`` entries in a seed list continue those envs' streams.
+
+    Results are the same bits whatever ``num_threads``.
+
+    Infos follow Gymnasium's masked layout: each key ``k`` holds an (N, ...) array
+    and a bool mask ``"_k"``; nested dicts recurse. In SAME_STEP mode, the envs that
+    ended have their last observation in ``infos["final_obs"]`` (object array, None
+    elsewhere, mask ``"_final_obs"``) and their last step's info in
+    ``infos["final_info"]`` (mask ``"_final_info"``), exactly as
+    ``gymnasium.vector.SyncVectorEnv`` reports them; the returned observation is
+    already the first of the next episode.
+
+    Rewards are float32 (N,); terminations and truncations bool (N,). The engine
+    truncates episodes at ``max_episode_steps`` itself (``truncations`` True).
+    """
+
+    metadata: dict[str, Any] = {
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+        "render_modes": [],
+    }
+
+    def __init__(
+        self,
+        num_envs: int,
+        config: str | os.PathLike[str] | Mapping[str, Any] | None = None,
+        seed: int | None = None,
+        num_threads: int | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        copy: bool = True,
+        render_mode: str | None = None,
+        info_keys: Sequence[str] | None = (),
+        env_index_offset: int = 0,
+        **overrides: Any,
+    ) -> None:
+        mode = _autoreset_mode(autoreset_mode)
+        if render_mode is not None:
+            raise ValueError(
+                f"render_mode {render_mode!r} is not supported (rendering is not implemented yet); "
+                f"supported: {self.metadata['render_modes'] + [None]}"
+            )
+        self._info_keys = _check_info_keys(info_keys)
+        self._core = _new_core(num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset)
+        n = self._core.num_envs
+        self.num_envs = n
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode, "render_fps": round(1.0 / self._core.dt_s)}
+        self.render_mode = render_mode
+        self.autoreset_mode = mode
+        self.copy = bool(copy)
+        self.single_observation_space, self.single_action_space = make_spaces(self._core)
+        self.observation_space = batch_space(self.single_observation_space, n)
+        self.action_space = batch_space(self.single_action_space, n)
+
+        od = len(self._core.obs_names)
+        self._obs_shape = (n, od)
+        self._act_shape = (n, len(self._core.action_names))
+        self._term_names: tuple[str, ...] = tuple(self._core.reward_terms)
+        self._param_names: tuple[str, ...] = tuple(self._core.param_names)
+        # Buffers the engine writes into (reused when copy=False).
+        self._obs = np.zeros(self._obs_shape, np.float32)
+        self._rew = np.zeros(n, np.float32)
+        self._term = np.zeros(n, np.bool_)
+        self._trunc = np.zeros(n, np.bool_)
+        self._final_obs = np.zeros(self._obs_shape, np.float32) if mode == AutoresetMode.SAME_STEP else None
+        want = self._info_keys
+        self._terms_buf = np.zeros((n, len(self._term_names)), np.float32) if "reward_terms" in want else None
+        self._status_buf = np.zeros(n, np.uint8) if "status" in want else None
+        self._params_buf = np.zeros((n, len(self._param_names)), np.float64) if "params" in want else None
+        self._params_prev: dict[str, np.ndarray] | None = None
+        # Envs whose last step ended (NEXT_STEP: the engine resets them at the next step).
+        self._pending = np.zeros(n, np.bool_)
+        self._was_reset = False
+        self._pending_seed = seed
+        if seed is not None:
+            _ = self._seed_value(seed)
+
+    # ------------------------------------------------------------------ spec
+    @property
+    def obs_names(self) -> list[str]:
+        """Names of the observation components (with units in the names)."""
+        return list(self._core.obs_names)
+
+    @property
+    def action_names(self) -> list[str]:
+        """Names of the action components."""
+        return list(self._core.action_names)
+
+    @property
+    def reward_terms(self) -> list[str]:
+        """Names of the reward terms; the reward is their sum."""
+        return list(self._term_names)
+
+    @property
+    def param_names(self) -> list[str]:
+        """Keys of :meth:`get_params`."""
+        return list(self._param_names)
+
+    @property
+    def dt_s(self) -> float:
+        """Control period, s."""
+        return float(self._core.dt_s)
+
+    @property
+    def max_episode_steps(self) -> int:
+        """Steps after which the engine truncates an episode."""
+        return int(self._core.max_episode_steps)
+
+    @property
+    def num_threads(self) -> int:
+        """Worker threads of the engine."""
+        return int(self._core.num_threads)
+
+    @property
+    def env_index_offset(self) -> int:
+        """Global index of env 0 (fleet seeding)."""
+        return int(self._core.env_index_offset)
+
+    @property
+    def info_keys(self) -> tuple[str, ...]:
+        """What the infos report (see :data:`INFO_KEYS`)."""
+        return self._info_keys
+
+    @property
+    def core(self) -> BatchEngine:
+        """The Rust engine (``carpool._core.BatchEngine``)."""
+        return self._core
+
+    def config_toml(self) -> str:
+        """The resolved task configuration as TOML text."""
+        return self._core.config_toml()
+
+    # --------------------------------------------------------------- helpers
+    def _check_open(self, what: str) -> None:
+        if self.closed:
+            raise ClosedError(f"{what}() called on a closed carpool.VectorEnv")
+
+    @staticmethod
+    def _seed_value(seed: Any) -> int:
+        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+            raise InputTypeError(f"seed must be an int, a list of ints or None, got {type(seed).__name__} {seed!r}")
+        seed = int(seed)
+        if not 0 <= seed < 2**64:
+            raise InputError(f"seed must be in [0, 2**64), got {seed}")
+        return seed
+
+    def _reset_mask(self, options: Mapping[str, Any] | None) -> np.ndarray | None:
+        if options is None:
+            return None
+        if not isinstance(options, Mapping):
+            raise InputTypeError(f"options must be a dict or None, got {type(options).__name__}")
+        unknown = [k for k in options if k != "reset_mask"]
+        if unknown:
+            raise ValueError(f"unknown reset options {unknown}; supported: ['reset_mask']")
+        if "reset_mask" not in options:
+            return None
+        mask = options["reset_mask"]
+        if not isinstance(mask, np.ndarray):
+            raise TypeError(f"`options['reset_mask']` must be a numpy array, got {type(mask)}")
+        if mask.shape != (self.num_envs,):
+            raise ValueError(f"`options['reset_mask']` must have shape `({self.num_envs},)`, got {mask.shape}")
+        if mask.dtype != np.bool_:
+            raise TypeError(f"`options['reset_mask']` must have `dtype=np.bool_`, got {mask.dtype}")
+        if not np.any(mask):
+            raise ValueError(
+                "`options['reset_mask']` must contain a boolean array with at least one True value, "
+                f"got reset_mask={mask}"
+            )
+        return np.ascontiguousarray(mask)
+
+    def _actions(self, actions: Any) -> np.ndarray:
+        a = actions
+        if type(a) is np.ndarray and a.dtype == np.float32:
+            if a.shape != self._act_shape:
+                raise InputError(f"actions must have shape {self._act_shape}, got {a.shape}")
+            return a  # the engine checks C order and finiteness
+        if isinstance(a, np.ndarray):
+            if not a.flags.c_contiguous:
+                raise InputError(
+                    "actions must be a C-contiguous array; got a non-contiguous view, "
+                    "pass numpy.ascontiguousarray(actions)"
+                )
+        else:
+            try:
+                a = np.asarray(a)
+            except Exception as e:  # ragged lists and the like
+                raise InputError(f"actions could not be converted to an array: {e}") from e
+        if a.dtype.kind != "f":
+            raise InputTypeError(
+                f"actions must be a float array (float32; float64 is converted), got dtype {a.dtype}"
+            )
+        if a.shape != self._act_shape:
+            raise InputError(f"actions must have shape {self._act_shape}, got {a.shape}")
+        return np.ascontiguousarray(a, dtype=np.float32)
+
+    def _params_dict(self) -> dict[str, np.ndarray]:
+        buf = self._params_buf if self._params_buf is not None else np.empty((self.num_envs, len(self._param_names)))
+        self._core.params(buf)
+        out = {}
+        for j, name in enumerate(self._param_names):
+            col = buf[:, j]
+            out[name] = col.astype(np.int64) if name in _INT_PARAMS else col.copy()
+        return out
+
+    @staticmethod
+    def _masked(values: Mapping[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
+        """A nested info dict: each value with its own copy of ``mask``."""
+        d: dict[str, Any] = {}
+        for k, v in values.items():
+            d[k] = v
+            d["_" + k] = mask.copy()
+        return d
+
+    # ------------------------------------------------------------------- API
+    def get_params(self) -> dict[str, np.ndarray]:
+        """Each env's current physical parameters: a dict of (N,) arrays.
+
+        Keys (:attr:`param_names`): ``mass_kg`` (kg), ``yaw_inertia_kgm2`` (kg·m²),
+        ``lf_m``/``lr_m`` (CG to front/rear axle, m), ``c_alpha_front_n_per_rad``/
+        ``c_alpha_rear_n_per_rad`` (axle cornering stiffness, N/rad),
+        ``track_width_m`` (m), ``max_steer_rad`` (rad), ``speed_mps`` (m/s),
+        ``friction`` (factor), ``obs_noise`` (std as a fraction of each component's
+        scale), ``actuator_lag_s`` (s), and the int64 ``preset_index`` and
+        ``road_index``. Before the first reset the values are the placeholders of
+        un-reset envs.
+        """
+        self._check_open("get_params")
+        return self._params_dict()
+
+    def reset(
+        self,
+        *,
+        seed: int | Sequence[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Resets all envs, or those of ``options["reset_mask"]`` (bool (N,)).
+
+        Rows not in the mask keep their last observation. ``seed``: None (continue
+        each env's stream; the first reset uses the constructor's seed or one from
+        the OS), an int, or a list of N ints/None (see the class docs).
+        """
+        self._check_open("reset")
+        mask = self._reset_mask(options)
+        n = self.num_envs
+        if mask is None:
+            obs = np.empty(self._obs_shape, np.float32) if self.copy else self._obs
+        else:
+            if not self._was_reset and not mask.all():
+                raise RuntimeError("the first reset() must reset every env (no reset_mask, or an all-True one)")
+            obs = self._obs.copy() if self.copy else self._obs
+
+        if seed is None and not self._was_reset:
+            seed = self._pending_seed if self._pending_seed is not None else _entropy_seed()
+        self._pending_seed = None
+        if seed is None:
+            self._core.reset(obs, mask=mask)
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+            s = self._seed_value(seed)
+            self._core.reset(obs, seed=s, mask=mask)
+            self._np_random, self._np_random_seed = seeding.np_random(s)
+        elif isinstance(seed, (Sequence, np.ndarray)) and not isinstance(seed, (str, bytes)):
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(
+                    f"If seeds are passed as a list the length must match num_envs={n} but got length={len(seeds)}."
+                )
+            given = np.array([s is not None for s in seeds], dtype=np.bool_)
+            values = np.array([self._seed_value(s) if s is not None else 0 for s in seeds], dtype=np.uint64)
+            base = mask if mask is not None else np.ones(n, np.bool_)
+            m_seeded, m_cont = base & given, base & ~given
+            if m_seeded.any():
+                self._core.reset(obs, seeds=values, mask=m_seeded)
+            if m_cont.any():
+                self._core.reset(obs, mask=m_cont)
+            if seeds[0] is not None:
+                self._np_random, self._np_random_seed = seeding.np_random(int(seeds[0]))
+        else:
+            raise InputTypeError(f"seed must be an int, a list of ints or None, got {type(seed).__name__}")
+        if self._np_random is None:
+            self._np_random, self._np_random_seed = seeding.np_random(_entropy_seed())
+
+        if mask is None:
+            self._pending[:] = False
+        else:
+            self._pending[mask] = False
+        self._was_reset = True
+        self._obs = obs
+
+        infos: dict[str, Any] = {}
+        if self._params_buf is not None:
+            params = self._params_dict()
+            rmask = np.ones(n, np.bool_) if mask is None else mask.copy()
+            if mask is not None:
+                for k, v in params.items():
+                    v[~mask] = 0
+            infos["params"] = self._masked(params, rmask)
+            infos["_params"] = rmask
+            self._params_prev = self._params_dict()
+        return obs, infos
+
+    def step(
+        self, actions: npt.ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Steps every env with ``actions`` (float32 (N, action_dim), C order, finite).
+
+        Returns ``(obs (N, obs_dim) float32, rewards (N,) float32, terminations (N,)
+        bool, truncations (N,) bool, infos)``. Wrong shapes, dtypes, non-contiguous
+        arrays or NaN actions raise (``InputError``/``InputTypeError``, subclasses of
+        ValueError/TypeError) and change nothing.
+        """
+        if self.closed:
+            raise ClosedError("step() called on a closed carpool.VectorEnv")
+        if not self._was_reset:
+            raise RuntimeError("call reset() before step() on a carpool.VectorEnv")
+        a = self._actions(actions)
+        n = self.num_envs
+        if self.copy:
+            obs = np.empty(self._obs_shape, np.float32)
+            rew = np.empty(n, np.float32)
+            term = np.empty(n, np.bool_)
+            trunc = np.empty(n, np.bool_)
+        else:
+            obs, rew, term, trunc = self._obs, self._rew, self._term, self._trunc
+        self._core.step(a, obs, rew, term, trunc, self._terms_buf, self._status_buf, self._final_obs)
+        self._obs = obs
+        mode = self.autoreset_mode
+        if mode == AutoresetMode.NEXT_STEP:
+            was_reset = self._pending.copy() if self._info_keys else None
+            np.logical_or(term, trunc, out=self._pending)
+        else:
+            was_reset = None
+
+        infos: dict[str, Any] = {}
+        if mode == AutoresetMode.SAME_STEP:
+            done = term | trunc
+            if done.any():
+                infos = self._same_step_infos(done)
+            elif self._info_keys:
+                infos = self._step_infos(np.ones(n, np.bool_), None)
+        elif self._info_keys:
+            stepped = ~was_reset if was_reset is not None else np.ones(n, np.bool_)
+            infos = self._step_infos(stepped, was_reset)
+        return obs, rew, term, trunc, infos
+
+    # ---------------------------------------------------------------- infos
+    def _step_values(self, rows: np.ndarray) -> dict[str, Any]:
+        """The step-only info values (reward terms, status), zero outside ``rows``."""
+        vals: dict[str, Any] = {}
+        if self._terms_buf is not None:
+            t = self._terms_buf
+            terms = {}
+            for j, name in enumerate(self._term_names):
+                col = t[:, j].copy()
+                col[~rows] = 0
+                terms[name] = col
+            vals["reward_terms"] = terms
+        if self._status_buf is not None:
+            st = self._status_buf.copy()
+            st[~rows] = 0
+            vals["status"] = st
+        return vals
+
+    def _add(self, infos: dict[str, Any], vals: Mapping[str, Any], mask: np.ndarray) -> None:
+        for k, v in vals.items():
+            infos[k] = self._masked(v, mask) if isinstance(v, dict) else v
+            infos["_" + k] = mask.copy()
+
+    def _step_infos(self, stepped: np.ndarray, was_reset: np.ndarray | None) -> dict[str, Any]:
+        infos: dict[str, Any] = {}
+        self._add(infos, self._step_values(stepped), stepped)
+        if self._params_buf is not None:
+            # Params are in every step and reset info: all envs report them.
+            params = self._params_dict()
+            self._add(infos, {"params": params}, np.ones(self.num_envs, np.bool_))
+            self._params_prev = params
+        return infos
+
+    def _same_step_infos(self, done: np.ndarray) -> dict[str, Any]:
+        n = self.num_envs
+        infos: dict[str, Any] = {}
+        idx = np.flatnonzero(done)
+        final_obs = np.empty(n, dtype=object)
+        fin = self._final_obs
+        assert fin is not None
+        for i in idx:
+            final_obs[i] = fin[i].copy()
+        # Layout of SyncVectorEnv: final_obs, final_info (the last step's info of the
+        # envs that ended), then the step info of the others / reset info of the ended.
+        infos["final_obs"] = final_obs
+        infos["_final_obs"] = done.copy()
+        final_info: dict[str, Any] = {}
+        self._add(final_info, self._step_values(done), done)
+        alive = ~done
+        top: dict[str, Any] = {}
+        self._add(top, self._step_values(alive), alive)
+        if self._params_buf is not None:
+            params = self._params_dict()  # ended envs: the new episode's
+            prev = self._params_prev if self._params_prev is not None else params
+            old = {}
+            for k, v in prev.items():
+                o = np.zeros_like(v)
+                o[done] = v[done]
+                old[k] = o
+            self._add(final_info, {"params": old}, done)
+            self._add(top, {"params": params}, np.ones(n, np.bool_))
+            self._params_prev = params
+        infos["final_info"] = final_info
+        infos["_final_info"] = done.copy()
+        infos.update(top)
+        return infos
+
+    # ---------------------------------------------------------------- misc
+    def render(self) -> None:
+        """Rendering is not implemented yet: returns None (``render_mode`` is None)."""
+        return None
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Drops the engine and its threads."""
+        self._core.close()
+
+    def __repr__(self) -> str:
+        return (
+            f"carpool.VectorEnv(num_envs={self.num_envs}, autoreset_mode={self.autoreset_mode.name}, "
+            f"num_threads={self._core.num_threads}, copy={self.copy}, id={self._core.id!r})"
+        )

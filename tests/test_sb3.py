@@ -1,0 +1,213 @@
+"""carpool.sb3.CarpoolVecEnv: the stable-baselines3 VecEnv contract, wrappers, PPO/SAC."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+torch = pytest.importorskip("torch")
+
+from stable_baselines3 import PPO, SAC  # noqa: E402
+from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
+from stable_baselines3.common.monitor import Monitor  # noqa: E402
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize  # noqa: E402
+
+import carpool  # noqa: E402
+from carpool.sb3 import CarpoolVecEnv  # noqa: E402
+
+torch.set_num_threads(1)
+SHORT = {"max_episode_steps": 25}
+
+
+def test_is_a_vec_env_with_the_right_spaces():
+    venv = CarpoolVecEnv(4, seed=0)
+    assert isinstance(venv, VecEnv)
+    assert venv.num_envs == 4
+    assert venv.observation_space == venv.venv.single_observation_space
+    assert venv.action_space == venv.venv.single_action_space
+    assert venv.render_mode is None
+    obs = venv.reset()
+    assert obs.shape == (4, venv.observation_space.shape[0]) and obs.dtype == np.float32
+    assert venv.reset_infos == [{}, {}, {}, {}]
+    venv.close()
+
+
+def test_wraps_an_existing_vector_env_and_rejects_the_wrong_mode():
+    v = carpool.VectorEnv(3, autoreset_mode="same_step")
+    assert CarpoolVecEnv(v).num_envs == 3
+    with pytest.raises(ValueError, match="SAME_STEP"):
+        CarpoolVecEnv(carpool.VectorEnv(3))
+    with pytest.raises(ValueError, match="copy=True"):
+        CarpoolVecEnv(carpool.VectorEnv(3, autoreset_mode="same_step", copy=False))
+
+
+def test_same_step_semantics_terminal_observation_and_timelimit():
+    n = 8
+    venv = CarpoolVecEnv(n, seed=1, **SHORT)
+    ref = carpool.VectorEnv(n, autoreset_mode="same_step", **SHORT)
+    obs = venv.reset()
+    o_ref, _ = ref.reset(seed=1)
+    np.testing.assert_array_equal(obs, o_ref)
+    rng = np.random.default_rng(0)
+    n_trunc = n_term = 0
+    for _ in range(60):
+        a = rng.uniform(-0.5, 0.5, size=(n, 1)).astype(np.float32)
+        obs, rew, dones, infos = venv.step(a)
+        o_ref, r_ref, te, tr, i_ref = ref.step(a)
+        np.testing.assert_array_equal(obs, o_ref)
+        np.testing.assert_array_equal(rew, r_ref)
+        np.testing.assert_array_equal(dones, te | tr)
+        assert isinstance(infos, list) and len(infos) == n and all(isinstance(d, dict) for d in infos)
+        assert len({id(d) for d in infos}) == n  # one dict per env
+        for i in range(n):
+            if dones[i]:
+                np.testing.assert_array_equal(infos[i]["terminal_observation"], i_ref["final_obs"][i])
+                assert infos[i]["TimeLimit.truncated"] == bool(tr[i] and not te[i])
+                n_trunc += infos[i]["TimeLimit.truncated"]
+                n_term += not infos[i]["TimeLimit.truncated"]
+            else:
+                assert infos[i] == {}
+    assert n_trunc > 0 and n_term > 0
+
+
+def test_returned_arrays_are_fresh():
+    venv = CarpoolVecEnv(4, seed=0)
+    venv.reset()
+    a = np.zeros((4, 1), np.float32)
+    o1, r1, d1, _ = venv.step(a)
+    keep = o1.copy(), r1.copy()
+    r1 += 100.0  # SB3 adds to rewards in place
+    o2, r2, d2, _ = venv.step(a)
+    np.testing.assert_array_equal(o1, keep[0])
+    assert not np.shares_memory(o1, o2) and not np.shares_memory(r1, r2) and not np.shares_memory(d1, d2)
+
+
+def test_seed_is_honoured_at_the_next_reset():
+    venv = CarpoolVecEnv(4)
+    assert venv.seed(5) == [5, 6, 7, 8]
+    o1 = venv.reset()
+    p1 = venv.get_params()["mass_kg"]
+    venv.seed(5)
+    o2 = venv.reset()
+    np.testing.assert_array_equal(o1, o2)
+    np.testing.assert_array_equal(p1, venv.get_params()["mass_kg"])
+    venv.seed(6)
+    venv.reset()
+    assert not np.array_equal(p1, venv.get_params()["mass_kg"])
+    # same bits as the VectorEnv seeded with the int
+    v = carpool.VectorEnv(4)
+    np.testing.assert_array_equal(v.reset(seed=5)[0], o1)
+    # the constructor seed is the first reset's
+    np.testing.assert_array_equal(CarpoolVecEnv(4, seed=5).reset(), o1)
+
+
+def test_set_options_is_honoured_at_the_next_reset():
+    venv = CarpoolVecEnv(4, seed=0)
+    o0 = venv.reset()
+    mask = np.array([False, True, False, False])
+    venv.seed(99)
+    venv.set_options({"reset_mask": mask})
+    o1 = venv.reset()
+    np.testing.assert_array_equal(o1[~mask], o0[~mask])
+    assert not np.array_equal(o1[mask], o0[mask])
+    # consumed: the next reset resets everything again
+    assert venv._options == [{}] * 4
+    venv.set_options({"bogus": 1})
+    with pytest.raises(ValueError, match="unknown reset options"):
+        venv.reset()
+
+
+def test_attr_methods_return_lists():
+    venv = CarpoolVecEnv(3, seed=0)
+    venv.reset()
+    assert venv.get_attr("render_mode") == [None, None, None]
+    assert venv.get_attr("num_envs", indices=[0, 2]) == [3, 3]
+    venv.set_attr("my_flag", 7)
+    assert venv.get_attr("my_flag", indices=1) == [7]
+    res = venv.env_method("get_params", indices=[0, 1])
+    assert len(res) == 2 and "mass_kg" in res[0]
+    assert venv.env_is_wrapped(Monitor) == [False, False, False]
+    with pytest.raises(AttributeError):
+        venv.get_attr("no_such_attribute")
+
+
+def test_info_keys_reach_the_per_env_infos():
+    venv = CarpoolVecEnv(4, seed=0, info_keys=("reward_terms", "params", "status"), **SHORT)
+    venv.reset()
+    assert set(venv.reset_infos[0]) == {"params"}
+    for _ in range(30):
+        _, rew, dones, infos = venv.step(np.ones((4, 1), np.float32))
+        for i, info in enumerate(infos):
+            assert set(info) >= {"reward_terms", "params", "status"}
+            assert sum(info["reward_terms"].values()) == pytest.approx(float(rew[i]), abs=1e-4)
+            if dones[i]:
+                assert "terminal_observation" in info
+
+
+def test_vec_monitor_and_vec_normalize():
+    venv = VecNormalize(VecMonitor(CarpoolVecEnv(8, seed=0, **SHORT)), gamma=0.99)
+    obs = venv.reset()
+    assert obs.shape == (8, venv.observation_space.shape[0])
+    episodes = 0
+    for _ in range(60):
+        obs, rew, dones, infos = venv.step(np.zeros((8, 1), np.float32))
+        for i in np.flatnonzero(dones):
+            assert "episode" in infos[i] and "terminal_observation" in infos[i]
+            assert np.all(np.abs(infos[i]["terminal_observation"]) <= venv.clip_obs)
+            episodes += 1
+    assert episodes >= 8
+    venv.close()
+
+
+@pytest.mark.timeout(240)
+def test_ppo_trains_and_improves_over_the_untrained_policy():
+    """A short PPO run under VecMonitor: the mean evaluation return must improve.
+
+    Measured here (2 cores): untrained ≈ -24, after 40k steps ≈ +140 (200-step
+    episodes; the maximum is ≈ 200), in about 5 s of training.
+    """
+    kw = dict(num_threads=1, max_episode_steps=200)
+    venv = VecMonitor(CarpoolVecEnv(32, seed=0, **kw))
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=64,
+        batch_size=256,
+        n_epochs=4,
+        learning_rate=1e-3,
+        policy_kwargs=dict(net_arch=[32, 32]),
+        device="cpu",
+        seed=0,
+        verbose=0,
+    )
+    eval_env = VecMonitor(CarpoolVecEnv(16, seed=123, **kw))
+    before, _ = evaluate_policy(model, eval_env, n_eval_episodes=32, deterministic=True)
+    t0 = time.perf_counter()
+    model.learn(40_000)
+    train_s = time.perf_counter() - t0
+    eval_env.seed(123)
+    after, _ = evaluate_policy(model, eval_env, n_eval_episodes=32, deterministic=True)
+    print(f"PPO: mean eval return before {before:.1f}, after {after:.1f} ({train_s:.1f} s of training)")
+    assert after > before + 50.0
+    # VecMonitor saw the training episodes
+    assert len(model.ep_info_buffer) > 0
+
+
+@pytest.mark.timeout(120)
+def test_sac_runs():
+    venv = VecNormalize(VecMonitor(CarpoolVecEnv(2, seed=0, num_threads=1, **SHORT)))
+    model = SAC(
+        "MlpPolicy", venv, learning_starts=50, batch_size=32, policy_kwargs=dict(net_arch=[16]), device="cpu", seed=0
+    )
+    model.learn(300)
+    r, _ = evaluate_policy(model, venv, n_eval_episodes=2)
+    assert np.isfinite(r)
+
+
+def test_evaluate_policy_without_monitor_warns_like_sb3():
+    model = PPO("MlpPolicy", CarpoolVecEnv(2, seed=0), n_steps=8, batch_size=8, device="cpu")
+    with pytest.warns(UserWarning, match="Monitor"):
+        evaluate_policy(model, CarpoolVecEnv(2, seed=0, **SHORT), n_eval_episodes=2)

@@ -352,7 +352,7 @@ impl<T: BlockTask> Engine<T> {
                         .zip(steps.par_chunks_mut(cl))
                         .zip(pending.par_chunks_mut(cl))
                         .enumerate()
-                        .for_each(&make)
+                        .for_each(make)
                 });
             }
             _ => self
@@ -363,7 +363,7 @@ impl<T: BlockTask> Engine<T> {
                 .zip(self.steps.chunks_mut(cl))
                 .zip(self.pending_reset.chunks_mut(cl))
                 .enumerate()
-                .for_each(&make),
+                .for_each(make),
         }
     }
 
@@ -373,16 +373,14 @@ impl<T: BlockTask> Engine<T> {
         let n = self.num_envs;
         let od = self.spec().obs_dim();
         check_len("obs", obs.len(), n * od)?;
-        if let Some(m) = mask {
-            if m.len() != n {
+        if let Some(m) = mask
+            && m.len() != n {
                 return Err(BatchError::PerEnvLength { name: "reset_mask", expected: n, got: m.len() });
             }
-        }
-        if let Seeds::PerEnv(s) = seeds {
-            if s.len() != n {
+        if let Seeds::PerEnv(s) = seeds
+            && s.len() != n {
                 return Err(BatchError::PerEnvLength { name: "seed", expected: n, got: s.len() });
             }
-        }
         let obs_rows = Rows(obs.as_mut_ptr());
         let task = self.task.clone();
         let offset = self.env_index_offset;

@@ -71,7 +71,7 @@ pub fn engine(task: &Arc<LaneKeeping>, n: usize, threads: usize, mode: Autoreset
 /// leave the lane, so episodes end and autoreset runs.
 pub fn action(i: usize, t: usize) -> f32 {
     let phase = (i as f32) * 0.37 + (t as f32) * 0.05;
-    let amp = if i % 5 == 0 { 0.9 } else { 0.05 };
+    let amp = if i.is_multiple_of(5) { 0.9 } else { 0.05 };
     amp * phase.sin()
 }
 

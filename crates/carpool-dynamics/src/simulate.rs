@@ -97,7 +97,7 @@ pub fn simulate(
     if x0.len() != ns {
         return Err(SimulateError::Shape { what: "x0", expected: ns, got: x0.len() });
     }
-    if inputs.len() % ni != 0 {
+    if !inputs.len().is_multiple_of(ni) {
         return Err(SimulateError::Shape { what: "inputs", expected: ni, got: inputs.len() });
     }
     check_finite("x0", x0, ns)?;

@@ -1,0 +1,120 @@
+//! `carpool serve`: owns a batch engine and serves it over shared memory (iceoryx2) under
+//! a service name, one client at a time, until SIGINT/SIGTERM.
+//!
+//! Prints one line starting with `carpool serve: ready` on stdout when clients can
+//! connect. A second server on a name in use fails at once (exit 1) saying so.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds};
+use carpool_shm::protocol::{ResetLayout, StepLayout, header_layout_json};
+use carpool_shm::{Server, ServerConfig};
+
+use crate::CliError;
+use crate::task::{build_task, load_config};
+
+/// Arguments of `serve`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Task config (TOML); the default task when omitted.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Number of envs N.
+    #[arg(long, default_value_t = 1024)]
+    num_envs: usize,
+    /// Engine worker threads (default: one per core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Seed of the initial reset (clients normally reset with their own seed).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Service name; several servers run side by side under different names.
+    #[arg(long, required_unless_present = "print_layout")]
+    service: Option<String>,
+    /// Autoreset mode: next_step, same_step or disabled.
+    #[arg(long, default_value = "next_step")]
+    autoreset: String,
+    /// Spin this many microseconds polling for a request before blocking (0: block).
+    #[arg(long, default_value_t = 0)]
+    spin_us: u64,
+    /// Print the message layout for this config and N as JSON and exit.
+    #[arg(long)]
+    print_layout: bool,
+    /// No per-session log lines on stderr.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Runs `serve`.
+pub fn run(args: Args) -> Result<(), CliError> {
+    carpool_shm::init_logging();
+    let autoreset = AutoresetMode::from_name(&args.autoreset).ok_or_else(|| CliError::Argument {
+        name: "--autoreset",
+        value: args.autoreset.clone(),
+        reason: "must be next_step, same_step or disabled",
+    })?;
+    let config = load_config(args.config.as_deref())?;
+    let non_finite = config.action.non_finite;
+    let config_toml = config.to_toml_string();
+    let task = build_task(config, args.config.as_deref())?;
+    let spec = carpool_env::BlockTask::spec(&*task).clone();
+    let n = args.num_envs;
+    if args.print_layout {
+        let l = StepLayout::new(n, spec.obs_dim(), spec.n_terms(), autoreset == AutoresetMode::SameStep);
+        let json = serde_json::json!({
+            "protocol_version": carpool_shm::PROTOCOL_VERSION,
+            "layout": l.to_json(),
+            "reset_layout": ResetLayout::new(n).to_json(),
+            "headers": header_layout_json(),
+        });
+        println!("{json}");
+        return Ok(());
+    }
+    let service = args.service.clone().unwrap_or_default();
+    let mut ec = EngineConfig::new(n);
+    ec.num_threads = args.threads;
+    ec.autoreset = autoreset;
+    ec.non_finite = non_finite;
+    let mut engine = Engine::new(task, &ec)?;
+    let mut obs = vec![0.0f32; n * spec.obs_dim()];
+    engine.reset(Seeds::Base(args.seed), None, &mut obs)?;
+    drop(obs);
+    let threads = engine.num_threads();
+    let mut sc = ServerConfig::new(&service);
+    sc.spin = Duration::from_micros(args.spin_us);
+    sc.verbose = !args.quiet;
+    sc.config_toml = config_toml;
+    let mut server = match Server::bind(engine, sc) {
+        Ok(s) => s,
+        Err(e) => fail(&e),
+    };
+    println!(
+        "carpool serve: ready on service `{service}` (num_envs={n}, obs_dim={}, action_dim={}, autoreset={}, threads={threads}, pid={})",
+        spec.obs_dim(),
+        spec.action_dim(),
+        autoreset.name(),
+        std::process::id()
+    );
+    let _ = std::io::stdout().flush();
+    match server.run() {
+        Ok(stats) => {
+            drop(server);
+            if !args.quiet {
+                eprintln!(
+                    "carpool serve: stopped `{service}` after {} requests ({} errors); services removed",
+                    stats.requests, stats.errors
+                );
+            }
+            Ok(())
+        }
+        Err(e) => fail(&e),
+    }
+}
+
+/// Exits with status 1 and the error (CliError has no shared-memory variant).
+fn fail(e: &carpool_shm::ShmError) -> ! {
+    eprintln!("error: {e}");
+    std::process::exit(i32::from(crate::error::EXIT_FAILURE));
+}

@@ -1,0 +1,480 @@
+//! The Rust client: opens a server's services (it never creates them), one request at
+//! a time, replies read in place from the received sample.
+
+use std::time::{Duration, Instant};
+
+use carpool_batch::Seeds;
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+
+use crate::error::{ShmError, ipc};
+use crate::info::ServerInfo;
+use crate::protocol::*;
+
+type Ipc = ipc::Service;
+
+/// How a client connects and waits.
+#[derive(Debug, Clone)]
+pub struct ConnectOptions {
+    /// How long `connect` waits for a server to appear on the name.
+    pub connect_timeout: Duration,
+    /// How long one request waits for its reply.
+    pub reply_timeout: Duration,
+    /// Longest single block on the event; between blocks the client checks that the
+    /// server node is still alive.
+    pub poll_slice: Duration,
+    /// Spin this long polling for the reply before blocking (0: block at once).
+    pub spin: Duration,
+}
+
+impl Default for ConnectOptions {
+    fn default() -> Self {
+        Self {
+            connect_timeout: Duration::from_secs(10),
+            reply_timeout: Duration::from_secs(30),
+            poll_slice: Duration::from_millis(50),
+            spin: Duration::ZERO,
+        }
+    }
+}
+
+/// The outputs of one step, borrowed from the received sample (valid until the next
+/// request of the client).
+#[derive(Debug)]
+pub struct StepView<'a> {
+    /// `N × obs_dim`.
+    pub obs: &'a [f32],
+    /// `N`.
+    pub reward: &'a [f32],
+    /// `N`.
+    pub terminated: &'a [bool],
+    /// `N`.
+    pub truncated: &'a [bool],
+    /// `N × n_terms`.
+    pub terms: &'a [f32],
+    /// `N` task status bits.
+    pub status: &'a [u8],
+    /// SAME_STEP: `N × obs_dim`; only rows of envs that ended are meaningful.
+    pub final_obs: Option<&'a [f32]>,
+}
+
+/// A connected client.
+pub struct Client {
+    service: String,
+    node: Node<Ipc>,
+    requests: Publisher<Ipc, [Block64], RequestHeader>,
+    responses: Subscriber<Ipc, [Block64], ResponseHeader>,
+    notifier: Notifier<Ipc>,
+    listener: Listener<Ipc>,
+    info: ServerInfo,
+    layout: StepLayout,
+    server_node: u128,
+    seq: u64,
+    last: Option<Sample<Ipc, [Block64], ResponseHeader>>,
+    opts: ConnectOptions,
+    closed: bool,
+}
+
+impl std::fmt::Debug for Client {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Client").field("service", &self.service).field("num_envs", &self.info.num_envs).finish()
+    }
+}
+
+fn service_name(name: &str) -> Result<ServiceName, ShmError> {
+    ServiceName::new(name).map_err(|e| ShmError::Protocol(format!("invalid service name `{name}`: {e:?}")))
+}
+
+/// Whether the node with id `id` is alive.
+pub fn node_alive(id: u128) -> bool {
+    let mut alive = false;
+    let _ = Node::<Ipc>::list(Config::global_config(), |s| {
+        if let NodeState::Alive(v) = &s
+            && v.id().value() == id
+        {
+            alive = true;
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    alive
+}
+
+impl Client {
+    /// Connects to the server on `service`: waits up to `opts.connect_timeout` for it to
+    /// appear, attaches, and fetches its spec.
+    pub fn connect(service: &str, opts: ConnectOptions) -> Result<Self, ShmError> {
+        let names = ServiceNames::new(service);
+        let node = NodeBuilder::new()
+            .name(&NodeName::new("carpool-client").map_err(ipc("node name"))?)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(ipc("create node"))?;
+        let (sn_to_server, sn_to_client, sn_request, sn_response) = (
+            service_name(&names.to_server)?,
+            service_name(&names.to_client)?,
+            service_name(&names.request)?,
+            service_name(&names.response)?,
+        );
+        let t0 = Instant::now();
+        // Wait for the server's services and its ports on them.
+        let (request_service, response_service, to_server, to_client) = loop {
+            let opened = (|| {
+                let to_server = node.service_builder(&sn_to_server).event().open().ok()?;
+                let to_client = node.service_builder(&sn_to_client).event().open().ok()?;
+                let req = node
+                    .service_builder(&sn_request)
+                    .publish_subscribe::<[Block64]>()
+                    .user_header::<RequestHeader>()
+                    .open()
+                    .ok()?;
+                let resp = node
+                    .service_builder(&sn_response)
+                    .publish_subscribe::<[Block64]>()
+                    .user_header::<ResponseHeader>()
+                    .open()
+                    .ok()?;
+                let ready = to_server.dynamic_config().number_of_listeners() >= 1
+                    && req.dynamic_config().number_of_subscribers() >= 1
+                    && resp.dynamic_config().number_of_publishers() >= 1;
+                ready.then_some((req, resp, to_server, to_client))
+            })();
+            if let Some(s) = opened {
+                break s;
+            }
+            if t0.elapsed() >= opts.connect_timeout {
+                return Err(ShmError::NoServer { service: service.to_owned(), waited_s: t0.elapsed().as_secs_f64() });
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        let busy = || ShmError::ServerBusy { service: service.to_owned() };
+        let step_blocks = 1usize; // grown below once the spec is known
+        let requests = request_service
+            .publisher_builder()
+            .initial_max_slice_len(step_blocks)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(limits::LOANED)
+            .create()
+            .map_err(|e| match e {
+                PublisherCreateError::ExceedsMaxSupportedPublishers => busy(),
+                e => ShmError::Ipc(format!("create publisher on `{}`: {e:?}", names.request)),
+            })?;
+        let responses = response_service.subscriber_builder().create().map_err(|e| match e {
+            SubscriberCreateError::ExceedsMaxSupportedSubscribers => busy(),
+            e => ShmError::Ipc(format!("create subscriber on `{}`: {e:?}", names.response)),
+        })?;
+        let notifier = to_server.notifier_builder().default_event_id(EventId::new(EVENT_MESSAGE)).create().map_err(
+            |e| match e {
+                iceoryx2::port::notifier::NotifierCreateError::ExceedsMaxSupportedNotifiers => busy(),
+                e => ShmError::Ipc(format!("create notifier on `{}`: {e:?}", names.to_server)),
+            },
+        )?;
+        let listener = to_client.listener_builder().create().map_err(|e| match e {
+            iceoryx2::port::listener::ListenerCreateError::ExceedsMaxSupportedListeners => busy(),
+            e => ShmError::Ipc(format!("create listener on `{}`: {e:?}", names.to_client)),
+        })?;
+        let mut client = Self {
+            service: service.to_owned(),
+            node,
+            requests,
+            responses,
+            notifier,
+            listener,
+            info: placeholder_info(),
+            layout: StepLayout::new(0, 0, 0, false),
+            server_node: 0,
+            seq: 0,
+            last: None,
+            opts,
+            closed: false,
+        };
+        let hdr = client.header(Command::GetSpec, 0);
+        let (rh, bytes) = client.roundtrip_owned(hdr, 1, |_| {})?;
+        let info: ServerInfo = serde_json::from_slice(&bytes[..rh.payload_bytes as usize])
+            .map_err(|e| ShmError::Protocol(format!("get-spec reply is not valid JSON: {e}")))?;
+        if info.protocol_version != PROTOCOL_VERSION {
+            return Err(ShmError::Protocol(format!(
+                "server speaks protocol {}, this client {PROTOCOL_VERSION}",
+                info.protocol_version
+            )));
+        }
+        client.layout = info.step_layout();
+        client.server_node = info.node_id().unwrap_or(0);
+        client.info = info;
+        Ok(client)
+    }
+
+    /// The server's spec, N and layouts.
+    pub fn info(&self) -> &ServerInfo {
+        &self.info
+    }
+
+    /// N.
+    pub fn num_envs(&self) -> usize {
+        self.info.num_envs
+    }
+
+    /// The service name.
+    pub fn service(&self) -> &str {
+        &self.service
+    }
+
+    /// The iceoryx2 node of this client.
+    pub fn node(&self) -> &Node<Ipc> {
+        &self.node
+    }
+
+    /// A request header for `command` (the caller may alter it, e.g. in tests).
+    pub fn header(&mut self, command: Command, flags: u32) -> RequestHeader {
+        self.seq += 1;
+        RequestHeader {
+            magic: MAGIC,
+            version: PROTOCOL_VERSION,
+            command: command as u32,
+            flags,
+            seq: self.seq,
+            num_envs: self.info.num_envs as u64,
+            seed: 0,
+            n_values: 0,
+            reserved: [0; 2],
+        }
+    }
+
+    fn command_name(hdr: &RequestHeader) -> &'static str {
+        Command::from_u32(hdr.command).map_or("an unknown command", Command::name)
+    }
+
+    /// Sends `hdr` with a payload of `blocks` written by `fill`; waits for the reply and
+    /// keeps its sample as the client's current one.
+    fn roundtrip(&mut self, hdr: RequestHeader, blocks: usize, fill: impl FnOnce(&mut [u8])) -> Result<(), ShmError> {
+        if self.closed {
+            return Err(ShmError::Closed { service: self.service.clone() });
+        }
+        let command = Self::command_name(&hdr);
+        let mut sample = self.requests.loan_slice_uninit(blocks).map_err(ipc(format!("loan a {command} request")))?;
+        *sample.user_header_mut() = hdr;
+        let p = sample.payload_mut();
+        // SAFETY: plain bytes of shared memory (see server::uninit_bytes).
+        let bytes = unsafe { std::slice::from_raw_parts_mut(p.as_mut_ptr().cast::<u8>(), p.len() * ALIGN) };
+        fill(bytes);
+        // SAFETY: the server reads only what the header says was written.
+        let sample = unsafe { sample.assume_init() };
+        sample.send().map_err(ipc(format!("send {command}")))?;
+        self.notifier.notify().map_err(ipc(format!("notify the server of {command}")))?;
+        let t0 = Instant::now();
+        loop {
+            while let Some(s) = self.responses.receive().map_err(ipc("receive a reply"))? {
+                if s.user_header().seq != hdr.seq {
+                    continue; // a stale reply of an earlier, abandoned request
+                }
+                let rh = *s.user_header();
+                if rh.status != Status::Ok as u32 {
+                    let n = (rh.payload_bytes as usize).min(s.payload().len() * ALIGN);
+                    let message = String::from_utf8_lossy(&as_bytes(s.payload())[..n]).into_owned();
+                    return Err(ShmError::Remote { command, status: Status::from_u32(rh.status), message });
+                }
+                self.last = Some(s);
+                return Ok(());
+            }
+            if !self.opts.spin.is_zero() {
+                let ts = Instant::now();
+                while ts.elapsed() < self.opts.spin && !self.responses.has_samples().unwrap_or(false) {
+                    std::hint::spin_loop();
+                }
+                if self.responses.has_samples().unwrap_or(false) {
+                    continue;
+                }
+            }
+            let mut died = false;
+            let woke = self
+                .listener
+                .timed_wait(|a| died |= a.id.as_value() == EVENT_PEER_DIED, self.opts.poll_slice)
+                .unwrap_or(0);
+            if died || (woke == 0 && self.server_node != 0 && !node_alive(self.server_node)) {
+                if self.responses.has_samples().unwrap_or(false) {
+                    continue;
+                }
+                return Err(ShmError::ServerDied { service: self.service.clone(), command });
+            }
+            if woke == 0 && t0.elapsed() >= self.opts.reply_timeout {
+                return Err(ShmError::Timeout {
+                    service: self.service.clone(),
+                    command,
+                    timeout_s: self.opts.reply_timeout.as_secs_f64(),
+                });
+            }
+        }
+    }
+
+    fn roundtrip_owned(
+        &mut self,
+        hdr: RequestHeader,
+        blocks: usize,
+        fill: impl FnOnce(&mut [u8]),
+    ) -> Result<(ResponseHeader, Vec<u8>), ShmError> {
+        self.roundtrip(hdr, blocks, fill)?;
+        let s = self.last.as_ref().expect("roundtrip keeps its reply");
+        Ok((*s.user_header(), as_bytes(s.payload()).to_vec()))
+    }
+
+    /// Sends a raw request (any header, any payload bytes, padded to whole blocks) and
+    /// returns the reply: for tests of the protocol's checks.
+    pub fn raw_request(&mut self, hdr: RequestHeader, payload: &[u8]) -> Result<(ResponseHeader, Vec<u8>), ShmError> {
+        self.roundtrip_owned(hdr, blocks_for(payload.len()), |b| b[..payload.len()].copy_from_slice(payload))
+    }
+
+    /// Resets the envs of `mask` (all when `None`). Returns the observations, `N × obs_dim`;
+    /// with a mask only the rows of reset envs are meaningful.
+    pub fn reset(&mut self, seeds: Seeds<'_>, mask: Option<&[bool]>) -> Result<&[f32], ShmError> {
+        let n = self.info.num_envs;
+        if let Some(m) = mask
+            && m.len() != n
+        {
+            return Err(ShmError::Protocol(format!("reset mask has {} entries, num_envs is {n}", m.len())));
+        }
+        if let Seeds::PerEnv(s) = seeds
+            && s.len() != n
+        {
+            return Err(ShmError::Protocol(format!("{} per-env seeds, num_envs is {n}", s.len())));
+        }
+        let mut flags = 0;
+        let mut seed = 0;
+        match seeds {
+            Seeds::Continue => {}
+            Seeds::Base(s) => {
+                flags |= FLAG_SEED;
+                seed = s;
+            }
+            Seeds::PerEnv(_) => flags |= FLAG_PER_ENV_SEEDS,
+        }
+        if mask.is_some() {
+            flags |= FLAG_MASK;
+        }
+        let mut hdr = self.header(Command::Reset, flags);
+        hdr.seed = seed;
+        let rl = ResetLayout::new(n);
+        let blocks = if flags & (FLAG_PER_ENV_SEEDS | FLAG_MASK) != 0 { rl.total_bytes / ALIGN } else { 1 };
+        self.roundtrip(hdr, blocks, |b| {
+            if let Seeds::PerEnv(s) = seeds {
+                // SAFETY: offset 0, aligned, n u64 within total_bytes.
+                unsafe { view_mut::<u64>(b, rl.seeds, n) }.copy_from_slice(s);
+            }
+            if let Some(m) = mask {
+                for (d, &v) in b[rl.mask..rl.mask + n].iter_mut().zip(m) {
+                    *d = u8::from(v);
+                }
+            }
+        })?;
+        let s = self.last.as_ref().expect("reply kept");
+        // SAFETY: obs at 0 of the reset reply, n·od f32.
+        Ok(unsafe { view::<f32>(as_bytes(s.payload()), self.layout.obs, n * self.layout.obs_dim) })
+    }
+
+    /// Steps with `actions` (`N × action_dim`), copied into the request sample.
+    pub fn step(&mut self, actions: &[f32]) -> Result<StepView<'_>, ShmError> {
+        let expected = self.info.num_envs * self.info.action_dim();
+        if actions.len() != expected {
+            return Err(ShmError::Protocol(format!(
+                "actions must have num_envs × action_dim = {expected} values, got {}",
+                actions.len()
+            )));
+        }
+        self.step_with(|a| a.copy_from_slice(actions))
+    }
+
+    /// Steps with actions written by `write` straight into the request sample.
+    pub fn step_with(&mut self, write: impl FnOnce(&mut [f32])) -> Result<StepView<'_>, ShmError> {
+        let (n, ad) = (self.info.num_envs, self.info.action_dim());
+        let mut hdr = self.header(Command::Step, 0);
+        hdr.n_values = (n * ad) as u64;
+        self.roundtrip(hdr, step_request_bytes(n, ad) / ALIGN, |b| {
+            // SAFETY: offset 0, aligned, n·ad f32 within the payload.
+            write(unsafe { view_mut::<f32>(b, 0, n * ad) })
+        })?;
+        Ok(self.last_step())
+    }
+
+    /// The outputs of the last step reply.
+    fn last_step(&self) -> StepView<'_> {
+        let l = &self.layout;
+        let n = l.num_envs;
+        let s = self.last.as_ref().expect("reply kept");
+        let b = as_bytes(s.payload());
+        // SAFETY: the server wrote a step reply of this layout: aligned, in bounds; the
+        // flags hold 0/1 written as bool.
+        unsafe {
+            StepView {
+                obs: view::<f32>(b, l.obs, n * l.obs_dim),
+                reward: view::<f32>(b, l.reward, n),
+                terminated: view::<bool>(b, l.terminated, n),
+                truncated: view::<bool>(b, l.truncated, n),
+                terms: view::<f32>(b, l.terms, n * l.n_terms),
+                status: view::<u8>(b, l.status, n),
+                final_obs: l.final_obs.map(|o| view::<f32>(b, o, n * l.obs_dim)),
+            }
+        }
+    }
+
+    /// Every env's current parameters, `N × param_names.len()`, row-major.
+    pub fn params(&mut self) -> Result<Vec<f64>, ShmError> {
+        let count = self.info.num_envs * self.info.param_names.len();
+        let hdr = self.header(Command::GetParams, 0);
+        self.roundtrip(hdr, 1, |_| {})?;
+        let s = self.last.as_ref().expect("reply kept");
+        // SAFETY: f64 × count at offset 0 of the reply.
+        Ok(unsafe { view::<f64>(as_bytes(s.payload()), 0, count) }.to_vec())
+    }
+
+    /// Ends the session; the server goes on serving the next client.
+    pub fn close(&mut self) -> Result<(), ShmError> {
+        if self.closed {
+            return Ok(());
+        }
+        let hdr = self.header(Command::Close, 0);
+        let r = self.roundtrip(hdr, 1, |_| {});
+        self.closed = true;
+        self.last = None;
+        r
+    }
+}
+
+impl Drop for Client {
+    fn drop(&mut self) {
+        if !self.closed {
+            self.opts.reply_timeout = self.opts.reply_timeout.min(Duration::from_secs(1));
+            let _ = self.close();
+        }
+    }
+}
+
+fn placeholder_info() -> ServerInfo {
+    ServerInfo {
+        protocol_version: PROTOCOL_VERSION,
+        service: String::new(),
+        server_node_id: String::new(),
+        server_pid: 0,
+        num_envs: 0,
+        num_threads: 0,
+        autoreset: String::new(),
+        id: String::new(),
+        obs_names: vec![],
+        obs_low: vec![],
+        obs_high: vec![],
+        action_names: vec![],
+        action_low: vec![],
+        action_high: vec![],
+        reward_terms: vec![],
+        max_episode_steps: 0,
+        dt_s: 0.0,
+        param_names: vec![],
+        layout: serde_json::Value::Null,
+        reset_layout: serde_json::Value::Null,
+        headers: serde_json::Value::Null,
+        config_toml: String::new(),
+    }
+}

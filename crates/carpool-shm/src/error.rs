@@ -1,0 +1,79 @@
+//! Errors of the server and the client.
+
+use crate::protocol::Status;
+
+/// Why a shared-memory operation failed. Messages name the service and the value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ShmError {
+    /// An iceoryx2 call failed (the text is iceoryx2's error and what was being done).
+    #[error("iceoryx2: {0}")]
+    Ipc(String),
+    /// A server already serves this name.
+    #[error(
+        "service `{service}` is already served by a running carpool server; choose another --service name or stop that server"
+    )]
+    ServiceInUse {
+        /// The name.
+        service: String,
+    },
+    /// No server answered on this name within the timeout.
+    #[error(
+        "no carpool server on service `{service}` (waited {waited_s:.1} s); start one with `carpool serve --service {service} ...`"
+    )]
+    NoServer {
+        /// The name.
+        service: String,
+        /// Seconds waited.
+        waited_s: f64,
+    },
+    /// The server already has a client.
+    #[error(
+        "the carpool server on `{service}` already has a client (it serves one at a time); close that client or start another server"
+    )]
+    ServerBusy {
+        /// The name.
+        service: String,
+    },
+    /// The server process died (or left) while this client waited.
+    #[error("the carpool server on `{service}` died or went away while this client waited for its reply to {command}")]
+    ServerDied {
+        /// The name.
+        service: String,
+        /// The command waited on.
+        command: &'static str,
+    },
+    /// No reply within the timeout although the server still runs.
+    #[error("no reply from the carpool server on `{service}` to {command} within {timeout_s:.1} s")]
+    Timeout {
+        /// The name.
+        service: String,
+        /// The command waited on.
+        command: &'static str,
+        /// The timeout.
+        timeout_s: f64,
+    },
+    /// The server answered with an error.
+    #[error("server rejected {command} ({}): {message}", status.name())]
+    Remote {
+        /// The command.
+        command: &'static str,
+        /// Its status.
+        status: Status,
+        /// The server's message.
+        message: String,
+    },
+    /// A reply that does not follow the protocol, or a caller's wrong argument.
+    #[error("protocol: {0}")]
+    Protocol(String),
+    /// The client was closed.
+    #[error("the shared-memory client of `{service}` is closed")]
+    Closed {
+        /// The name.
+        service: String,
+    },
+}
+
+/// `Err(ShmError::Ipc(...))` from an iceoryx2 error and what was being done.
+pub(crate) fn ipc<E: std::fmt::Debug>(what: impl std::fmt::Display) -> impl FnOnce(E) -> ShmError {
+    move |e| ShmError::Ipc(format!("{what}: {e:?}"))
+}

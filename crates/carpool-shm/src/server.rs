@@ -1,0 +1,604 @@
+//! The server loop: owns an [`Engine`], answers one client at a time.
+//!
+//! * The engine writes its outputs straight into the loaned response sample (no copy).
+//! * Waits on the `to-server` event with a timeout slice (optionally after a short spin);
+//!   between slices it checks for SIGINT/SIGTERM and cleans up dead nodes, so a client
+//!   killed mid-step frees its place for the next one.
+//! * Every command is validated before it reaches the engine; a rejected command gets an
+//!   error reply and changes nothing. A panic in the engine is caught: it is logged, the
+//!   reply is [`Status::Internal`], and the server refuses further reset/step/get-params
+//!   (the engine's state is unknown) until it is restarted; get-spec and close still work.
+
+use std::mem::MaybeUninit;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use carpool_batch::{AutoresetMode, Engine, Seeds, StepBuffers};
+use carpool_env::BlockTask;
+use iceoryx2::port::listener::{Listener, ListenerCreateError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+
+use crate::error::{ShmError, ipc};
+use crate::info::ServerInfo;
+use crate::protocol::*;
+
+/// How a server runs.
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    /// The service name (`NAME`; the services are `NAME/request`, ...).
+    pub service: String,
+    /// Spin this long checking for a request before blocking (0: block at once).
+    pub spin: Duration,
+    /// Longest single block on the event; between blocks the server checks for
+    /// termination and dead nodes.
+    pub poll_slice: Duration,
+    /// Log one line per client close/death to stderr.
+    pub verbose: bool,
+    /// The resolved task config as TOML, passed on in get-spec (may be empty).
+    pub config_toml: String,
+}
+
+impl ServerConfig {
+    /// Defaults for `service`.
+    pub fn new(service: &str) -> Self {
+        Self {
+            service: service.to_owned(),
+            spin: Duration::ZERO,
+            poll_slice: Duration::from_millis(100),
+            verbose: true,
+            config_toml: String::new(),
+        }
+    }
+}
+
+/// Counters of one [`Server::run`].
+#[derive(Debug, Clone, Default)]
+pub struct ServeStats {
+    /// Requests answered (errors included).
+    pub requests: u64,
+    /// Error replies.
+    pub errors: u64,
+    /// Close commands received.
+    pub closes: u64,
+}
+
+type Ipc = ipc::Service;
+
+/// A bound server: its services exist and it is the one listener on `NAME/to-server`.
+pub struct Server<T: BlockTask> {
+    engine: Engine<T>,
+    cfg: ServerConfig,
+    info: ServerInfo,
+    info_json: Vec<u8>,
+    layout: StepLayout,
+    node: Node<Ipc>,
+    requests: Subscriber<Ipc, [Block64], RequestHeader>,
+    responses: Publisher<Ipc, [Block64], ResponseHeader>,
+    listener: Listener<Ipc>,
+    notifier: Notifier<Ipc>,
+    poisoned: Option<String>,
+    stop: Arc<AtomicBool>,
+    stats: ServeStats,
+}
+
+impl<T: BlockTask> std::fmt::Debug for Server<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Server").field("service", &self.cfg.service).field("engine", &self.engine).finish()
+    }
+}
+
+fn service_name(name: &str) -> Result<ServiceName, ShmError> {
+    ServiceName::new(name).map_err(|e| ShmError::Protocol(format!("invalid service name `{name}`: {e:?}")))
+}
+
+/// A panic payload as text.
+pub(crate) fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = p.downcast_ref::<&str>() {
+        (*s).to_owned()
+    } else if let Some(s) = p.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "non-string panic payload".to_owned()
+    }
+}
+
+/// A failed command: status and message.
+struct Reject(Status, String);
+
+fn bad(msg: impl Into<String>) -> Reject {
+    Reject(Status::BadRequest, msg.into())
+}
+
+impl<T: BlockTask> Server<T> {
+    /// Creates (or, after a crash, re-opens) the services of `cfg.service` and attaches to
+    /// them. Fails with [`ShmError::ServiceInUse`] when another server holds the name.
+    pub fn bind(engine: Engine<T>, cfg: ServerConfig) -> Result<Self, ShmError> {
+        let names = ServiceNames::new(&cfg.service);
+        let node_name = NodeName::new(&format!("carpool-serve:{}", cfg.service))
+            .or_else(|_| NodeName::new("carpool-serve"))
+            .map_err(ipc("node name"))?;
+        // Creating a node removes the stale resources of dead nodes (iceoryx2's default),
+        // among them those of a server or client that was killed on this name.
+        let node = NodeBuilder::new().name(&node_name).create::<Ipc>().map_err(ipc("create node"))?;
+        node.try_cleanup_dead_nodes();
+        // Installs the SIGINT/SIGTERM handler now, not at the first wait.
+        let _ = node.wait(Duration::ZERO);
+
+        let to_server = node
+            .service_builder(&service_name(&names.to_server)?)
+            .event()
+            .max_listeners(limits::PORTS)
+            .max_notifiers(limits::PORTS)
+            .max_nodes(limits::NODES)
+            .event_id_max_value(8)
+            .notifier_dead_event(EventId::new(EVENT_PEER_DIED))
+            .open_or_create()
+            .map_err(ipc(format!("open or create event service `{}`", names.to_server)))?;
+        // The single listener is the lock on the name.
+        let listener = match to_server.listener_builder().create() {
+            Ok(l) => l,
+            Err(ListenerCreateError::ExceedsMaxSupportedListeners) => {
+                return Err(ShmError::ServiceInUse { service: cfg.service.clone() });
+            }
+            Err(e) => return Err(ShmError::Ipc(format!("create listener on `{}`: {e:?}", names.to_server))),
+        };
+        let to_client = node
+            .service_builder(&service_name(&names.to_client)?)
+            .event()
+            .max_listeners(limits::PORTS)
+            .max_notifiers(limits::PORTS)
+            .max_nodes(limits::NODES)
+            .event_id_max_value(8)
+            .notifier_dead_event(EventId::new(EVENT_PEER_DIED))
+            .open_or_create()
+            .map_err(ipc(format!("open or create event service `{}`", names.to_client)))?;
+        let notifier = to_client.notifier_builder().default_event_id(EventId::new(EVENT_MESSAGE)).create().map_err(
+            |e| match e {
+                iceoryx2::port::notifier::NotifierCreateError::ExceedsMaxSupportedNotifiers => {
+                    ShmError::ServiceInUse { service: cfg.service.clone() }
+                }
+                e => ShmError::Ipc(format!("create notifier on `{}`: {e:?}", names.to_client)),
+            },
+        )?;
+
+        let request_service = node
+            .service_builder(&service_name(&names.request)?)
+            .publish_subscribe::<[Block64]>()
+            .user_header::<RequestHeader>()
+            .max_publishers(limits::PORTS)
+            .max_subscribers(limits::PORTS)
+            .max_nodes(limits::NODES)
+            .history_size(0)
+            .subscriber_max_buffer_size(limits::BUFFER)
+            .subscriber_max_borrowed_samples(limits::BORROWED)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(ipc(format!("open or create service `{}`", names.request)))?;
+        let response_service = node
+            .service_builder(&service_name(&names.response)?)
+            .publish_subscribe::<[Block64]>()
+            .user_header::<ResponseHeader>()
+            .max_publishers(limits::PORTS)
+            .max_subscribers(limits::PORTS)
+            .max_nodes(limits::NODES)
+            .history_size(0)
+            .subscriber_max_buffer_size(limits::BUFFER)
+            .subscriber_max_borrowed_samples(limits::BORROWED)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(ipc(format!("open or create service `{}`", names.response)))?;
+
+        let spec = engine.spec();
+        let autoreset = engine.autoreset();
+        let layout =
+            StepLayout::new(engine.num_envs(), spec.obs_dim(), spec.n_terms(), autoreset == AutoresetMode::SameStep);
+        let mut info = ServerInfo::new(
+            &cfg.service,
+            node.id().value(),
+            spec,
+            engine.num_envs(),
+            engine.num_threads(),
+            autoreset.name(),
+            engine.task().param_names(),
+        );
+        info.config_toml = cfg.config_toml.clone();
+        let info_json = serde_json::to_vec(&info).map_err(|e| ShmError::Protocol(format!("spec to JSON: {e}")))?;
+        let initial_blocks = layout.total_blocks().max(blocks_for(info_json.len()));
+
+        let requests = request_service
+            .subscriber_builder()
+            .create()
+            .map_err(ipc(format!("create subscriber on `{}`", names.request)))?;
+        let responses = response_service
+            .publisher_builder()
+            .initial_max_slice_len(initial_blocks)
+            // get-params (f64 per parameter) may need more than a step; grow then.
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(limits::LOANED)
+            .create()
+            .map_err(ipc(format!("create publisher on `{}`", names.response)))?;
+
+        Ok(Self {
+            engine,
+            cfg,
+            info,
+            info_json,
+            layout,
+            node,
+            requests,
+            responses,
+            listener,
+            notifier,
+            poisoned: None,
+            stop: Arc::new(AtomicBool::new(false)),
+            stats: ServeStats::default(),
+        })
+    }
+
+    /// What get-spec answers.
+    pub fn info(&self) -> &ServerInfo {
+        &self.info
+    }
+
+    /// The engine.
+    pub fn engine_mut(&mut self) -> &mut Engine<T> {
+        &mut self.engine
+    }
+
+    /// Setting this flag ends [`Server::run`] within one poll slice (for servers run on a
+    /// thread; a process uses SIGINT/SIGTERM).
+    pub fn stop_flag(&self) -> Arc<AtomicBool> {
+        self.stop.clone()
+    }
+
+    fn log(&self, msg: &str) {
+        if self.cfg.verbose {
+            eprintln!("carpool serve [{}]: {msg}", self.cfg.service);
+        }
+    }
+
+    fn termination_requested(&self) -> bool {
+        self.stop.load(Ordering::Relaxed) || self.node.wait(Duration::ZERO).is_err()
+    }
+
+    /// Serves until SIGINT/SIGTERM (or the stop flag). Dropping the server afterwards
+    /// removes its ports; iceoryx2 removes each service when its last user is gone.
+    pub fn run(&mut self) -> Result<ServeStats, ShmError> {
+        let mut last_check = Instant::now();
+        let mut last_cleanup = Instant::now();
+        loop {
+            // Drain every request that is there.
+            loop {
+                match self.requests.receive() {
+                    Ok(Some(sample)) => self.handle(sample),
+                    Ok(None) => break,
+                    Err(e) => {
+                        self.log(&format!("receive failed: {e:?}"));
+                        break;
+                    }
+                }
+            }
+            if last_check.elapsed() >= self.cfg.poll_slice {
+                last_check = Instant::now();
+                if self.termination_requested() {
+                    break;
+                }
+            }
+            if !self.cfg.spin.is_zero() {
+                let t0 = Instant::now();
+                let mut got = false;
+                while t0.elapsed() < self.cfg.spin {
+                    if self.requests.has_samples().unwrap_or(false) {
+                        got = true;
+                        break;
+                    }
+                    std::hint::spin_loop();
+                }
+                if got {
+                    let _ = self.listener.try_wait(|_| {});
+                    continue;
+                }
+            }
+            let mut peer_died = false;
+            let woke = self.listener.timed_wait(
+                |a| {
+                    if a.id.as_value() == EVENT_PEER_DIED {
+                        peer_died = true;
+                    }
+                },
+                self.cfg.poll_slice,
+            );
+            if peer_died {
+                self.log("a client died; its resources were cleaned up, waiting for the next client");
+            }
+            match woke {
+                Ok(0) | Err(_) => {
+                    // Idle slice: termination, and dead nodes (a client killed mid-step).
+                    last_check = Instant::now();
+                    if self.termination_requested() {
+                        break;
+                    }
+                    if last_cleanup.elapsed() >= Duration::from_millis(500) {
+                        last_cleanup = Instant::now();
+                        let state = self.node.try_cleanup_dead_nodes();
+                        if state.cleanups > 0 {
+                            self.log(&format!("cleaned up {} dead node(s)", state.cleanups));
+                        }
+                    }
+                }
+                Ok(_) => {}
+            }
+        }
+        self.log("termination requested; shutting down");
+        Ok(self.stats.clone())
+    }
+
+    fn header(&self, req: &RequestHeader, status: Status) -> ResponseHeader {
+        let spec = self.engine.spec();
+        ResponseHeader {
+            magic: MAGIC,
+            version: PROTOCOL_VERSION,
+            command: req.command,
+            status: status as u32,
+            seq: req.seq,
+            num_envs: self.engine.num_envs() as u64,
+            payload_bytes: 0,
+            flags: if self.layout.final_obs.is_some() { FLAG_FINAL_OBS } else { 0 },
+            obs_dim: spec.obs_dim() as u32,
+            action_dim: spec.action_dim() as u32,
+            n_terms: spec.n_terms() as u32,
+            reserved: [0; 2],
+        }
+    }
+
+    fn send_error(&mut self, req: &RequestHeader, status: Status, msg: &str) {
+        self.stats.errors += 1;
+        let text = msg.as_bytes();
+        let mut hdr = self.header(req, status);
+        hdr.payload_bytes = text.len() as u64;
+        match self.responses.loan_slice_uninit(blocks_for(text.len())) {
+            Ok(mut s) => {
+                *s.user_header_mut() = hdr;
+                let bytes = uninit_bytes(s.payload_mut());
+                bytes[..text.len()].copy_from_slice(text);
+                // SAFETY: the error reader reads only `payload_bytes` bytes, all written.
+                let s = unsafe { s.assume_init() };
+                if let Err(e) = s.send() {
+                    self.log(&format!("sending an error reply failed: {e:?}"));
+                }
+            }
+            Err(e) => self.log(&format!("loan for an error reply failed: {e:?}")),
+        }
+        let _ = self.notifier.notify();
+    }
+
+    fn handle(&mut self, sample: Sample<Ipc, [Block64], RequestHeader>) {
+        self.stats.requests += 1;
+        let req = *sample.user_header();
+        let payload = as_bytes(sample.payload());
+        let result = self.dispatch(&req, payload);
+        drop(sample);
+        match result {
+            Ok(()) => {
+                let _ = self.notifier.notify();
+            }
+            Err(Reject(status, msg)) => self.send_error(&req, status, &msg),
+        }
+    }
+
+    fn dispatch(&mut self, req: &RequestHeader, payload: &[u8]) -> Result<(), Reject> {
+        if req.magic != MAGIC || req.version != PROTOCOL_VERSION {
+            return Err(Reject(
+                Status::VersionMismatch,
+                format!(
+                    "protocol version {} (magic {:#x}) is not this server's version {} (magic {:#x})",
+                    req.version, req.magic, PROTOCOL_VERSION, MAGIC
+                ),
+            ));
+        }
+        let Some(command) = Command::from_u32(req.command) else {
+            return Err(bad(format!("unknown command {}", req.command)));
+        };
+        let n = self.engine.num_envs();
+        if command != Command::GetSpec && req.num_envs != n as u64 {
+            return Err(bad(format!("request is for num_envs = {}, but this server has num_envs = {n}", req.num_envs)));
+        }
+        if let (Some(why), Command::Reset | Command::Step | Command::GetParams) = (&self.poisoned, command) {
+            return Err(Reject(Status::Internal, format!("the engine panicked earlier ({why}); restart the server")));
+        }
+        match command {
+            Command::GetSpec => {
+                expect_blocks(command, payload, 1)?;
+                let json = std::mem::take(&mut self.info_json);
+                let r = self.reply(req, blocks_for(json.len()), |bytes| {
+                    bytes[..json.len()].copy_from_slice(&json);
+                    Ok(json.len())
+                });
+                self.info_json = json;
+                r
+            }
+            Command::Close => {
+                expect_blocks(command, payload, 1)?;
+                self.stats.closes += 1;
+                self.log("client closed its session");
+                self.reply(req, 1, |_| Ok(0))
+            }
+            Command::Step => self.step(req, payload),
+            Command::Reset => self.reset(req, payload),
+            Command::GetParams => {
+                expect_blocks(command, payload, 1)?;
+                let np = self.engine.task().param_names().len();
+                let count = n * np;
+                let mut params = vec![0.0f64; count];
+                self.guarded("get-params", |e| e.params(&mut params))?;
+                self.reply(req, blocks_for(count * 8), |bytes| {
+                    // SAFETY: offset 0 of a 64-byte aligned payload; f64 accepts any bits.
+                    unsafe { view_mut::<f64>(bytes, 0, count) }.copy_from_slice(&params);
+                    Ok(count * 8)
+                })
+            }
+        }
+    }
+
+    /// Runs an engine call, turning an error into InvalidInput and a panic into Internal.
+    fn guarded<R>(
+        &mut self,
+        what: &str,
+        f: impl FnOnce(&mut Engine<T>) -> Result<R, carpool_batch::BatchError>,
+    ) -> Result<R, Reject> {
+        match catch_unwind(AssertUnwindSafe(|| f(&mut self.engine))) {
+            Ok(Ok(r)) => Ok(r),
+            Ok(Err(e)) => Err(Reject(Status::InvalidInput, e.to_string())),
+            Err(p) => {
+                let msg = format!("engine panicked in {what}: {}", panic_text(&*p));
+                self.log(&format!("{msg}; refusing reset/step/get-params until restarted"));
+                self.poisoned = Some(msg.clone());
+                Err(Reject(Status::Internal, msg))
+            }
+        }
+    }
+
+    /// Loans a response of `blocks`, lets `fill` write it (returns payload bytes), sends.
+    fn reply(
+        &mut self,
+        req: &RequestHeader,
+        blocks: usize,
+        fill: impl FnOnce(&mut [u8]) -> Result<usize, Reject>,
+    ) -> Result<(), Reject> {
+        let mut sample = self
+            .responses
+            .loan_slice_uninit(blocks)
+            .map_err(|e| Reject(Status::Internal, format!("cannot loan a reply of {blocks} blocks: {e:?}")))?;
+        let n = fill(uninit_bytes(sample.payload_mut()))?;
+        let mut hdr = self.header(req, Status::Ok);
+        hdr.payload_bytes = n as u64;
+        *sample.user_header_mut() = hdr;
+        // SAFETY: the client reads only what `fill` wrote (see the layouts).
+        let sample = unsafe { sample.assume_init() };
+        sample.send().map_err(|e| Reject(Status::Internal, format!("send failed: {e:?}")))?;
+        Ok(())
+    }
+
+    fn step(&mut self, req: &RequestHeader, payload: &[u8]) -> Result<(), Reject> {
+        let n = self.engine.num_envs();
+        let ad = self.engine.spec().action_dim();
+        if req.n_values != (n * ad) as u64 {
+            return Err(bad(format!(
+                "step carries {} action values; this server needs num_envs × action_dim = {n} × {ad} = {}",
+                req.n_values,
+                n * ad
+            )));
+        }
+        expect_blocks(Command::Step, payload, step_request_bytes(n, ad) / ALIGN)?;
+        // SAFETY: offset 0 of a 64-byte aligned payload holds n·ad f32 (checked above).
+        let actions = unsafe { view::<f32>(payload, 0, n * ad) };
+        let l = self.layout;
+        let (od, nt) = (l.obs_dim, l.n_terms);
+        let mut sample = self
+            .responses
+            .loan_slice_uninit(l.total_blocks())
+            .map_err(|e| Reject(Status::Internal, format!("cannot loan a step reply: {e:?}")))?;
+        let bytes = uninit_bytes(sample.payload_mut());
+        // The flags become `&mut [bool]`: give them valid bits first (2N bytes, no copy).
+        bytes[l.terminated..l.terminated + n].fill(0);
+        bytes[l.truncated..l.truncated + n].fill(0);
+        let base = bytes.as_mut_ptr();
+        // SAFETY: the layout's regions are disjoint, in bounds, 64-byte aligned; f32/u8
+        // accept any bits and the bool regions were just zeroed.
+        let out = unsafe {
+            StepBuffers {
+                obs: std::slice::from_raw_parts_mut(base.add(l.obs).cast::<f32>(), n * od),
+                reward: std::slice::from_raw_parts_mut(base.add(l.reward).cast::<f32>(), n),
+                terminated: std::slice::from_raw_parts_mut(base.add(l.terminated).cast::<bool>(), n),
+                truncated: std::slice::from_raw_parts_mut(base.add(l.truncated).cast::<bool>(), n),
+                terms: Some(std::slice::from_raw_parts_mut(base.add(l.terms).cast::<f32>(), n * nt)),
+                status: Some(std::slice::from_raw_parts_mut(base.add(l.status), n)),
+                final_obs: l.final_obs.map(|o| std::slice::from_raw_parts_mut(base.add(o).cast::<f32>(), n * od)),
+            }
+        };
+        self.guarded("step", |e| e.step(actions, out))?;
+        let mut hdr = self.header(req, Status::Ok);
+        hdr.payload_bytes = l.total_bytes as u64;
+        *sample.user_header_mut() = hdr;
+        // SAFETY: the engine wrote obs, reward, flags, terms, status of every env; final_obs
+        // rows are read only for envs that ended (which the engine wrote).
+        let sample = unsafe { sample.assume_init() };
+        sample.send().map_err(|e| Reject(Status::Internal, format!("send failed: {e:?}")))?;
+        Ok(())
+    }
+
+    fn reset(&mut self, req: &RequestHeader, payload: &[u8]) -> Result<(), Reject> {
+        let n = self.engine.num_envs();
+        let rl = ResetLayout::new(n);
+        let with_seeds = req.flags & FLAG_PER_ENV_SEEDS != 0;
+        let with_mask = req.flags & FLAG_MASK != 0;
+        if req.flags & !(FLAG_SEED | FLAG_PER_ENV_SEEDS | FLAG_MASK) != 0 {
+            return Err(bad(format!("unknown reset flags {:#x}", req.flags)));
+        }
+        if with_seeds && req.flags & FLAG_SEED != 0 {
+            return Err(bad("reset carries both a base seed and per-env seeds"));
+        }
+        let blocks = if with_seeds || with_mask { rl.total_bytes / ALIGN } else { 1 };
+        expect_blocks(Command::Reset, payload, blocks)?;
+        let mask: Option<Vec<bool>> = if with_mask {
+            let raw = &payload[rl.mask..rl.mask + n];
+            if let Some(i) = raw.iter().position(|&b| b > 1) {
+                return Err(bad(format!("reset mask entry {i} is {}, not 0 or 1", raw[i])));
+            }
+            Some(raw.iter().map(|&b| b == 1).collect())
+        } else {
+            None
+        };
+        // SAFETY: offset 0, 64-byte aligned, n u64 (payload size checked above).
+        let per_env: Option<&[u64]> = with_seeds.then(|| unsafe { view::<u64>(payload, 0, n) });
+        let seeds = match (per_env, req.flags & FLAG_SEED != 0) {
+            (Some(s), _) => Seeds::PerEnv(s),
+            (None, true) => Seeds::Base(req.seed),
+            (None, false) => Seeds::Continue,
+        };
+        let l = self.layout;
+        let mut sample = self
+            .responses
+            .loan_slice_uninit(l.reset_bytes / ALIGN)
+            .map_err(|e| Reject(Status::Internal, format!("cannot loan a reset reply: {e:?}")))?;
+        let bytes = uninit_bytes(sample.payload_mut());
+        // SAFETY: offset 0, aligned, n·od f32 within reset_bytes.
+        let obs = unsafe { view_mut::<f32>(bytes, l.obs, n * l.obs_dim) };
+        self.guarded("reset", |e| e.reset(seeds, mask.as_deref(), obs))?;
+        let mut hdr = self.header(req, Status::Ok);
+        hdr.payload_bytes = l.reset_bytes as u64;
+        *sample.user_header_mut() = hdr;
+        // SAFETY: rows of reset envs were written; the client keeps its own rows of others.
+        let sample = unsafe { sample.assume_init() };
+        sample.send().map_err(|e| Reject(Status::Internal, format!("send failed: {e:?}")))?;
+        Ok(())
+    }
+}
+
+fn expect_blocks(command: Command, payload: &[u8], blocks: usize) -> Result<(), Reject> {
+    let got = payload.len() / ALIGN;
+    if got != blocks {
+        let what = if got > blocks { "oversized" } else { "undersized" };
+        return Err(bad(format!(
+            "{what} {} request: payload of {got} blocks ({} bytes), expected {blocks} blocks",
+            command.name(),
+            payload.len()
+        )));
+    }
+    Ok(())
+}
+
+/// The bytes of a loaned, uninitialized payload.
+///
+/// The payload lives in a shared-memory segment that the OS zero-filled when it was
+/// mapped and that only ever holds plain bytes afterwards, so reading it as `u8` is sound.
+fn uninit_bytes(p: &mut [MaybeUninit<Block64>]) -> &mut [u8] {
+    // SAFETY: see above; Block64 is 64 plain bytes with no padding.
+    unsafe { std::slice::from_raw_parts_mut(p.as_mut_ptr().cast::<u8>(), p.len() * ALIGN) }
+}

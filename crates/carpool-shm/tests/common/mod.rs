@@ -1,0 +1,98 @@
+//! Test helpers: a server (or client) child process killed on drop, unique names.
+
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::Duration;
+
+pub const TOOL: &str = env!("CARGO_BIN_EXE_carpool-shm-tool");
+
+/// A unique service name for this test.
+pub fn unique(tag: &str) -> String {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static K: AtomicU32 = AtomicU32::new(0);
+    format!("carpool-test/{tag}/{}-{}", std::process::id(), K.fetch_add(1, Ordering::Relaxed))
+}
+
+/// A child process, SIGKILLed on drop.
+pub struct Proc {
+    pub child: Child,
+    pub stderr: Option<std::process::ChildStderr>,
+}
+
+impl Proc {
+    /// Starts `carpool-shm-tool ARGS` and waits (at most `timeout`) for a stdout line
+    /// containing `marker`.
+    pub fn start(args: &[&str], marker: &str, timeout: Duration) -> Proc {
+        let mut child = Command::new(TOOL)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn tool");
+        let stdout = child.stdout.take().unwrap();
+        let stderr = child.stderr.take();
+        let (tx, rx) = mpsc::channel();
+        let marker = marker.to_owned();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if line.contains(&marker) {
+                    let _ = tx.send(());
+                }
+            }
+        });
+        let mut p = Proc { child, stderr };
+        if rx.recv_timeout(timeout).is_err() {
+            let _ = p.child.kill();
+            let out = p.stderr_text();
+            panic!("{args:?} did not print `{}` within {timeout:?}; stderr: {out}", "marker");
+        }
+        p
+    }
+
+    pub fn server(service: &str, n: usize, mode: &str) -> Proc {
+        let ns = n.to_string();
+        Proc::start(&["serve", service, &ns, mode, "2"], "ready", Duration::from_secs(20))
+    }
+
+    pub fn pid(&self) -> i32 {
+        self.child.id() as i32
+    }
+
+    pub fn signal(&self, sig: &str) {
+        let ok = Command::new("kill").args([&format!("-{sig}"), &self.pid().to_string()]).status().unwrap();
+        assert!(ok.success());
+    }
+
+    /// Waits up to `timeout` for exit; its status code.
+    pub fn wait_exit(&mut self, timeout: Duration) -> Option<i32> {
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < timeout {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return Some(s.code().unwrap_or(-1));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        None
+    }
+
+    pub fn stderr_text(&mut self) -> String {
+        use std::io::Read;
+        let mut s = String::new();
+        if let Some(mut e) = self.stderr.take() {
+            let _ = e.read_to_string(&mut s);
+        }
+        s
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}

@@ -1,0 +1,123 @@
+"""Round-trip step latency and throughput over shared memory, next to the in-process
+``carpool.VectorEnv`` in the same run.
+
+    .venv/bin/python benches/bench_shm.py [--threads 2] [--quick] [--json out.json]
+
+Needs ``target/release/carpool`` and ``target/release/carpool-shm-tool``
+(``cargo build --release -p carpool-cli -p carpool-shm``). For each N a fresh
+``carpool serve`` is started; the Rust client (carpool-shm-tool bench), the Python
+client (``carpool.shm.connect``, copy=True as the in-process default) and the
+in-process env step the same default task with the same thread count. Latency: one
+``step`` call, median and p99; throughput: env-steps/s over the timed steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+import carpool
+import carpool.shm as shm
+
+ROOT = Path(__file__).resolve().parents[1]
+CARPOOL = ROOT / "target" / "release" / "carpool"
+TOOL = ROOT / "target" / "release" / "carpool-shm-tool"
+
+
+def steps_for(n: int, quick: bool) -> int:
+    base = {1: 5000, 1024: 1000, 4096: 400, 65536: 40}.get(n, 200)
+    return max(10, base // 4) if quick else base
+
+
+def start_server(service: str, n: int, threads: int) -> subprocess.Popen:
+    p = subprocess.Popen(
+        [str(CARPOOL), "serve", "--service", service, "--num-envs", str(n), "--threads", str(threads), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    ready = threading.Event()
+
+    def read() -> None:
+        assert p.stdout is not None
+        for line in p.stdout:
+            if "ready" in line:
+                ready.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    if not ready.wait(60):
+        p.kill()
+        raise RuntimeError("server not ready")
+    return p
+
+
+def stats(lat_s: list[float], n: int, total_s: float) -> dict:
+    a = np.asarray(lat_s) * 1e6
+    return {
+        "median_us": float(np.median(a)),
+        "p99_us": float(np.percentile(a, 99)),
+        "env_steps_per_s": n * len(a) / total_s,
+    }
+
+
+def time_env(env, n: int, steps: int) -> dict:
+    env.reset(seed=0)
+    a = (0.02 * (np.arange(n, dtype=np.float32) % 7 - 3) / 3).reshape(n, 1)
+    for _ in range(max(5, steps // 10)):
+        env.step(a)
+    lat = []
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        t = time.perf_counter()
+        env.step(a)
+        lat.append(time.perf_counter() - t)
+    return stats(lat, n, time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--sizes", type=int, nargs="*", default=[1, 1024, 4096, 65536])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+    rows = []
+    for n in args.sizes:
+        steps = steps_for(n, args.quick)
+        service = f"carpool-bench/{os.getpid()}/{n}"
+        srv = start_server(service, n, args.threads)
+        try:
+            out = subprocess.run([str(TOOL), "bench", service, str(steps)], capture_output=True, text=True, timeout=600)
+            rust = json.loads(out.stdout.strip().splitlines()[-1])
+            rows.append({"client": "rust-shm", "num_envs": n, **{k: rust[k] for k in ("median_us", "p99_us", "env_steps_per_s")}})
+            env = shm.connect(service, timeout_s=10)
+            rows.append({"client": "python-shm", "num_envs": n, **time_env(env, n, steps)})
+            env.close()
+        finally:
+            srv.terminate()
+            srv.wait(10)
+        env = carpool.VectorEnv(n, num_threads=args.threads)
+        rows.append({"client": "in-process", "num_envs": n, **time_env(env, n, steps)})
+        env.close()
+    print(f"| client | N | median µs | p99 µs | env-steps/s | vs in-process |")
+    print("|---|---|---|---|---|---|")
+    inproc = {r["num_envs"]: r["env_steps_per_s"] for r in rows if r["client"] == "in-process"}
+    for r in rows:
+        rel = r["env_steps_per_s"] / inproc[r["num_envs"]]
+        print(
+            f"| {r['client']} | {r['num_envs']} | {r['median_us']:.1f} | {r['p99_us']:.1f} | "
+            f"{r['env_steps_per_s']:.3g} | {rel:.0%} |"
+        )
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,884 @@
+"""``carpool.ray.RolloutFleet``: many ``carpool.VectorEnv`` engines as Ray actors.
+
+Each actor owns one :class:`carpool.VectorEnv` of ``envs_per_actor`` envs, with its
+thread pool sized to the CPUs Ray assigns the actor (``num_cpus_per_actor``). Actor
+``j`` holds the fleet's envs ``[j * envs_per_actor, (j + 1) * envs_per_actor)`` and
+builds its engine with ``env_index_offset = j * envs_per_actor``, so env ``g`` of the
+fleet always draws from the random stream of (fleet seed, ``g``): a fleet of
+``A x E`` envs gives the same bits as one ``VectorEnv(A * E, seed=seed)`` stepped with
+the same actions, on whatever nodes the actors land.
+
+Two ways to drive it:
+
+* :meth:`RolloutFleet.step` (or :meth:`~RolloutFleet.step_async` +
+  :meth:`~RolloutFleet.step_wait`): one (N, action_dim) action batch for the whole
+  fleet, split by actor; the results come back through Ray's object store and are
+  concatenated into (N, ...) arrays, Gymnasium-style.
+* :meth:`RolloutFleet.sample` / :meth:`~RolloutFleet.iter_samples`: each actor runs a
+  (picklable) policy for k steps locally and returns (k, n, ...) arrays.
+  ``iter_samples`` keeps the next batch in flight while the driver consumes the
+  current one, so the actors step while the learner works.
+
+Faults: when an actor dies (its process exits, its node goes away, ``ray.kill``), the
+fleet either raises :class:`ActorFailedError` naming the actor and the env index
+range it held (``on_actor_failure="raise"``), or lets Ray restart the actor
+(``max_restarts``), resets that actor's envs and goes on
+(``on_actor_failure="restart"``, the default). Every fault is recorded as a
+:class:`FaultEvent` in :attr:`RolloutFleet.faults`; the step or sample that saw it
+marks the reset envs in ``infos["fault_reset"]`` / :attr:`Rollout.fault_reset`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import uuid
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import ray
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+from ray.exceptions import ActorDiedError, GetTimeoutError, RayActorError
+
+from carpool.vector_env import VectorEnv, _autoreset_mode, _entropy_seed
+
+__all__ = [
+    "ActorFailedError",
+    "ConstantPolicy",
+    "FaultEvent",
+    "LinearPolicy",
+    "Rollout",
+    "RolloutFleet",
+]
+
+_FAILURE_MODES = ("restart", "raise")
+
+
+class ActorFailedError(RuntimeError):
+    """An actor of a :class:`RolloutFleet` died (or could not be restarted).
+
+    Attributes: ``actor_index``, ``env_indices`` (range of the fleet's env indices the
+    actor held), ``cause`` (the exception Ray raised, or None).
+    """
+
+    def __init__(self, message: str, actor_index: int, env_indices: range, cause: BaseException | None = None):
+        super().__init__(message)
+        self.actor_index = actor_index
+        self.env_indices = env_indices
+        self.cause = cause
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    """One actor failure seen by the fleet.
+
+    ``env_indices``: the fleet env indices the actor held (all of them were reset when
+    ``restarted``); ``reset_seed``: the seed those envs were reset with; ``step``: the
+    fleet's step counter (env steps per env) when the fault was seen; ``cause``: what
+    Ray reported; ``old_pid``/``new_pid``: the actor's process before and after.
+    """
+
+    actor_index: int
+    env_indices: range
+    restarted: bool
+    reset_seed: int | None
+    step: int
+    cause: str
+    old_pid: int | None = None
+    new_pid: int | None = None
+
+
+@dataclass
+class Rollout:
+    """k steps of every env of the fleet (arrays are (k, N, ...), env-major within a step).
+
+    ``obs[t]`` is what ``actions[t]`` was computed from; ``rewards[t]``,
+    ``terminations[t]``, ``truncations[t]`` are the results of that step (with the
+    fleet's autoreset mode: in NEXT_STEP, a step right after a done is the reset
+    transition, reward 0, its action ignored); ``last_obs`` (N, obs_dim) follows the
+    last step. ``fault_reset`` (N,) marks envs whose actor died and was restarted
+    during this batch: their rows start fresh episodes (reset at ``obs[0]``).
+    """
+
+    obs: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    terminations: np.ndarray
+    truncations: np.ndarray
+    last_obs: np.ndarray
+    fault_reset: np.ndarray
+    faults: list[FaultEvent] = field(default_factory=list)
+
+    @property
+    def num_steps(self) -> int:
+        return int(self.rewards.shape[0])
+
+    @property
+    def num_env_steps(self) -> int:
+        return int(self.rewards.size)
+
+
+class ConstantPolicy:
+    """A policy for :meth:`RolloutFleet.sample`: the same action for every env."""
+
+    def __init__(self, action: Sequence[float] | np.ndarray):
+        self.action = np.asarray(action, dtype=np.float32).reshape(-1)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(self.action, (obs.shape[0], self.action.size)).astype(np.float32)
+
+
+class LinearPolicy:
+    """A policy for :meth:`RolloutFleet.sample`: ``clip(obs @ weight + bias, low, high)``.
+
+    ``weight``: (obs_dim, action_dim); ``bias``: (action_dim,) or None.
+    """
+
+    def __init__(
+        self,
+        weight: np.ndarray,
+        bias: np.ndarray | None = None,
+        low: float = -1.0,
+        high: float = 1.0,
+    ):
+        self.weight = np.asarray(weight, dtype=np.float32)
+        if self.weight.ndim != 2:
+            raise ValueError(f"weight must be (obs_dim, action_dim), got shape {self.weight.shape}")
+        self.bias = (
+            np.zeros(self.weight.shape[1], np.float32) if bias is None else np.asarray(bias, dtype=np.float32)
+        )
+        self.low, self.high = float(low), float(high)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        a = obs @ self.weight
+        a += self.bias
+        np.clip(a, self.low, self.high, out=a)
+        return a
+
+
+# --------------------------------------------------------------------------- actor
+class _EnvActor:
+    """One ``carpool.VectorEnv`` in a Ray actor (see :class:`RolloutFleet`)."""
+
+    def __init__(
+        self,
+        actor_index: int,
+        num_envs: int,
+        env_index_offset: int,
+        config: Any,
+        seed: int,
+        num_threads: int | None,
+        autoreset_mode: str,
+        info_keys: tuple[str, ...],
+        overrides: Mapping[str, Any],
+    ) -> None:
+        ctx = ray.get_runtime_context()
+        if num_threads is None:
+            cpus = float(ctx.get_assigned_resources().get("CPU", 1.0))
+            num_threads = max(1, int(cpus))
+        self._index = actor_index
+        self._env = VectorEnv(
+            num_envs,
+            config=config,
+            seed=seed,
+            num_threads=num_threads,
+            autoreset_mode=autoreset_mode,
+            copy=False,  # results are serialized before the next call writes the buffers
+            info_keys=info_keys,
+            env_index_offset=env_index_offset,
+            **dict(overrides),
+        )
+        self._obs: np.ndarray | None = None  # last observation (a copy)
+        self._ready = False
+        self._incarnation = uuid.uuid4().hex
+        self._reconstructed = bool(ctx.was_current_actor_reconstructed)
+
+    def describe(self) -> dict[str, Any]:
+        ctx = ray.get_runtime_context()
+        env = self._env
+        return {
+            "actor_index": self._index,
+            "pid": os.getpid(),
+            "node_id": ctx.get_node_id(),
+            "node_ip": ray.util.get_node_ip_address(),
+            "num_threads": env.num_threads,
+            "num_envs": env.num_envs,
+            "incarnation": self._incarnation,
+            "reconstructed": self._reconstructed,
+            "ready": self._ready,
+            "single_observation_space": env.single_observation_space,
+            "single_action_space": env.single_action_space,
+            "obs_names": tuple(env.obs_names),
+            "action_names": tuple(env.action_names),
+            "dt_s": env.dt_s,
+        }
+
+    def reset(self, seed: Any = None, mask: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        options = None if mask is None else {"reset_mask": mask}
+        obs, infos = self._env.reset(seed=seed, options=options)
+        self._obs = obs.copy()
+        self._ready = True
+        return self._obs, infos
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, ...] | None:
+        if not self._ready:
+            return None  # a restarted incarnation: the fleet resets it first
+        obs, rew, term, trunc, infos = self._env.step(actions)
+        self._obs = obs.copy()
+        return self._obs, rew, term, trunc, infos
+
+    def sample(self, policy: Callable[[np.ndarray], np.ndarray], num_steps: int) -> dict[str, np.ndarray] | None:
+        if not self._ready:
+            return None
+        env = self._env
+        n, k = env.num_envs, int(num_steps)
+        obs_dim = env.single_observation_space.shape[0]
+        act_dim = env.single_action_space.shape[0]
+        out_obs = np.empty((k, n, obs_dim), np.float32)
+        out_act = np.empty((k, n, act_dim), np.float32)
+        out_rew = np.empty((k, n), np.float32)
+        out_term = np.empty((k, n), np.bool_)
+        out_trunc = np.empty((k, n), np.bool_)
+        assert self._obs is not None
+        obs = self._obs
+        for t in range(k):
+            out_obs[t] = obs
+            a = np.ascontiguousarray(policy(obs), dtype=np.float32).reshape(n, act_dim)
+            out_act[t] = a
+            obs, rew, term, trunc, _ = env.step(out_act[t])
+            out_rew[t] = rew
+            out_term[t] = term
+            out_trunc[t] = trunc
+        self._obs = obs.copy()
+        return {
+            "obs": out_obs,
+            "actions": out_act,
+            "rewards": out_rew,
+            "terminations": out_term,
+            "truncations": out_trunc,
+            "last_obs": self._obs,
+        }
+
+    def crash(self, exit_code: int = 1) -> None:
+        """Ends this actor's process at once (for fault-handling tests)."""
+        os._exit(exit_code)
+
+    def close(self) -> None:
+        self._env.close()
+
+
+# --------------------------------------------------------------------------- infos
+def _filler(sample: np.ndarray, n: int) -> np.ndarray:
+    if sample.dtype == object:
+        return np.full((n,) + sample.shape[1:], None, dtype=object)
+    return np.zeros((n,) + sample.shape[1:], dtype=sample.dtype)
+
+
+def _concat_infos(parts: Sequence[Mapping[str, Any]], sizes: Sequence[int]) -> dict[str, Any]:
+    """Concatenates Gymnasium-style masked info dicts of consecutive env ranges.
+
+    A key missing from a part is filled with zeros (None for object arrays, False for
+    the ``_k`` masks), so the masks stay right.
+    """
+    keys: list[str] = []
+    for p in parts:
+        for k in p:
+            if k not in keys:
+                keys.append(k)
+    out: dict[str, Any] = {}
+    for k in keys:
+        vals = [p.get(k) for p in parts]
+        sample = next(v for v in vals if v is not None)
+        if isinstance(sample, Mapping):
+            out[k] = _concat_infos([v if v is not None else {} for v in vals], sizes)
+        else:
+            sample = np.asarray(sample)
+            out[k] = np.concatenate(
+                [np.asarray(v) if v is not None else _filler(sample, n) for v, n in zip(vals, sizes)]
+            )
+    return out
+
+
+# --------------------------------------------------------------------------- fleet
+class _StepHandle:
+    def __init__(self, refs: list[Any], generations: list[int], actions: np.ndarray | None):
+        self.refs = refs
+        self.generations = generations
+        self.actions = actions
+
+
+class RolloutFleet:
+    """``num_actors`` Ray actors, each owning a ``carpool.VectorEnv`` of ``envs_per_actor`` envs.
+
+    Call ``ray.init(...)`` first (or let this call it with Ray's defaults).
+
+    Args:
+        num_actors: Number of actors A (>= 1).
+        envs_per_actor: Envs per actor E (>= 1); the fleet has N = A * E envs.
+        config: The task, as for :class:`carpool.VectorEnv` (None, a TOML path valid
+            on every node, or a dict).
+        seed: The fleet seed: the first :meth:`reset` given no seed uses it; env g
+            of the fleet draws from the stream of (seed, g), exactly as env g of
+            ``carpool.VectorEnv(N, seed=seed)``. None: one seed is drawn from the OS
+            for the whole fleet (kept in :attr:`seed`).
+        num_threads_per_actor: Threads of each actor's engine pool; None: the number
+            of CPUs Ray assigns the actor (``num_cpus_per_actor``, at least 1).
+        num_cpus_per_actor: CPUs each actor asks Ray for (default 1).
+        autoreset_mode: The envs' autoreset mode (default NEXT_STEP).
+        on_actor_failure: ``"restart"`` (default): Ray restarts a dead actor (up to
+            ``max_restarts`` times), the fleet resets its envs and records a
+            :class:`FaultEvent`; ``"raise"``: :class:`ActorFailedError` naming the
+            actor and its env index range.
+        max_restarts: Ray's ``max_restarts`` per actor in ``"restart"`` mode.
+        scheduling_strategy: Ray's scheduling strategy for the actors (default
+            ``"SPREAD"``: over the nodes).
+        actor_options: More ``.options(...)`` for the actors (``resources``,
+            ``runtime_env``, ...).
+        timeout_s: Limit for any one round trip to the actors (creation included).
+        info_keys: As for :class:`carpool.VectorEnv` (step mode only).
+        **overrides: Config keys, as for :class:`carpool.VectorEnv`.
+
+    Attributes: ``num_envs``, ``num_actors``, ``envs_per_actor``, ``seed``,
+    ``single_observation_space``, ``single_action_space``, ``observation_space``,
+    ``action_space``, ``actors`` (the actor handles), ``faults`` (list of
+    :class:`FaultEvent`), :meth:`env_range`, :meth:`describe`.
+    """
+
+    def __init__(
+        self,
+        num_actors: int,
+        envs_per_actor: int,
+        config: str | os.PathLike[str] | Mapping[str, Any] | None = None,
+        seed: int | None = 0,
+        num_threads_per_actor: int | None = None,
+        *,
+        num_cpus_per_actor: float = 1,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        on_actor_failure: str = "restart",
+        max_restarts: int = 3,
+        scheduling_strategy: Any = "SPREAD",
+        actor_options: Mapping[str, Any] | None = None,
+        timeout_s: float = 120.0,
+        info_keys: Sequence[str] = (),
+        **overrides: Any,
+    ) -> None:
+        if not isinstance(num_actors, int) or num_actors < 1:
+            raise ValueError(f"num_actors must be an int >= 1, got {num_actors!r}")
+        if not isinstance(envs_per_actor, int) or envs_per_actor < 1:
+            raise ValueError(f"envs_per_actor must be an int >= 1, got {envs_per_actor!r}")
+        if on_actor_failure not in _FAILURE_MODES:
+            raise ValueError(f"on_actor_failure must be one of {_FAILURE_MODES}, got {on_actor_failure!r}")
+        if num_threads_per_actor is not None and (
+            not isinstance(num_threads_per_actor, int) or num_threads_per_actor < 1
+        ):
+            raise ValueError(f"num_threads_per_actor must be None or an int >= 1, got {num_threads_per_actor!r}")
+        if seed is not None:
+            seed = VectorEnv._seed_value(seed)
+        if isinstance(config, os.PathLike):
+            config = os.fspath(config)
+        self.num_actors = num_actors
+        self.envs_per_actor = envs_per_actor
+        self.num_envs = num_actors * envs_per_actor
+        self.seed: int = _entropy_seed() if seed is None else seed
+        self.autoreset_mode = _autoreset_mode(autoreset_mode)
+        self.on_actor_failure = on_actor_failure
+        self.max_restarts = int(max_restarts) if on_actor_failure == "restart" else 0
+        self.timeout_s = float(timeout_s)
+        self.faults: list[FaultEvent] = []
+        self.closed = False
+        self.actors: list[Any] = []
+
+        if not ray.is_initialized():
+            ray.init()
+        opts: dict[str, Any] = {
+            "num_cpus": num_cpus_per_actor,
+            "max_restarts": self.max_restarts,
+            "max_task_retries": 0,  # a step is not idempotent: never replay one
+        }
+        if scheduling_strategy is not None:
+            opts["scheduling_strategy"] = scheduling_strategy
+        opts.update(actor_options or {})
+        remote_cls = ray.remote(_EnvActor)
+        mode_name = self.autoreset_mode.name.lower()
+        for j in range(num_actors):
+            self.actors.append(
+                remote_cls.options(**opts).remote(
+                    j,
+                    envs_per_actor,
+                    j * envs_per_actor,
+                    config,
+                    self.seed,
+                    num_threads_per_actor,
+                    mode_name,
+                    tuple(info_keys),
+                    dict(overrides),
+                )
+            )
+        self._generation = [0] * num_actors
+        self._restarts = [0] * num_actors
+        try:
+            self._info = self._get_all([a.describe.remote() for a in self.actors], "start")
+        except BaseException:
+            self.close()
+            raise
+        d0 = self._info[0]
+        self.single_observation_space: spaces.Box = d0["single_observation_space"]
+        self.single_action_space: spaces.Box = d0["single_action_space"]
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.obs_names: tuple[str, ...] = d0["obs_names"]
+        self.action_names: tuple[str, ...] = d0["action_names"]
+        self.dt_s: float = d0["dt_s"]
+        self._act_shape = (self.num_envs, len(self.action_names))
+        self._obs_dim = len(self.obs_names)
+        self._last_obs: np.ndarray | None = None
+        # NEXT_STEP: reset observations of restarted actors, returned on the next step.
+        self._fresh: dict[int, np.ndarray] = {}
+        self._pending_step: _StepHandle | None = None
+        self._policy: tuple[Any, Any] | None = None  # (policy, its ObjectRef)
+        self._steps = 0
+
+    # ------------------------------------------------------------------ info
+    def env_range(self, actor_index: int) -> range:
+        """The fleet env indices actor ``actor_index`` holds."""
+        e = self.envs_per_actor
+        return range(actor_index * e, (actor_index + 1) * e)
+
+    def describe(self) -> list[dict[str, Any]]:
+        """Per actor: pid, node id and IP, engine threads, env count (asks the actors)."""
+        self._check_open("describe")
+        infos = self._get_all([a.describe.remote() for a in self.actors], "describe")
+        keep = ("actor_index", "pid", "node_id", "node_ip", "num_threads", "num_envs", "reconstructed")
+        return [{k: d[k] for k in keep} | {"env_indices": self.env_range(j)} for j, d in enumerate(infos)]
+
+    def __repr__(self) -> str:
+        return (
+            f"carpool.ray.RolloutFleet(num_actors={self.num_actors}, envs_per_actor={self.envs_per_actor}, "
+            f"seed={self.seed}, autoreset_mode={self.autoreset_mode.name}, on_actor_failure={self.on_actor_failure!r})"
+        )
+
+    # ----------------------------------------------------------------- reset
+    def reset(
+        self,
+        *,
+        seed: int | Sequence[int | None] | None = None,
+        options: Mapping[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Resets the fleet's envs (or those of ``options["reset_mask"]``, bool (N,)).
+
+        ``seed`` as for :meth:`carpool.VectorEnv.reset`: an int s gives env g the
+        stream of (s, g); a list of N seeds is split over the actors.
+        """
+        self._check_open("reset")
+        self._drain_step()
+        mask = None
+        if options is not None:
+            unknown = [k for k in options if k != "reset_mask"]
+            if unknown:
+                raise ValueError(f"unknown reset options {unknown}; supported: ['reset_mask']")
+            mask = options.get("reset_mask")
+            if mask is not None:
+                mask = np.asarray(mask)
+                if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
+                    raise ValueError(
+                        f"options['reset_mask'] must be a bool array of shape ({self.num_envs},), "
+                        f"got {mask.dtype} {mask.shape}"
+                    )
+                if not mask.any():
+                    raise ValueError("options['reset_mask'] must contain at least one True value")
+        if seed is None and self._last_obs is None:
+            seed = self.seed
+        seeds: list[Any]
+        if seed is None or isinstance(seed, (int, np.integer)):
+            seeds = [seed] * self.num_actors
+        elif isinstance(seed, (Sequence, np.ndarray)) and not isinstance(seed, (str, bytes)):
+            seed = list(seed)
+            if len(seed) != self.num_envs:
+                raise ValueError(f"a seed list must have num_envs={self.num_envs} entries, got {len(seed)}")
+            seeds = [seed[r.start : r.stop] for r in map(self.env_range, range(self.num_actors))]
+        else:
+            raise TypeError(f"seed must be an int, a list of ints or None, got {type(seed).__name__}")
+
+        refs: dict[int, Any] = {}
+        for j, a in enumerate(self.actors):
+            r = self.env_range(j)
+            m = None if mask is None else mask[r.start : r.stop]
+            if m is not None and not m.any():
+                continue
+            refs[j] = a.reset.remote(seeds[j], None if m is None or m.all() else np.ascontiguousarray(m))
+        results = self._get_map(refs, "reset")
+        prev = self._last_obs
+        obs = np.empty((self.num_envs, self._obs_dim), np.float32) if prev is None else prev.copy()
+        parts, sizes = [], []
+        for j in range(self.num_actors):
+            r = self.env_range(j)
+            if j in results and results[j] is not None:
+                o, info = results[j]
+                obs[r.start : r.stop] = o
+                parts.append(info)
+                self._fresh.pop(j, None)
+            else:
+                parts.append({})
+            sizes.append(len(r))
+        self._last_obs = obs.copy()
+        infos = _concat_infos(parts, sizes) if any(parts) else {}
+        return obs, infos
+
+    # ------------------------------------------------------------------ step
+    def step_async(self, actions: np.ndarray) -> None:
+        """Sends one (N, action_dim) action batch to the actors; returns at once."""
+        self._check_open("step_async")
+        if self._last_obs is None:
+            raise RuntimeError("call reset() before step() on a carpool.ray.RolloutFleet")
+        if self._pending_step is not None:
+            raise RuntimeError("step_async() called twice without step_wait()")
+        a = np.asarray(actions)
+        if a.dtype.kind != "f":
+            raise TypeError(f"actions must be a float array (float32), got dtype {a.dtype}")
+        if a.shape != self._act_shape:
+            raise ValueError(f"actions must have shape {self._act_shape}, got {a.shape}")
+        a = np.ascontiguousarray(a, dtype=np.float32)
+        if not np.isfinite(a).all():
+            bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
+            raise ValueError(f"actions must be finite; env rows {bad[:10].tolist()} hold NaN or inf")
+        refs = []
+        for j, actor in enumerate(self.actors):
+            if j in self._fresh:
+                refs.append(None)  # NEXT_STEP after a restart: this step is the reset transition
+            else:
+                r = self.env_range(j)
+                refs.append(actor.step.remote(a[r.start : r.stop]))
+        self._pending_step = _StepHandle(refs, list(self._generation), a)
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Waits for the batch sent by :meth:`step_async`; returns Gymnasium's 5-tuple of (N, ...) arrays.
+
+        ``infos["fault_reset"]`` (with mask ``"_fault_reset"``) marks the envs of an
+        actor that died and was restarted in this step: in NEXT_STEP mode their row
+        holds the last observation with ``truncations`` True (the next step returns
+        their reset observation, reward 0); in SAME_STEP the reset observation, with
+        the last one in ``infos["final_obs"]``.
+        """
+        self._check_open("step_wait")
+        h = self._pending_step
+        if h is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        self._pending_step = None
+        n = self.num_envs
+        obs = np.empty((n, self._obs_dim), np.float32)
+        rew = np.zeros(n, np.float32)
+        term = np.zeros(n, np.bool_)
+        trunc = np.zeros(n, np.bool_)
+        fault = np.zeros(n, np.bool_)
+        parts: list[Mapping[str, Any]] = []
+        sizes: list[int] = []
+        assert self._last_obs is not None
+        prev = self._last_obs
+        results = self._gather(h.refs, "step")
+        for j in range(self.num_actors):
+            r = self.env_range(j)
+            s = slice(r.start, r.stop)
+            sizes.append(len(r))
+            res = results[j]
+            if h.refs[j] is None:  # reset transition of a restarted actor (NEXT_STEP)
+                obs[s] = self._fresh.pop(j)
+                parts.append({})
+                continue
+            if isinstance(res, BaseException) or res is None:
+                fresh_obs = self._handle_fault(j, res)
+                fault[s] = True
+                trunc[s] = True
+                mode = self.autoreset_mode
+                if mode == AutoresetMode.SAME_STEP:
+                    obs[s] = fresh_obs
+                    fo = np.full(len(r), None, dtype=object)
+                    for i in range(len(r)):
+                        fo[i] = prev[r.start + i].copy()
+                    parts.append({"final_obs": fo, "_final_obs": np.ones(len(r), np.bool_)})
+                else:
+                    obs[s] = prev[s]
+                    if mode == AutoresetMode.NEXT_STEP:
+                        self._fresh[j] = fresh_obs
+                    parts.append({})
+                continue
+            o, rw, te, tr, info = res
+            obs[s], rew[s], term[s], trunc[s] = o, rw, te, tr
+            parts.append(info)
+        infos = _concat_infos(parts, sizes) if any(parts) else {}
+        if fault.any():
+            infos["fault_reset"] = fault.copy()
+            infos["_fault_reset"] = fault.copy()
+        self._last_obs = obs.copy()
+        self._steps += 1
+        return obs, rew, term, trunc, infos
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Steps every env of the fleet with ``actions`` (N, action_dim) float32."""
+        self.step_async(actions)
+        return self.step_wait()
+
+    # ---------------------------------------------------------------- sample
+    def set_policy(self, policy: Callable[[np.ndarray], np.ndarray]) -> None:
+        """Puts ``policy`` into Ray's object store once; :meth:`sample` with no policy uses it."""
+        self._policy = (policy, ray.put(policy))
+
+    def _policy_ref(self, policy: Any) -> Any:
+        if policy is None:
+            if self._policy is None:
+                raise ValueError("no policy: pass one or call set_policy() first")
+            return self._policy[1]
+        if isinstance(policy, ray.ObjectRef):
+            return policy
+        if self._policy is None or self._policy[0] is not policy:
+            self.set_policy(policy)
+        assert self._policy is not None
+        return self._policy[1]
+
+    def sample_async(self, policy: Any = None, num_steps: int = 1) -> _StepHandle:
+        """Asks every actor for ``num_steps`` steps of ``policy`` (obs (n, d) -> actions
+        (n, a), picklable); returns a handle for :meth:`sample_wait` at once."""
+        self._check_open("sample_async")
+        if self._last_obs is None:
+            raise RuntimeError("call reset() before sample() on a carpool.ray.RolloutFleet")
+        if self._pending_step is not None:
+            raise RuntimeError("a step_async() is pending: call step_wait() first")
+        if int(num_steps) < 1:
+            raise ValueError(f"num_steps must be >= 1, got {num_steps}")
+        ref = self._policy_ref(policy)
+        refs = [a.sample.remote(ref, int(num_steps)) for a in self.actors]
+        h = _StepHandle(refs, list(self._generation), None)
+        h.policy_ref = ref  # type: ignore[attr-defined]
+        h.num_steps = int(num_steps)  # type: ignore[attr-defined]
+        return h
+
+    def sample_wait(self, handle: _StepHandle) -> Rollout:
+        """The :class:`Rollout` of a :meth:`sample_async` handle."""
+        self._check_open("sample_wait")
+        k: int = handle.num_steps  # type: ignore[attr-defined]
+        results = self._gather(handle.refs, "sample")
+        n, d = self.num_envs, self._obs_dim
+        ad = len(self.action_names)
+        out = Rollout(
+            obs=np.empty((k, n, d), np.float32),
+            actions=np.empty((k, n, ad), np.float32),
+            rewards=np.empty((k, n), np.float32),
+            terminations=np.empty((k, n), np.bool_),
+            truncations=np.empty((k, n), np.bool_),
+            last_obs=np.empty((n, d), np.float32),
+            fault_reset=np.zeros(n, np.bool_),
+        )
+        n_faults = len(self.faults)
+        for j in range(self.num_actors):
+            r = self.env_range(j)
+            s = slice(r.start, r.stop)
+            res = results[j]
+            if isinstance(res, BaseException) or res is None:
+                stale = handle.generations[j] < self._generation[j]
+                if not stale:
+                    self._handle_fault(j, res)
+                    out.fault_reset[s] = True
+                # Sample again from the restarted actor's fresh envs.
+                res = self._get_one(j, self.actors[j].sample.remote(handle.policy_ref, k), "sample")  # type: ignore[attr-defined]
+                if isinstance(res, BaseException) or res is None:
+                    self._handle_fault(j, res)
+                    out.fault_reset[s] = True
+                    res = self._get_one(j, self.actors[j].sample.remote(handle.policy_ref, k), "sample")  # type: ignore[attr-defined]
+                    if isinstance(res, BaseException) or res is None:
+                        raise self._error(j, res, "failed again right after its restart")
+            self._fresh.pop(j, None)
+            out.obs[:, s] = res["obs"]
+            out.actions[:, s] = res["actions"]
+            out.rewards[:, s] = res["rewards"]
+            out.terminations[:, s] = res["terminations"]
+            out.truncations[:, s] = res["truncations"]
+            out.last_obs[s] = res["last_obs"]
+        out.faults = self.faults[n_faults:]
+        self._last_obs = out.last_obs.copy()
+        self._steps += k
+        return out
+
+    def sample(self, policy: Any = None, num_steps: int = 1) -> Rollout:
+        """``num_steps`` steps of ``policy`` in every actor, as one :class:`Rollout`."""
+        return self.sample_wait(self.sample_async(policy, num_steps))
+
+    def iter_samples(self, policy: Any = None, num_steps: int = 1, num_batches: int | None = None):
+        """Yields :class:`Rollout` batches of ``num_steps`` steps, pipelined: the next
+        batch is already requested (with the policy current at that moment: the one
+        last given to :meth:`set_policy`, or ``policy``) when a batch is yielded, so the
+        actors step while the caller consumes. ``num_batches`` None: endless."""
+        if policy is not None:
+            self.set_policy(policy)
+        handle = self.sample_async(None, num_steps)
+        b = 0
+        try:
+            while True:
+                b += 1
+                last = num_batches is not None and b >= num_batches
+                nxt = None if last else self.sample_async(None, num_steps)
+                batch = self.sample_wait(handle)
+                handle = nxt  # type: ignore[assignment]
+                yield batch
+                if last:
+                    return
+        finally:
+            if handle is not None and not self.closed:
+                # Drain the request left in flight so the actors' states stay known.
+                try:
+                    self.sample_wait(handle)
+                except Exception:
+                    pass
+
+    # ----------------------------------------------------------------- faults
+    def _error(self, j: int, cause: BaseException | None, what: str) -> ActorFailedError:
+        r = self.env_range(j)
+        info = self._info[j] if hasattr(self, "_info") else {}
+        where = f"pid {info.get('pid')} on node {info.get('node_ip')}" if info else "not started"
+        why = "" if cause is None else f": {type(cause).__name__}: {str(cause).splitlines()[0] if str(cause) else ''}"
+        return ActorFailedError(
+            f"carpool.ray.RolloutFleet: actor {j} ({where}), holding envs {r.start}..{r.stop - 1} "
+            f"of {self.num_envs}, {what}{why}",
+            j,
+            r,
+            cause,
+        )
+
+    def _handle_fault(self, j: int, cause: BaseException | None) -> np.ndarray:
+        """Actor j died (cause) or came back un-reset (None): raise, or wait for Ray's
+        restart, reset its envs and return their observations."""
+        if isinstance(cause, BaseException) and not isinstance(cause, RayActorError):
+            raise cause  # an error inside the actor's method (bad input...): not a fault
+        r = self.env_range(j)
+        old_pid = self._info[j].get("pid")
+        if self.on_actor_failure == "raise":
+            raise self._error(j, cause, "died (on_actor_failure='raise'; 'restart' resets its envs instead)")
+        self._restarts[j] += 1
+        if self._restarts[j] > self.max_restarts:
+            raise self._error(j, cause, f"died and Ray's restarts are used up (max_restarts={self.max_restarts})")
+        self._generation[j] += 1
+        reset_seed = int(
+            np.random.SeedSequence([self.seed, 0xFA17, j, self._restarts[j]]).generate_state(1, np.uint64)[0]
+        )
+        deadline = time.monotonic() + self.timeout_s
+        last: BaseException | None = cause
+        died = 0  # ActorDiedError answers: Ray gave the actor up (or had not yet seen it die)
+        while True:
+            try:
+                info = ray.get(self.actors[j].describe.remote(), timeout=max(1.0, deadline - time.monotonic()))
+                obs, _ = ray.get(
+                    self.actors[j].reset.remote(reset_seed, None), timeout=max(1.0, deadline - time.monotonic())
+                )
+                break
+            except (RayActorError, GetTimeoutError) as e:
+                last = e
+                if isinstance(e, ActorDiedError):
+                    died += 1
+                    if died >= 10:
+                        raise self._error(j, e, "died and Ray did not restart it") from e
+                if time.monotonic() >= deadline:
+                    raise self._error(j, last, f"died and did not come back within {self.timeout_s:g} s") from e
+                time.sleep(0.2)
+        self._info[j] = info
+        self.faults.append(
+            FaultEvent(
+                actor_index=j,
+                env_indices=r,
+                restarted=True,
+                reset_seed=reset_seed,
+                step=self._steps,
+                cause="actor came back un-reset" if cause is None else f"{type(cause).__name__}: {cause}",
+                old_pid=old_pid,
+                new_pid=info.get("pid"),
+            )
+        )
+        self._fresh.pop(j, None)
+        return np.asarray(obs)
+
+    # ------------------------------------------------------------------ plumbing
+    def _gather(self, refs: Sequence[Any], what: str) -> list[Any]:
+        """ray.get of each ref (None stays None), with exceptions returned in place."""
+        live = [r for r in refs if r is not None]
+        if live:
+            ready, not_ready = ray.wait(live, num_returns=len(live), timeout=self.timeout_s)
+            if not_ready:
+                late = [j for j, r in enumerate(refs) if r is not None and r in not_ready]
+                raise TimeoutError(
+                    f"carpool.ray.RolloutFleet.{what}: actors {late} did not answer within {self.timeout_s:g} s"
+                )
+        out: list[Any] = []
+        for r in refs:
+            if r is None:
+                out.append(None)
+                continue
+            try:
+                out.append(ray.get(r))
+            except RayActorError as e:
+                out.append(e)
+        return out
+
+    def _get_one(self, j: int, ref: Any, what: str) -> Any:
+        try:
+            return ray.get(ref, timeout=self.timeout_s)
+        except RayActorError as e:
+            return e
+        except GetTimeoutError as e:
+            raise TimeoutError(
+                f"carpool.ray.RolloutFleet.{what}: actor {j} did not answer within {self.timeout_s:g} s"
+            ) from e
+
+    def _get_map(self, refs: Mapping[int, Any], what: str) -> dict[int, Any]:
+        keys = list(refs)
+        vals = self._gather([refs[k] for k in keys], what)
+        out = {}
+        for j, v in zip(keys, vals):
+            if isinstance(v, BaseException):
+                if what == "reset" and self.on_actor_failure == "restart":
+                    v = (self._handle_fault(j, v), {})  # reset with its fault seed
+                else:
+                    raise self._error(j, v, f"died during {what}()")
+            out[j] = v
+        return out
+
+    def _get_all(self, refs: Sequence[Any], what: str) -> list[Any]:
+        vals = self._gather(refs, what)
+        for j, v in enumerate(vals):
+            if isinstance(v, BaseException):
+                raise self._error(j, v, f"died during {what}()")
+        return vals
+
+    def _drain_step(self) -> None:
+        if self._pending_step is not None:
+            self.step_wait()
+
+    def _check_open(self, what: str) -> None:
+        if self.closed:
+            raise RuntimeError(f"{what}() called on a closed carpool.ray.RolloutFleet")
+
+    # ------------------------------------------------------------------ close
+    def close(self) -> None:
+        """Ends the actors (idempotent)."""
+        if self.closed:
+            return
+        self.closed = True
+        for a in self.actors:
+            try:
+                ray.kill(a, no_restart=True)
+            except Exception:
+                pass
+        self.actors = []
+
+    def __enter__(self) -> RolloutFleet:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        if not getattr(self, "closed", True) and ray.is_initialized():
+            try:
+                self.close()
+            except Exception:
+                pass

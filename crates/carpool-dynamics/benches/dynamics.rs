@@ -3,6 +3,7 @@
 use std::hint::black_box;
 
 use carpool_dynamics::dynamic::{self, Chassis, DynamicState, HeldInput, LowSpeedBlend, Steer};
+use carpool_dynamics::simd::{SimdKernel, SimdLevel};
 use carpool_dynamics::{F64x8, Integrator, LANES, Real, preset};
 use criterion::{Criterion, criterion_group, criterion_main};
 
@@ -41,6 +42,31 @@ fn bench(c: &mut Criterion) {
     c.bench_function(&format!("dynamic_rk4_step_x{LANES} (portable build)"), |b| {
         b.iter(|| Integrator::Rk4.step(black_box(sx), F64x8::splat(0.01), |x| dynamic::derivative(&cx, &hx, &x)))
     });
+    let level = SimdLevel::detect();
+    c.bench_function(&format!("dynamic_rk4_step_x{LANES} ({}, 100 steps per iter)", level.name()), |b| {
+        b.iter(|| level.run(Rk4Steps { chassis: &cx, input: &hx, state: black_box(sx), steps: 100 }))
+    });
+}
+
+/// 100 RK4 steps of 8 vehicles, compiled for the dispatched SIMD level.
+struct Rk4Steps<'a> {
+    chassis: &'a Chassis<F64x8>,
+    input: &'a HeldInput<F64x8>,
+    state: DynamicState<F64x8>,
+    steps: usize,
+}
+
+impl SimdKernel for Rk4Steps<'_> {
+    type Output = DynamicState<F64x8>;
+    #[inline(always)]
+    fn run(self) -> Self::Output {
+        let sys = dynamic::HeldDynamics { chassis: self.chassis, input: self.input };
+        let mut s = self.state;
+        for _ in 0..self.steps {
+            s = Integrator::Rk4.step_system(&sys, s, F64x8::splat(0.01));
+        }
+        s
+    }
 }
 
 criterion_group!(benches, bench);

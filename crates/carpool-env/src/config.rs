@@ -39,22 +39,7 @@ pub struct RoadConfig {
 
 impl Default for RoadConfig {
     fn default() -> Self {
-        Self { pool_size: 16, seed: 0, spec: default_road_spec() }
-    }
-}
-
-/// The default road: random open roads of straights and arcs joined by clothoids, long
-/// enough for a 1000-step episode at 20 m/s plus preview, curves no tighter than 60 m.
-pub fn default_road_spec() -> RoadSpec {
-    RoadSpec::Generated {
-        length_m: 1500.0,
-        max_curvature_1pm: 1.0 / 60.0,
-        max_curvature_rate_1pm2: 1.0 / (60.0 * 40.0),
-        min_segment_length_m: 30.0,
-        max_segment_length_m: 150.0,
-        straight_probability: 0.3,
-        lane_width_m: 3.5,
-        ds_m: 0.5,
+        Self { pool_size: 16, seed: 0, spec: RoadSpec::default() }
     }
 }
 
@@ -104,6 +89,9 @@ impl Default for ActionConfig {
         }
     }
 }
+
+/// Most curvature previews an observation can hold.
+pub const MAX_PREVIEW_DISTANCES: usize = 16;
 
 /// What the agent sees.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -309,6 +297,15 @@ impl TaskConfig {
             ));
         }
         self.low_speed_blend.validate().map_err(|e| EnvError::invalid(origin, "low_speed_blend", &e, "invalid"))?;
+        let n_preview = self.observation.preview_distances_m.len();
+        if n_preview > MAX_PREVIEW_DISTANCES {
+            return Err(EnvError::invalid(
+                origin,
+                "observation.preview_distances_m",
+                format!("{n_preview} distances"),
+                "at most 16 are supported",
+            ));
+        }
         for (i, d) in self.observation.preview_distances_m.iter().enumerate() {
             if !(d.is_finite() && *d >= 0.0) {
                 return Err(EnvError::invalid(

@@ -20,10 +20,10 @@ use rand_distr::{Distribution, StandardNormal};
 
 use crate::EnvError;
 use crate::block_task::{BlockOut, BlockTask};
-use crate::config::TaskConfig;
+use crate::config::{MAX_PREVIEW_DISTANCES, TaskConfig};
 use crate::randomization::{EpisodeParams, Nominal, RandomizationConfig};
-use crate::rng::{EnvRng, task_stream};
-use crate::road::{Road, RoadCursor, wrap_angle};
+use crate::rng::EnvRng;
+use crate::road::{Road, RoadCursor, RoadPool, RoadPoolSpec, wrap_angle};
 use crate::spec::EnvSpec;
 use observation::{
     E_PSI, E_Y, FIRST_PREVIEW, ObsLayout, SPEED, STATUS_NUMERICAL_FAILURE, STATUS_OFF_LANE, STATUS_ROAD_END, STEER, VY,
@@ -108,14 +108,8 @@ impl LaneKeeping {
             Nominal { vehicle, presets, speed_mps: config.speed_mps, actuator_lag_s: config.action.actuator_lag_s };
 
         let road_spec = &config.road.spec;
-        let mut roads: Vec<Arc<Road>> = Vec::with_capacity(config.road.pool_size);
-        for k in 0..config.road.pool_size {
-            if k > 0 && !road_spec.is_random() {
-                roads.push(roads[0].clone());
-            } else {
-                roads.push(Arc::new(road_spec.build(&mut task_stream(config.road.seed, k as u64))?));
-            }
-        }
+        let pool = RoadPool::build(&RoadPoolSpec { count: config.road.pool_size, road: road_spec.clone() }, config.road.seed)?;
+        let roads = pool.roads().to_vec();
 
         let max_steer = nominal.presets.iter().map(|p| p.0.max_steer_rad).fold(vehicle.max_steer_rad, f64::max);
         let half_lane = 0.5 * road_spec.lane_width_m();
@@ -210,7 +204,7 @@ impl LaneKeeping {
         let road = &self.roads[lane.road as usize];
         let p = road.project(s.x_m, s.y_m, &mut lane.cursor);
         let e_psi = wrap_angle(s.yaw_rad - p.heading_rad);
-        let mut raw = [0.0f64; 32];
+        let mut raw = [0.0f64; FIRST_PREVIEW + MAX_PREVIEW_DISTANCES];
         let n = self.layout.dim();
         raw[E_Y] = p.e_y_m;
         raw[E_PSI] = e_psi;

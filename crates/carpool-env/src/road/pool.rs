@@ -32,21 +32,10 @@ pub struct RoadPool {
     roads: Vec<Arc<Road>>,
 }
 
-/// splitmix64's finalizer: a bijective mix of 64 bits.
-fn mix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// The random stream that generated road `k` of a pool seeded `seed` is drawn from. Both
-/// halves of the 128-bit state depend on (seed, k), so nearby seeds and indices give
-/// unrelated streams.
+/// The random stream that generated road `k` of a pool seeded `seed` is drawn from (apart
+/// from every env's stream).
 pub fn road_stream(seed: u64, k: u64) -> Pcg64Mcg {
-    let hi = mix64(seed ^ mix64(k));
-    let lo = mix64(hi ^ k.wrapping_mul(0xD1B5_4A32_D192_ED03));
-    Pcg64Mcg::new((u128::from(hi) << 64) | u128::from(lo))
+    crate::rng::task_stream(seed, k)
 }
 
 impl RoadPool {

@@ -114,3 +114,47 @@ fn weighted_presets_are_drawn_by_weight() {
     let compact = p.chunks(np).filter(|r| r[idx] == 0.0).count() as f64 / n as f64;
     assert!((compact - 0.75).abs() < 0.04, "compact fraction {compact}");
 }
+
+#[test]
+fn optional_randomization_draws_speed_cg_friction_noise_and_lag() {
+    let cfg = TaskConfig::from_toml_str(
+        "t.toml",
+        r#"
+[randomization]
+speed = { dist = "uniform", low = 0.5, high = 1.0 }
+cg_position = { dist = "normal", low = 0.9, high = 1.1, std = 0.05 }
+friction = { dist = "log_uniform", low = 0.5, high = 1.0 }
+obs_noise = { dist = "uniform", low = 0.01, high = 0.02, relative = false }
+actuator_lag_s = { dist = "uniform", low = 0.05, high = 0.2, relative = false }
+"#,
+    )
+    .unwrap();
+    let t = task(cfg);
+    let names = t.param_names().to_vec();
+    let col = |p: &[f64], name: &str| -> Vec<f64> {
+        let k = names.iter().position(|n| *n == name).unwrap();
+        p.chunks(names.len()).map(|r| r[k]).collect()
+    };
+    let n = 300;
+    let mut e = engine(&t, n, 1, AutoresetMode::NextStep);
+    let mut obs = vec![0.0; n * t.spec().obs_dim()];
+    e.reset(Seeds::Base(2), None, &mut obs).unwrap();
+    let mut p = vec![0.0; n * names.len()];
+    e.params(&mut p).unwrap();
+    let sedan = preset::load("sedan").unwrap();
+    assert!(col(&p, "speed_mps").iter().all(|v| (10.0..=20.0).contains(v)));
+    let (lf, lr) = (col(&p, "lf_m"), col(&p, "lr_m"));
+    for (a, b) in lf.iter().zip(&lr) {
+        assert!((a + b - sedan.wheelbase_m()).abs() < 1e-12, "wheelbase kept");
+        assert!((0.9 * sedan.lf_m - 1e-12..=1.1 * sedan.lf_m + 1e-12).contains(a));
+    }
+    let fr = col(&p, "friction");
+    assert!(fr.iter().all(|v| (0.5..=1.0).contains(v)));
+    assert!(col(&p, "obs_noise").iter().all(|v| (0.01..=0.02).contains(v)));
+    assert!(col(&p, "actuator_lag_s").iter().all(|v| (0.05..=0.2).contains(v)));
+    // The observed speed of a noisy env is the true speed plus noise: not exactly it.
+    let od = t.spec().obs_dim();
+    let speeds = col(&p, "speed_mps");
+    let noisy = (0..n).filter(|i| f64::from(obs[i * od + 5]) != speeds[*i] as f32 as f64).count();
+    assert!(noisy > n * 9 / 10, "{noisy} of {n} observations carry noise");
+}

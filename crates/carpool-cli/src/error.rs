@@ -25,6 +25,9 @@ pub enum CliError {
     /// The engine rejected a setting or a call.
     #[error("engine: {0}")]
     Engine(#[from] BatchError),
+    /// The shared-memory server failed (name in use, iceoryx2 error).
+    #[error("shared memory: {0}")]
+    Shm(#[from] carpool_shm::ShmError),
     /// A file could not be written.
     #[error("cannot write `{}`: {source}", path.display())]
     Io { path: PathBuf, source: std::io::Error },

@@ -86,10 +86,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     sc.spin = Duration::from_micros(args.spin_us);
     sc.verbose = !args.quiet;
     sc.config_toml = config_toml;
-    let mut server = match Server::bind(engine, sc) {
-        Ok(s) => s,
-        Err(e) => fail(&e),
-    };
+    let mut server = Server::bind(engine, sc)?;
     println!(
         "carpool serve: ready on service `{service}` (num_envs={n}, obs_dim={}, action_dim={}, autoreset={}, threads={threads}, pid={})",
         spec.obs_dim(),
@@ -98,23 +95,13 @@ pub fn run(args: Args) -> Result<(), CliError> {
         std::process::id()
     );
     let _ = std::io::stdout().flush();
-    match server.run() {
-        Ok(stats) => {
-            drop(server);
-            if !args.quiet {
-                eprintln!(
-                    "carpool serve: stopped `{service}` after {} requests ({} errors); services removed",
-                    stats.requests, stats.errors
-                );
-            }
-            Ok(())
-        }
-        Err(e) => fail(&e),
+    let stats = server.run()?;
+    drop(server);
+    if !args.quiet {
+        eprintln!(
+            "carpool serve: stopped `{service}` after {} requests ({} errors); services removed",
+            stats.requests, stats.errors
+        );
     }
-}
-
-/// Exits with status 1 and the error (CliError has no shared-memory variant).
-fn fail(e: &carpool_shm::ShmError) -> ! {
-    eprintln!("error: {e}");
-    std::process::exit(i32::from(crate::error::EXIT_FAILURE));
+    Ok(())
 }

@@ -1,6 +1,7 @@
 # carpool: build, test and demo entry points.
 #   make demo   build everything and run the main example
 #   make test   cargo tests (release) + Python tests
+#   make train  train PPO (randomized vehicles) and compare it with the baseline controllers
 SHELL := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
 .DEFAULT_GOAL := build
@@ -21,7 +22,7 @@ PY_TARGET_DIR := target-py
 # the Rust rayon pool.
 TEST_ENV := OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 
-.PHONY: venv build build-cli build-py test demo bench fmt lint clean distclean
+.PHONY: venv build build-cli build-py test demo train bench fmt lint clean distclean
 
 venv: $(STAMP)
 .venv: $(STAMP)
@@ -50,7 +51,13 @@ test: $(STAMP) build
 	$(TEST_ENV) $(VPY) -m pytest -q tests
 
 demo: $(STAMP) build
-	$(VPY) python/examples/demo.py
+	$(TEST_ENV) $(VPY) python/examples/demo.py
+
+# PPO on carpool/LaneKeeping-v0 (randomized); pass options with TRAIN_ARGS, e.g.
+#   make train TRAIN_ARGS="--no-randomize --minutes 7 --out out/train_ppo/nominal"
+TRAIN_ARGS ?=
+train: $(STAMP) build-py
+	$(TEST_ENV) $(VPY) python/examples/train_ppo.py $(TRAIN_ARGS)
 
 bench: build
 	cargo bench --workspace

@@ -11,6 +11,8 @@ from carpool._core import (
     BatchEngine,
 )
 from carpool.env import LaneKeepingEnv
+from carpool import controllers
+from carpool.evaluation import EvalResult, evaluate
 from carpool.registration import ENV_IDS, register_envs
 from carpool.vector_env import INFO_KEYS, AutoresetMode, VectorEnv
 from carpool.errors import (
@@ -27,6 +29,7 @@ register_envs()
 __all__ = [
     "AutoresetMode",
     "BatchEngine",
+    "EvalResult",
     "ENV_IDS",
     "INFO_KEYS",
     "LaneKeepingEnv",
@@ -43,6 +46,8 @@ __all__ = [
     "InputTypeError",
     "InternalError",
     "__version__",
+    "controllers",
+    "evaluate",
     "dynamics",
     "load_vehicle",
     "vehicles",

@@ -26,7 +26,16 @@ import numpy.typing as npt
 from gymnasium.utils import seeding
 
 from carpool._core import BatchEngine, ClosedError, InputError, InputTypeError
-from carpool.vector_env import _INT_PARAMS, _check_info_keys, _entropy_seed, _new_core, make_spaces
+from carpool.vector_env import (
+    _INT_PARAMS,
+    RENDER_MODES,
+    _check_info_keys,
+    _check_render_mode,
+    _entropy_seed,
+    _new_core,
+    _PathRecorder,
+    make_spaces,
+)
 
 __all__ = ["LaneKeepingEnv"]
 
@@ -36,7 +45,13 @@ class LaneKeepingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     Args:
         config: None (default task), a path to a task TOML file, or a dict.
-        render_mode: None (rendering is not implemented yet).
+        render_mode: None, or ``"rgb_array"``: :meth:`render` returns a top-down picture
+            (uint8 (H, W, 3)) of the road, lane edges, the vehicle at its heading with its
+            front wheels steered, and its recent path (works with Gymnasium's
+            ``RecordVideo``).
+        render_size: ``(width, height)`` of the picture, px (default (400, 400)).
+        render_view_m: Width of the view around the vehicle, m (default 60).
+        render_path_length: Positions kept of the recent path (default 200).
         info_keys: Extra data in the infos, any of ``carpool.vector_env.INFO_KEYS``:
             ``"reward_terms"`` (dict of float, step only), ``"params"`` (dict of the
             physical parameters, reset and step), ``"status"`` (int bits, step only).
@@ -47,7 +62,7 @@ class LaneKeepingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     ``seed=s``.
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": RENDER_MODES}
 
     def __init__(
         self,
@@ -55,13 +70,12 @@ class LaneKeepingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         render_mode: str | None = None,
         info_keys: Sequence[str] | None = (),
         num_threads: int | None = 1,
+        render_size: tuple[int, int] = (400, 400),
+        render_view_m: float = 60.0,
+        render_path_length: int = 200,
         **overrides: Any,
     ) -> None:
-        if render_mode is not None:
-            raise ValueError(
-                f"render_mode {render_mode!r} is not supported (rendering is not implemented yet); "
-                "supported: [None]"
-            )
+        _check_render_mode(render_mode)
         self.render_mode = render_mode
         self._info_keys = _check_info_keys(info_keys)
         self._core: BatchEngine = _new_core(1, config, overrides, num_threads, "disabled", 0)
@@ -76,6 +90,9 @@ class LaneKeepingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._status = np.zeros(1, np.uint8) if "status" in self._info_keys else None
         self._was_reset = False
         self._closed = False
+        self._recorder: _PathRecorder | None = None
+        if render_mode == "rgb_array":
+            self._recorder = _PathRecorder(self._core, 0, render_path_length, *render_size, render_view_m)
 
     @property
     def obs_names(self) -> list[str]:
@@ -138,6 +155,9 @@ class LaneKeepingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         info: dict[str, Any] = {}
         if "params" in self._info_keys:
             info["params"] = self.get_params()
+        if self._recorder is not None:
+            self._recorder.clear()
+            self._recorder.record()
         return obs[0], info
 
     def step(self, action: npt.ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -170,11 +190,18 @@ class LaneKeepingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             info["params"] = self.get_params()
         if self._status is not None:
             info["status"] = int(self._status[0])
+        if self._recorder is not None:
+            self._recorder.record()
         return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), info
 
-    def render(self) -> None:
-        """Rendering is not implemented yet: returns None."""
-        return None
+    def render(self) -> np.ndarray | None:
+        """With ``render_mode="rgb_array"``: a top-down picture (uint8 (H, W, 3)) of the
+        vehicle on its road with its recent path; None when ``render_mode`` is None."""
+        if self._recorder is None:
+            return None
+        if self._closed:
+            raise ClosedError("render() called on a closed carpool.LaneKeepingEnv")
+        return self._recorder.frame()
 
     def close(self) -> None:
         """Drops the engine; later calls raise ``ClosedError``."""

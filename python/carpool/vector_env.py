@@ -31,7 +31,10 @@ from gymnasium.vector.utils import batch_space
 
 from carpool._core import BatchEngine, ClosedError, InputError, InputTypeError
 
-__all__ = ["INFO_KEYS", "VectorEnv", "make_spaces", "AutoresetMode"]
+__all__ = ["INFO_KEYS", "RENDER_MODES", "VectorEnv", "make_spaces", "AutoresetMode"]
+
+#: The render modes of :class:`VectorEnv` and :class:`carpool.LaneKeepingEnv`.
+RENDER_MODES = ["rgb_array"]
 
 #: What ``info_keys`` may request in the infos of ``reset``/``step``.
 #:
@@ -131,6 +134,58 @@ def _new_core(
     )
 
 
+class _PathRecorder:
+    """The recent path of one rendered env (a ring of CG positions), and its pictures.
+
+    Only the rendered env is tracked, one pose read per reset/step; a new episode
+    (episode step count going back, another road, or a jump) clears the path.
+    """
+
+    def __init__(self, core: BatchEngine, index: int, length: int, width: int, height: int, view_m: float) -> None:
+        from collections import deque
+
+        self.core = core
+        self.length = int(length)
+        self.size = (int(width), int(height))
+        self.view_m = float(view_m)
+        self._points: Any = deque(maxlen=max(self.length, 1))
+        self._last: tuple | None = None
+        self.index = int(index)
+
+    def set_index(self, index: int) -> None:
+        n = self.core.num_envs
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= int(index) < n:
+            raise ValueError(f"render index must be an int in [0, {n}), got {index!r}")
+        self.index = int(index)
+        self.clear()
+
+    def clear(self) -> None:
+        self._points.clear()
+        self._last = None
+
+    def record(self) -> None:
+        x, y, _yaw, _steer, vx, road, _s, step = self.core.vehicle_pose(self.index)
+        last = self._last
+        if last is not None:
+            jump = max(10.0, 4.0 * abs(vx) * self.core.dt_s)
+            if step < last[3] or road != last[2] or (x - last[0]) ** 2 + (y - last[1]) ** 2 > jump * jump:
+                self._points.clear()
+        self._last = (x, y, road, step)
+        self._points.append((x, y))
+
+    def frame(self, index: int | None = None) -> np.ndarray:
+        w, h = self.size
+        if index is None or int(index) == self.index:
+            path = np.asarray(self._points, dtype=np.float64).reshape(-1, 2) if self.length > 0 else None
+            return self.core.render(self.index, path, w, h, self.view_m)
+        return self.core.render(int(index), None, w, h, self.view_m)
+
+
+def _check_render_mode(render_mode: str | None) -> None:
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise ValueError(f"render_mode {render_mode!r} is not supported; supported: {RENDER_MODES + [None]}")
+
+
 def _entropy_seed() -> int:
     """A fresh 64-bit seed from the OS (what an unseeded first reset uses)."""
     return int(np.random.SeedSequence().generate_state(1, np.uint64)[0])
@@ -153,7 +208,13 @@ class VectorEnv(gymnasium.vector.VectorEnv):
             stable-baselines3). False: the engine writes into the same preallocated
             buffers every step, so the arrays returned by one step are **overwritten
             by the next** (copy them yourself if you keep them); fastest.
-        render_mode: None (rendering is not implemented yet).
+        render_mode: None, or ``"rgb_array"``: :meth:`render` returns a top-down picture
+            (uint8 (H, W, 3)) of env :attr:`render_index`: road, lane edges, the vehicle
+            at its heading with its front wheels steered, and its recent path.
+        render_index: The env that :meth:`render` draws (default 0; settable).
+        render_size: ``(width, height)`` of the picture, px (default (400, 400)).
+        render_view_m: Width of the view around the vehicle, m (default 60).
+        render_path_length: Positions kept of the rendered env's recent path (default 200).
         info_keys: Extra per-env data to report in the infos, any of
             :data:`INFO_KEYS`; default none (``infos`` is ``{}`` except for the
             SAME_STEP final observations), to keep the step light.
@@ -189,7 +250,7 @@ class VectorEnv(gymnasium.vector.VectorEnv):
 
     metadata: dict[str, Any] = {
         "autoreset_mode": AutoresetMode.NEXT_STEP,
-        "render_modes": [],
+        "render_modes": RENDER_MODES,
     }
 
     def __init__(
@@ -203,14 +264,14 @@ class VectorEnv(gymnasium.vector.VectorEnv):
         render_mode: str | None = None,
         info_keys: Sequence[str] | None = (),
         env_index_offset: int = 0,
+        render_index: int = 0,
+        render_size: tuple[int, int] = (400, 400),
+        render_view_m: float = 60.0,
+        render_path_length: int = 200,
         **overrides: Any,
     ) -> None:
         mode = _autoreset_mode(autoreset_mode)
-        if render_mode is not None:
-            raise ValueError(
-                f"render_mode {render_mode!r} is not supported (rendering is not implemented yet); "
-                f"supported: {self.metadata['render_modes'] + [None]}"
-            )
+        _check_render_mode(render_mode)
         self._info_keys = _check_info_keys(info_keys)
         self._core = _new_core(num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset)
         n = self._core.num_envs
@@ -245,6 +306,10 @@ class VectorEnv(gymnasium.vector.VectorEnv):
         self._pending_seed = seed
         if seed is not None:
             _ = self._seed_value(seed)
+        self._recorder: _PathRecorder | None = None
+        if render_mode == "rgb_array":
+            self._recorder = _PathRecorder(self._core, 0, render_path_length, *render_size, render_view_m)
+            self._recorder.set_index(render_index)
 
     # ------------------------------------------------------------------ spec
     @property
@@ -467,6 +532,8 @@ class VectorEnv(gymnasium.vector.VectorEnv):
             infos["params"] = self._masked(params, rmask)
             infos["_params"] = rmask
             self._params_prev = self._params_dict()
+        if self._recorder is not None:
+            self._recorder.record()
         return obs, infos
 
     def step(
@@ -511,6 +578,8 @@ class VectorEnv(gymnasium.vector.VectorEnv):
         elif self._info_keys:
             stepped = ~was_reset if was_reset is not None else np.ones(n, np.bool_)
             infos = self._step_infos(stepped, was_reset)
+        if self._recorder is not None:
+            self._recorder.record()
         return obs, rew, term, trunc, infos
 
     # ---------------------------------------------------------------- infos
@@ -581,9 +650,25 @@ class VectorEnv(gymnasium.vector.VectorEnv):
         return infos
 
     # ---------------------------------------------------------------- misc
-    def render(self) -> None:
-        """Rendering is not implemented yet: returns None (``render_mode`` is None)."""
-        return None
+    @property
+    def render_index(self) -> int:
+        """The env :meth:`render` draws (setting it clears the recorded path)."""
+        return self._recorder.index if self._recorder is not None else 0
+
+    @render_index.setter
+    def render_index(self, index: int) -> None:
+        if self._recorder is None:
+            raise ValueError("render_index needs render_mode='rgb_array'")
+        self._recorder.set_index(index)
+
+    def render(self, index: int | None = None) -> np.ndarray | None:
+        """With ``render_mode="rgb_array"``: a top-down picture (uint8 (H, W, 3)) of env
+        :attr:`render_index` with its recent path, or of env ``index`` (without a path,
+        unless it is the rendered one). None when ``render_mode`` is None."""
+        if self._recorder is None:
+            return None
+        self._check_open("render")
+        return self._recorder.frame(index)
 
     def close_extras(self, **kwargs: Any) -> None:
         """Drops the engine and its threads."""

@@ -22,21 +22,7 @@ fn bench(c: &mut Criterion) {
             let actions = vec![0.01f32; n];
             g.throughput(Throughput::Elements(n as u64));
             g.bench_with_input(BenchmarkId::new(format!("step/threads={threads}"), n), &n, |b, _| {
-                b.iter(|| {
-                    e.step(
-                        &actions,
-                        StepBuffers {
-                            obs: &mut obs,
-                            reward: &mut rew,
-                            terminated: &mut term,
-                            truncated: &mut trunc,
-                            terms: None,
-                            status: None,
-                            final_obs: None,
-                        },
-                    )
-                    .unwrap()
-                })
+                b.iter(|| e.step(&actions, StepBuffers::new(&mut obs, &mut rew, &mut term, &mut trunc)).unwrap())
             });
             g.bench_with_input(BenchmarkId::new(format!("integrate_only/threads={threads}"), n), &n, |b, _| {
                 b.iter(|| e.integrate_only())

@@ -23,6 +23,19 @@ pub struct StepBuffers<'a> {
     pub final_obs: Option<&'a mut [f32]>,
 }
 
+impl<'a> StepBuffers<'a> {
+    /// The four required outputs; reward terms and status go to the engine's scratch,
+    /// and there is no final-observation buffer (so not for SAME_STEP).
+    pub fn new(
+        obs: &'a mut [f32],
+        reward: &'a mut [f32],
+        terminated: &'a mut [bool],
+        truncated: &'a mut [bool],
+    ) -> Self {
+        Self { obs, reward, terminated, truncated, terms: None, status: None, final_obs: None }
+    }
+}
+
 pub(crate) fn check_len(name: &'static str, got: usize, expected: usize) -> Result<(), BatchError> {
     if got == expected { Ok(()) } else { Err(BatchError::BufferShape { name, expected, got }) }
 }

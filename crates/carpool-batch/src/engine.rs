@@ -374,13 +374,15 @@ impl<T: BlockTask> Engine<T> {
         let od = self.spec().obs_dim();
         check_len("obs", obs.len(), n * od)?;
         if let Some(m) = mask
-            && m.len() != n {
-                return Err(BatchError::PerEnvLength { name: "reset_mask", expected: n, got: m.len() });
-            }
+            && m.len() != n
+        {
+            return Err(BatchError::PerEnvLength { name: "reset_mask", expected: n, got: m.len() });
+        }
         if let Seeds::PerEnv(s) = seeds
-            && s.len() != n {
-                return Err(BatchError::PerEnvLength { name: "seed", expected: n, got: s.len() });
-            }
+            && s.len() != n
+        {
+            return Err(BatchError::PerEnvLength { name: "seed", expected: n, got: s.len() });
+        }
         let obs_rows = Rows(obs.as_mut_ptr());
         let task = self.task.clone();
         let offset = self.env_index_offset;

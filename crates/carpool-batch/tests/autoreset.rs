@@ -94,10 +94,7 @@ fn same_step_requires_a_final_obs_buffer() {
     e.reset(Seeds::Base(0), None, &mut out.obs).unwrap();
     let mut b = out.buffers();
     b.final_obs = None;
-    assert_eq!(
-        e.step(&[0.0; 4], b).unwrap_err(),
-        BatchError::MissingBuffer { name: "final_obs", mode: "same_step" }
-    );
+    assert_eq!(e.step(&[0.0; 4], b).unwrap_err(), BatchError::MissingBuffer { name: "final_obs", mode: "same_step" });
 }
 
 #[test]

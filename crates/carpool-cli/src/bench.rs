@@ -241,18 +241,7 @@ fn run_one(task: &Arc<LaneKeeping>, args: &Args, n: usize, threads: Option<usize
 
     macro_rules! step {
         () => {
-            engine.step(
-                &actions,
-                StepBuffers {
-                    obs: &mut obs,
-                    reward: &mut reward,
-                    terminated: &mut terminated,
-                    truncated: &mut truncated,
-                    terms: None,
-                    status: None,
-                    final_obs: None,
-                },
-            )?
+            engine.step(&actions, StepBuffers::new(&mut obs, &mut reward, &mut terminated, &mut truncated))?
         };
     }
     for _ in 0..args.warmup {

@@ -62,18 +62,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     writeln!(w, "step,mean_reward,frac_terminated,frac_truncated,frac_done").map_err(io)?;
     let pb = progress::bar(args.steps, format!("rollout N={n}"), args.quiet);
     for step in 1..=args.steps {
-        engine.step(
-            &actions,
-            StepBuffers {
-                obs: &mut obs,
-                reward: &mut reward,
-                terminated: &mut terminated,
-                truncated: &mut truncated,
-                terms: None,
-                status: None,
-                final_obs: None,
-            },
-        )?;
+        engine.step(&actions, StepBuffers::new(&mut obs, &mut reward, &mut terminated, &mut truncated))?;
         let mean_reward = reward.iter().map(|&r| f64::from(r)).sum::<f64>() / n as f64;
         let (mut term, mut trunc, mut done) = (0usize, 0usize, 0usize);
         for (a, b) in terminated.iter().zip(&truncated) {

@@ -5,12 +5,16 @@
 //! * [`randomization`]: per-env parameter draws at reset.
 //! * [`config`]: the task's TOML configuration.
 //! * [`block_task`]: what the batch engine needs of a task.
+//! * [`controllers`]: classical lateral controllers (Stanley, pure pursuit, LQR) on observation batches.
+//! * [`render`]: top-down pictures of one env (tiny-skia).
 
 pub mod block_task;
 pub mod config;
+pub mod controllers;
 pub mod error;
 pub mod lane_keeping;
 pub mod randomization;
+pub mod render;
 pub mod rng;
 pub mod road;
 pub mod spec;

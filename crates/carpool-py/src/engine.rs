@@ -328,6 +328,12 @@ impl BatchEngine {
     fn obs_shape(&self) -> [usize; 2] {
         [self.num_envs, self.spec.obs_dim()]
     }
+
+    /// The engine's task (for controllers built on it).
+    pub(crate) fn task_handle(&self) -> PyResult<Arc<LaneKeeping>> {
+        let guard = self.lock()?;
+        Ok(guard.as_ref().expect("checked open").task().clone())
+    }
 }
 
 #[pymethods]
@@ -536,6 +542,43 @@ impl BatchEngine {
         let mut a = readwrite::<u32>(out, "out", &[self.num_envs])?;
         slice_mut(&mut a, "out")?.copy_from_slice(guard.as_ref().expect("checked open").episode_steps());
         Ok(())
+    }
+
+    /// A top-down picture of env `index` (uint8 (height, width, 3)): road, lane edges,
+    /// dashed centreline, the vehicle at its heading with its front wheels steered, and
+    /// `path` (float64 (K, 2) recent CG positions, m, oldest first; None: no path). The
+    /// view is `view_m` wide and follows the vehicle.
+    #[pyo3(signature = (index, path=None, width=400, height=400, view_m=60.0))]
+    fn render<'py>(
+        &self,
+        py: Python<'py>,
+        index: i64,
+        path: Option<&Bound<'py, PyAny>>,
+        width: u32,
+        height: u32,
+        view_m: f64,
+    ) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
+        let guard = self.lock()?;
+        let engine = guard.as_ref().expect("checked open");
+        let opts = carpool_env::render::RenderOptions { width_px: width, height_px: height, view_m };
+        crate::render::render_env(py, engine, index, path, opts)
+    }
+
+    /// Env `index`'s pose: `(x_m, y_m, yaw_rad, steer_rad, vx_mps, road_index, s_m,
+    /// episode_step)` (for recording its path).
+    fn vehicle_pose(&self, index: i64) -> PyResult<(f64, f64, f64, f64, f64, u32, f64, u32)> {
+        let guard = self.lock()?;
+        crate::render::pose(guard.as_ref().expect("checked open"), index)
+    }
+
+    /// Output gain of each observation component (1/scale when the task normalizes
+    /// observations, else 1): SI value = observation / gain.
+    #[getter]
+    fn obs_gain(&self) -> PyResult<Vec<f64>> {
+        let task = self.task_handle()?;
+        let layout = task.layout();
+        let norm = task.config().observation.normalize;
+        Ok(layout.scale.iter().map(|s| if norm { 1.0 / s } else { 1.0 }).collect())
     }
 
     /// Drops the engine and its thread pool; later calls raise `ClosedError`.

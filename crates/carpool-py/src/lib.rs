@@ -3,9 +3,11 @@
 //! Thin by design: convert arguments, release the GIL, call the carpool crates,
 //! map their typed errors to Python exceptions ([`errors`]). No physics here.
 
+pub mod controllers;
 pub mod dynamics;
 pub mod engine;
 pub mod errors;
+pub mod render;
 
 use pyo3::prelude::*;
 
@@ -16,5 +18,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     dynamics::register(m)?;
     engine::register(m)?;
+    controllers::register(m)?;
     Ok(())
 }

@@ -14,6 +14,7 @@ pub mod vehicle_block;
 use std::sync::Arc;
 
 use carpool_dynamics::dynamic::DynamicState;
+use carpool_dynamics::params::VEHICLE_FIELDS;
 use carpool_dynamics::{F64x8, LANES, VehicleParams, preset};
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
@@ -36,23 +37,21 @@ use vehicle_block::{PeriodIntegrator, VehicleBlock};
 const ABSURD_VY_MPS: f64 = 1e3;
 const ABSURD_YAW_RATE_RADPS: f64 = 1e3;
 
-/// Names of the per-env parameters, in [`BlockTask::write_params`] order.
-pub const PARAM_NAMES: [&str; 14] = [
-    "mass_kg",
-    "yaw_inertia_kgm2",
-    "lf_m",
-    "lr_m",
-    "c_alpha_front_n_per_rad",
-    "c_alpha_rear_n_per_rad",
-    "track_width_m",
-    "max_steer_rad",
-    "speed_mps",
-    "friction",
-    "obs_noise",
-    "actuator_lag_s",
-    "preset_index",
-    "road_index",
-];
+/// Per-episode quantities reported after the vehicle's fields.
+const EPISODE_FIELDS: [&str; 6] =
+    ["speed_mps", "friction", "obs_noise", "actuator_lag_s", "preset_index", "road_index"];
+
+/// Names of the per-env parameters, in [`BlockTask::write_params`] order: the vehicle's
+/// fields (as in a vehicle dict), then [`EPISODE_FIELDS`].
+pub const PARAM_NAMES: [&str; VEHICLE_FIELDS.len() + EPISODE_FIELDS.len()] = {
+    let mut out = [""; VEHICLE_FIELDS.len() + EPISODE_FIELDS.len()];
+    let mut i = 0;
+    while i < out.len() {
+        out[i] = if i < VEHICLE_FIELDS.len() { VEHICLE_FIELDS[i] } else { EPISODE_FIELDS[i - VEHICLE_FIELDS.len()] };
+        i += 1;
+    }
+    out
+};
 
 /// One env's bookkeeping.
 #[derive(Debug, Clone)]
@@ -108,7 +107,8 @@ impl LaneKeeping {
             Nominal { vehicle, presets, speed_mps: config.speed_mps, actuator_lag_s: config.action.actuator_lag_s };
 
         let road_spec = &config.road.spec;
-        let pool = RoadPool::build(&RoadPoolSpec { count: config.road.pool_size, road: road_spec.clone() }, config.road.seed)?;
+        let pool =
+            RoadPool::build(&RoadPoolSpec { count: config.road.pool_size, road: road_spec.clone() }, config.road.seed)?;
         let roads = pool.roads().to_vec();
 
         let max_steer = nominal.presets.iter().map(|p| p.0.max_steer_rad).fold(vehicle.max_steer_rad, f64::max);
@@ -420,24 +420,13 @@ impl BlockTask for LaneKeeping {
 
     fn write_params(&self, lane: &LaneState, out: &mut [f64]) {
         let p = &lane.params;
-        let v = &p.vehicle;
-        let vals = [
-            v.mass_kg,
-            v.yaw_inertia_kgm2,
-            v.lf_m,
-            v.lr_m,
-            v.c_alpha_front_n_per_rad,
-            v.c_alpha_rear_n_per_rad,
-            v.track_width_m,
-            v.max_steer_rad,
-            p.speed_mps,
-            p.friction,
-            p.obs_noise,
-            p.actuator_lag_s,
-            f64::from(p.preset_index),
-            f64::from(lane.road),
-        ];
-        out[..vals.len()].copy_from_slice(&vals);
+        let (vehicle, episode) = out.split_at_mut(VEHICLE_FIELDS.len());
+        for (o, (_, v)) in vehicle.iter_mut().zip(p.vehicle.fields()) {
+            *o = v;
+        }
+        let extra =
+            [p.speed_mps, p.friction, p.obs_noise, p.actuator_lag_s, f64::from(p.preset_index), f64::from(lane.road)];
+        episode[..extra.len()].copy_from_slice(&extra);
     }
 }
 

@@ -1,0 +1,126 @@
+"""Baseline lateral controllers: reference policies for the lane-keeping task.
+
+Three classical controllers, implemented in Rust (``carpool_env::controllers``) and run
+on whole observation batches with the GIL released:
+
+* ``"stanley"``: the Stanley law on the front-axle errors, with a front-slip curvature
+  feed-forward and yaw-rate damping (gains ``k``, ``k_soft``, ``k_yaw``,
+  ``slip_feedforward``).
+* ``"pure_pursuit"``: pursuit of the centreline point a lookahead ahead (from e_y, e_ψ
+  and the previewed curvature), about the rear axle, with an understeer correction
+  (gains ``lookahead_s``, ``min_lookahead_m``, ``understeer``).
+* ``"lqr"``: LQR on the 4-state road-error model (e_y, ė_y, e_ψ, ė_ψ) of the linear
+  bicycle model, discretized at the task's control period, gains from the discrete
+  Riccati equation (scheduled by speed), with the steady-state curvature feed-forward
+  (weights ``q_e_y``, ``q_e_y_rate``, ``q_e_psi``, ``q_e_psi_rate``, ``r_steer``;
+  ``preview_s``, ``gain_schedule``).
+
+They read the same observations a learned policy reads (normalized or not: the task's
+scales are applied) and return the same actions (steer / max steer of the design
+vehicle, clipped to [-1, 1]; 0 acceleration when the task has a second component)::
+
+    env = carpool.VectorEnv(4096, seed=0)
+    policy = carpool.controllers.make("lqr", env)
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(policy(obs))
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from carpool._core import CONTROLLER_NAMES, Controller as _CoreController
+
+__all__ = ["CONTROLLER_NAMES", "Controller", "make"]
+
+
+def _engine(env: Any) -> Any:
+    """The ``BatchEngine`` behind a VectorEnv, LaneKeepingEnv, CarpoolVecEnv or wrapper."""
+    seen = 0
+    e = env
+    while seen < 16:
+        core = getattr(e, "_core", None) or getattr(e, "core", None)
+        if core is not None and hasattr(core, "obs_names") and hasattr(core, "step"):
+            return core
+        if hasattr(e, "venv"):
+            e = e.venv
+        elif hasattr(e, "env"):
+            e = e.env
+        elif hasattr(e, "unwrapped") and e.unwrapped is not e:
+            e = e.unwrapped
+        else:
+            break
+        seen += 1
+    if hasattr(env, "obs_names") and hasattr(env, "step") and hasattr(env, "config_toml"):
+        return env  # a BatchEngine
+    raise TypeError(f"cannot find a carpool engine in {type(env).__name__}; pass a carpool.VectorEnv")
+
+
+class Controller:
+    """A baseline controller: ``policy(obs) -> actions`` for (N, obs_dim) float32 batches.
+
+    Also usable where an SB3 model is expected: :meth:`predict` returns ``(actions,
+    None)``. A single observation (obs_dim,) gives a single action (action_dim,).
+    """
+
+    def __init__(self, core: _CoreController) -> None:
+        self._c = core
+        self._out: np.ndarray | None = None
+
+    @property
+    def name(self) -> str:
+        """``stanley``, ``pure_pursuit`` or ``lqr``."""
+        return self._c.name
+
+    @property
+    def vehicle(self) -> str:
+        """The vehicle preset the controller is designed for."""
+        return self._c.vehicle
+
+    @property
+    def gains(self) -> dict[str, float]:
+        """The gains in use."""
+        return dict(self._c.gains())
+
+    @property
+    def core(self) -> _CoreController:
+        """The Rust controller (``carpool._core.Controller``)."""
+        return self._c
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        o = np.ascontiguousarray(obs, dtype=np.float32)
+        single = o.ndim == 1
+        if single:
+            o = o.reshape(1, -1)
+        a = self._c.act(o)
+        return a[0] if single else a
+
+    def predict(
+        self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, None]:
+        """SB3-style: ``(actions, None)``."""
+        return self(observation), None
+
+    def steer_rad(self, obs: np.ndarray) -> np.ndarray:
+        """The road-wheel angles commanded (rad, before clipping), float64 (N,)."""
+        return np.asarray(self._c.steer_rad(np.ascontiguousarray(obs, dtype=np.float32)))
+
+    def __repr__(self) -> str:
+        return f"carpool.controllers.Controller({self.name!r}, vehicle={self.vehicle!r}, gains={self.gains})"
+
+
+def make(name: str, vector_env: Any, *, vehicle: str | None = None, **gains: float) -> Controller:
+    """A baseline controller for ``vector_env``'s task.
+
+    Args:
+        name: ``"stanley"``, ``"pure_pursuit"`` or ``"lqr"`` (see the module docs).
+        vector_env: A :class:`carpool.VectorEnv` (or a ``LaneKeepingEnv``,
+            ``CarpoolVecEnv``, a wrapper of one, or a ``BatchEngine``): the controller
+            reads its observation layout, control period and nominal vehicle.
+        vehicle: Design the controller for this preset (name or file) instead of the
+            task's vehicle (e.g. to evaluate a sedan-tuned controller on an SUV).
+        **gains: Gains over the defaults; unknown names raise ``ConfigError``.
+    """
+    return Controller(_CoreController(name, _engine(vector_env), gains or None, vehicle))

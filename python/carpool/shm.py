@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import ctypes
 import json
-import threading
 import time
 from typing import Any, Sequence
 
@@ -44,7 +43,6 @@ from gymnasium.vector import AutoresetMode
 
 from carpool import _shm_layout as L
 from carpool.errors import CarpoolError, ClosedError, InputError, InternalError
-import carpool.vector_env as _ve
 from carpool.vector_env import _MODES, VectorEnv
 
 __all__ = [
@@ -59,7 +57,6 @@ __all__ = [
 ]
 
 iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
-_CORE_LOCK = threading.Lock()
 
 
 class ShmError(CarpoolError, RuntimeError):
@@ -502,17 +499,8 @@ class ShmVectorEnv(VectorEnv):
         seed: int | None = None,
         info_keys: Sequence[str] | None = (),
     ) -> None:
-        # VectorEnv.__init__ builds its core in process through
-        # carpool.vector_env._new_core; hand it this one instead, so that every attribute
-        # it sets (now and in later versions) is set the same way.
         mode = _MODES[core.autoreset]
-        with _CORE_LOCK:
-            saved = _ve._new_core
-            _ve._new_core = lambda *args, **kwargs: core  # type: ignore[assignment]
-            try:
-                VectorEnv.__init__(self, core.num_envs, seed=seed, autoreset_mode=mode, copy=copy, info_keys=info_keys)
-            finally:
-                _ve._new_core = saved
+        super().__init__(core.num_envs, seed=seed, autoreset_mode=mode, copy=copy, info_keys=info_keys, _core=core)
         # The step outputs are views on the reply (set by each step), not buffers.
         self._want_terms = self._terms_buf is not None
         self._want_status = self._status_buf is not None
@@ -532,12 +520,7 @@ class ShmVectorEnv(VectorEnv):
             self._obs = np.array(self._obs)
         return super().reset(seed=seed, options=options)
 
-    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        if self.closed:
-            raise ClosedError("step() called on a closed carpool.shm.ShmVectorEnv")
-        if not self._was_reset:
-            raise RuntimeError("call reset() before step() on a carpool.shm.ShmVectorEnv")
-        a = self._actions(actions)
+    def _step_outputs(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if not a.flags.c_contiguous:
             a = np.ascontiguousarray(a)
         obs, rew, term, trunc, terms, status, fin = self.core.step_views(a)
@@ -547,25 +530,7 @@ class ShmVectorEnv(VectorEnv):
         self._terms_buf = terms if self._want_terms else None
         self._status_buf = status if self._want_status else None
         self._final_obs = fin
-        self._obs = obs
-        n = self.num_envs
-        mode = self.autoreset_mode
-        if mode == AutoresetMode.NEXT_STEP:
-            was_reset = self._pending.copy() if self._info_keys else None
-            np.logical_or(term, trunc, out=self._pending)
-        else:
-            was_reset = None
-        infos: dict[str, Any] = {}
-        if mode == AutoresetMode.SAME_STEP:
-            done = term | trunc
-            if done.any():
-                infos = self._same_step_infos(done)
-            elif self._info_keys:
-                infos = self._step_infos(np.ones(n, np.bool_), None)
-        elif self._info_keys:
-            stepped = ~was_reset if was_reset is not None else np.ones(n, np.bool_)
-            infos = self._step_infos(stepped, was_reset)
-        return obs, rew, term, trunc, infos
+        return obs, rew, term, trunc
 
     def __repr__(self) -> str:
         return (

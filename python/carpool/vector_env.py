@@ -268,12 +268,17 @@ class VectorEnv(gymnasium.vector.VectorEnv):
         render_size: tuple[int, int] = (400, 400),
         render_view_m: float = 60.0,
         render_path_length: int = 200,
+        _core: BatchEngine | None = None,
         **overrides: Any,
     ) -> None:
         mode = _autoreset_mode(autoreset_mode)
         _check_render_mode(render_mode)
         self._info_keys = _check_info_keys(info_keys)
-        self._core = _new_core(num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset)
+        # `_core`: an engine built elsewhere with the same interface (the shared-memory
+        # client passes its connection); otherwise the in-process engine.
+        if _core is None:
+            _core = _new_core(num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset)
+        self._core = _core
         n = self._core.num_envs
         self.num_envs = n
         self.metadata = {**type(self).metadata, "autoreset_mode": mode, "render_fps": round(1.0 / self._core.dt_s)}
@@ -550,17 +555,9 @@ class VectorEnv(gymnasium.vector.VectorEnv):
             raise ClosedError("step() called on a closed carpool.VectorEnv")
         if not self._was_reset:
             raise RuntimeError("call reset() before step() on a carpool.VectorEnv")
-        a = self._actions(actions)
-        n = self.num_envs
-        if self.copy:
-            obs = np.empty(self._obs_shape, np.float32)
-            rew = np.empty(n, np.float32)
-            term = np.empty(n, np.bool_)
-            trunc = np.empty(n, np.bool_)
-        else:
-            obs, rew, term, trunc = self._obs, self._rew, self._term, self._trunc
-        self._core.step(a, obs, rew, term, trunc, self._terms_buf, self._status_buf, self._final_obs)
+        obs, rew, term, trunc = self._step_outputs(self._actions(actions))
         self._obs = obs
+        n = self.num_envs
         mode = self.autoreset_mode
         if mode == AutoresetMode.NEXT_STEP:
             was_reset = self._pending.copy() if self._info_keys else None
@@ -581,6 +578,20 @@ class VectorEnv(gymnasium.vector.VectorEnv):
         if self._recorder is not None:
             self._recorder.record()
         return obs, rew, term, trunc, infos
+
+    def _step_outputs(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Runs the engine on checked actions; returns (obs, rewards, terminations,
+        truncations): fresh arrays when ``copy``, else the reused buffers."""
+        n = self.num_envs
+        if self.copy:
+            obs = np.empty(self._obs_shape, np.float32)
+            rew = np.empty(n, np.float32)
+            term = np.empty(n, np.bool_)
+            trunc = np.empty(n, np.bool_)
+        else:
+            obs, rew, term, trunc = self._obs, self._rew, self._term, self._trunc
+        self._core.step(a, obs, rew, term, trunc, self._terms_buf, self._status_buf, self._final_obs)
+        return obs, rew, term, trunc
 
     # ---------------------------------------------------------------- infos
     def _step_values(self, rows: np.ndarray) -> dict[str, Any]:
@@ -672,7 +683,11 @@ class VectorEnv(gymnasium.vector.VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         """Drops the engine and its threads."""
-        self._core.close()
+        # Gymnasium 1.2's VectorEnv.__del__ closes envs whose __init__ raised before
+        # the engine existed.
+        core = getattr(self, "_core", None)
+        if core is not None:
+            core.close()
 
     def __repr__(self) -> str:
         return (

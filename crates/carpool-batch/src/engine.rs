@@ -23,8 +23,9 @@ pub struct EngineConfig {
     pub num_threads: Option<usize>,
     /// What happens when an episode ends.
     pub autoreset: AutoresetMode,
-    /// What a non-finite action does.
-    pub non_finite: NonFiniteAction,
+    /// What a non-finite action does; `None`: what the task says
+    /// ([`BlockTask::non_finite_actions`]).
+    pub non_finite: Option<NonFiniteAction>,
     /// Global index of env 0 (a fleet member's first env), for the seed streams.
     pub env_index_offset: u64,
     /// Envs per parallel task (rounded up to a multiple of the lane count; default 512).
@@ -40,7 +41,7 @@ impl EngineConfig {
             num_envs,
             num_threads: None,
             autoreset: AutoresetMode::NextStep,
-            non_finite: NonFiniteAction::Error,
+            non_finite: None,
             env_index_offset: 0,
             chunk_envs: 512,
             simd: None,
@@ -268,7 +269,7 @@ impl<T: BlockTask> Engine<T> {
             simd: config.simd.unwrap_or_else(SimdLevel::detect).min(SimdLevel::detect()),
             num_envs: n,
             autoreset: config.autoreset,
-            non_finite: config.non_finite,
+            non_finite: config.non_finite.unwrap_or_else(|| task.non_finite_actions()),
             env_index_offset: config.env_index_offset,
             num_threads,
             pool,

@@ -45,7 +45,7 @@ fn zero_policy_replaces_non_finite_components() {
     let spec = t.spec().clone();
     let n = 8;
     let mut cfg = EngineConfig::new(n);
-    cfg.non_finite = NonFiniteAction::Zero;
+    cfg.non_finite = Some(NonFiniteAction::Zero);
     let mut a = Engine::new(t.clone(), &cfg).unwrap();
     let mut b = engine(&t, n, 1, AutoresetMode::NextStep);
     let mut oa = Outputs::new(n, spec.obs_dim(), spec.n_terms());
@@ -125,4 +125,15 @@ fn invalid_configs_name_key_and_value() {
         other => panic!("expected a task error, got {other:?}"),
     };
     assert!(msg.contains("hovercraft"), "{msg}");
+}
+
+#[test]
+fn the_task_config_chooses_the_non_finite_policy() {
+    let cfg = TaskConfig::from_toml_str("t.toml", "[action]\nnon_finite = \"zero\"").unwrap();
+    let t = task(cfg);
+    let spec = t.spec().clone();
+    let mut e = engine(&t, 2, 1, AutoresetMode::NextStep);
+    let mut out = Outputs::new(2, spec.obs_dim(), spec.n_terms());
+    e.reset(Seeds::Base(0), None, &mut out.obs).unwrap();
+    e.step(&[f32::NAN, 0.1], out.buffers()).expect("the task's policy zeroes NaN actions");
 }

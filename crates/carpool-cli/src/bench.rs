@@ -222,7 +222,6 @@ fn run_one(task: &Arc<LaneKeeping>, args: &Args, n: usize, threads: Option<usize
     cfg.num_threads = threads;
     cfg.simd = args.simd.map(SimdLevel::from);
     // The engine does not read the task's policy for non-finite actions by itself.
-    cfg.non_finite = task.config().action.non_finite;
     if let Some(c) = args.chunk_envs {
         cfg.chunk_envs = c;
     }

@@ -47,7 +47,6 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let mut cfg = EngineConfig::new(n);
     cfg.num_threads = args.threads;
     // The engine does not read the task's policy for non-finite actions by itself.
-    cfg.non_finite = task.config().action.non_finite;
     let mut engine = Engine::new(task, &cfg)?;
     let (od, ad) = (engine.spec().obs_dim(), engine.spec().action_dim());
     let actions = vec![0.0f32; n * ad];

@@ -56,7 +56,6 @@ pub fn run(args: Args) -> Result<(), CliError> {
         reason: "must be next_step, same_step or disabled",
     })?;
     let config = load_config(args.config.as_deref())?;
-    let non_finite = config.action.non_finite;
     let config_toml = config.to_toml_string();
     let task = build_task(config, args.config.as_deref())?;
     let spec = carpool_env::BlockTask::spec(&*task).clone();
@@ -76,7 +75,6 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let mut ec = EngineConfig::new(n);
     ec.num_threads = args.threads;
     ec.autoreset = autoreset;
-    ec.non_finite = non_finite;
     let mut engine = Engine::new(task, &ec)?;
     let mut obs = vec![0.0f32; n * spec.obs_dim()];
     engine.reset(Seeds::Base(args.seed), None, &mut obs)?;

@@ -8,6 +8,7 @@
 
 use carpool_dynamics::LANES;
 
+use crate::config::NonFiniteAction;
 use crate::rng::EnvRng;
 use crate::spec::EnvSpec;
 
@@ -76,6 +77,11 @@ pub trait BlockTask: Send + Sync {
     /// The bare physics of one control period for every lane of `block`, with steering
     /// held (for benchmarks that separate physics from the task around it).
     fn integrate_block(&self, block: &mut Self::Block);
+
+    /// What the engine does with a non-finite action (default: reject the step).
+    fn non_finite_actions(&self) -> NonFiniteAction {
+        NonFiniteAction::Error
+    }
 
     /// Writes lane's current parameters, in [`BlockTask::param_names`] order.
     fn write_params(&self, lane: &Self::Lane, out: &mut [f64]);

@@ -392,12 +392,10 @@ impl BatchEngine {
         let (engine, config_toml) = call_detached(py, move || -> Result<_, CoreError> {
             let cfg = TaskConfig::from_table(&origin, table)?;
             let config_toml = cfg.to_toml_string();
-            let non_finite = cfg.action.non_finite;
             let task = Arc::new(LaneKeeping::new(cfg)?);
             let mut ec = EngineConfig::new(n);
             ec.num_threads = num_threads;
             ec.autoreset = mode;
-            ec.non_finite = non_finite;
             ec.env_index_offset = env_index_offset;
             Ok((Engine::new(task, &ec)?, config_toml))
         })?;

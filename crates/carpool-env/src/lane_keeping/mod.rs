@@ -418,6 +418,10 @@ impl BlockTask for LaneKeeping {
         self.period.advance(b);
     }
 
+    fn non_finite_actions(&self) -> crate::config::NonFiniteAction {
+        self.config.action.non_finite
+    }
+
     fn write_params(&self, lane: &LaneState, out: &mut [f64]) {
         let p = &lane.params;
         let (vehicle, episode) = out.split_at_mut(VEHICLE_FIELDS.len());

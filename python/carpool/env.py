@@ -27,6 +27,7 @@ from gymnasium.utils import seeding
 
 from carpool._core import BatchEngine, ClosedError, InputError, InputTypeError
 from carpool.vector_env import (
+    CoreSpec,
     _INT_PARAMS,
     RENDER_MODES,
     _check_info_keys,
@@ -40,7 +41,7 @@ from carpool.vector_env import (
 __all__ = ["LaneKeepingEnv"]
 
 
-class LaneKeepingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
+class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
     """One lane-keeping vehicle (see the module docs).
 
     Args:
@@ -93,30 +94,6 @@ class LaneKeepingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._recorder: _PathRecorder | None = None
         if render_mode == "rgb_array":
             self._recorder = _PathRecorder(self._core, 0, render_path_length, *render_size, render_view_m)
-
-    @property
-    def obs_names(self) -> list[str]:
-        """Names of the observation components (units in the names)."""
-        return list(self._core.obs_names)
-
-    @property
-    def reward_terms(self) -> list[str]:
-        """Names of the reward terms; the reward is their sum."""
-        return list(self._term_names)
-
-    @property
-    def dt_s(self) -> float:
-        """Control period, s."""
-        return float(self._core.dt_s)
-
-    @property
-    def max_episode_steps(self) -> int:
-        """Steps after which the engine truncates an episode."""
-        return int(self._core.max_episode_steps)
-
-    def config_toml(self) -> str:
-        """The resolved task configuration as TOML text."""
-        return self._core.config_toml()
 
     def get_params(self) -> dict[str, float]:
         """The vehicle's current physical parameters (keys as ``VectorEnv.get_params``)."""

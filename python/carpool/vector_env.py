@@ -191,7 +191,39 @@ def _entropy_seed() -> int:
     return int(np.random.SeedSequence().generate_state(1, np.uint64)[0])
 
 
-class VectorEnv(gymnasium.vector.VectorEnv):
+class CoreSpec:
+    """What an env built on a carpool engine core tells about its task (shared by the
+    vector env and the single env)."""
+
+    _core: Any
+    _term_names: tuple[str, ...]
+
+    @property
+    def obs_names(self) -> list[str]:
+        """Names of the observation components (with units in the names)."""
+        return list(self._core.obs_names)
+
+    @property
+    def reward_terms(self) -> list[str]:
+        """Names of the reward terms; the reward is their sum."""
+        return list(self._term_names)
+
+    @property
+    def dt_s(self) -> float:
+        """Control period, s."""
+        return float(self._core.dt_s)
+
+    @property
+    def max_episode_steps(self) -> int:
+        """Steps after which the engine truncates an episode."""
+        return int(self._core.max_episode_steps)
+
+    def config_toml(self) -> str:
+        """The resolved task configuration as TOML text."""
+        return self._core.config_toml()
+
+
+class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
     """N lane-keeping vehicles stepped by the Rust engine, as a Gymnasium vector env.
 
     Args:
@@ -318,34 +350,14 @@ class VectorEnv(gymnasium.vector.VectorEnv):
 
     # ------------------------------------------------------------------ spec
     @property
-    def obs_names(self) -> list[str]:
-        """Names of the observation components (with units in the names)."""
-        return list(self._core.obs_names)
-
-    @property
     def action_names(self) -> list[str]:
         """Names of the action components."""
         return list(self._core.action_names)
 
     @property
-    def reward_terms(self) -> list[str]:
-        """Names of the reward terms; the reward is their sum."""
-        return list(self._term_names)
-
-    @property
     def param_names(self) -> list[str]:
         """Keys of :meth:`get_params`."""
         return list(self._param_names)
-
-    @property
-    def dt_s(self) -> float:
-        """Control period, s."""
-        return float(self._core.dt_s)
-
-    @property
-    def max_episode_steps(self) -> int:
-        """Steps after which the engine truncates an episode."""
-        return int(self._core.max_episode_steps)
 
     @property
     def num_threads(self) -> int:
@@ -367,11 +379,6 @@ class VectorEnv(gymnasium.vector.VectorEnv):
         """The Rust engine (``carpool._core.BatchEngine``)."""
         return self._core
 
-    def config_toml(self) -> str:
-        """The resolved task configuration as TOML text."""
-        return self._core.config_toml()
-
-    # --------------------------------------------------------------- helpers
     def _check_open(self, what: str) -> None:
         if self.closed:
             raise ClosedError(f"{what}() called on a closed carpool.VectorEnv")

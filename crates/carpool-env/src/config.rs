@@ -212,9 +212,14 @@ pub fn set_path(root: &mut toml::Table, path: &str, value: toml::Value) -> Resul
 impl TaskConfig {
     /// Parses TOML text; `origin` names it in errors.
     pub fn from_toml_str(origin: &str, text: &str) -> Result<Self, EnvError> {
-        let table: toml::Table =
-            toml::from_str(text).map_err(|e| EnvError::Config { origin: origin.to_owned(), message: e.to_string() })?;
-        Self::from_table(origin, table)
+        // Straight from the text (not via a table): the parser's error then quotes the
+        // offending line, naming key and value.
+        let cfg: TaskConfig = toml::from_str(text).map_err(|e| EnvError::Config {
+            origin: origin.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })?;
+        cfg.validate(origin)?;
+        Ok(cfg)
     }
 
     /// From a parsed table (after overrides), validated.

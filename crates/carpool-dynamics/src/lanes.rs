@@ -95,6 +95,14 @@ impl Real for F64x8 {
         Mask8(m)
     }
     #[inline(always)]
+    fn all(mask: Mask8) -> bool {
+        let mut acc = u64::MAX;
+        for m in mask.0 {
+            acc &= m;
+        }
+        acc != 0
+    }
+    #[inline(always)]
     fn select(mask: Mask8, a: Self, b: Self) -> Self {
         let mut out = [0.0; LANES];
         for i in 0..LANES {

@@ -54,6 +54,17 @@ pub fn atan<T: Real>(x: T) -> T {
     let zero = T::splat(0.0);
     let one = T::splat(1.0);
     let ax = x.abs();
+    let small = ax.lt(T::splat(0.66));
+    if T::all(small) {
+        // Every lane needs no reduction: the general path below with num = |x|, den = 1,
+        // base = more = 0, written out without the division by one and the selects.
+        // Same operations on the same values, so the same bits (a lane group takes this
+        // branch exactly when each of its lanes would alone).
+        let z = ax * ax;
+        let r = z * polevl(z, &ATAN_P) / p1evl(z, &ATAN_Q);
+        let y = zero + ((ax * r + ax) + zero);
+        return T::select(x.lt(zero), -y, y);
+    }
     let big = ax.gt(T::splat(TAN_3PI_8));
     let mid = ax.gt(T::splat(0.66));
     // Reduce: big → −1/x, mid → (x−1)/(x+1), else x; one division for all three.

@@ -24,6 +24,8 @@ pub trait Real:
     fn splat(v: f64) -> Self;
     /// Lane-wise `self < other`.
     fn lt(self, other: Self) -> Self::Mask;
+    /// Whether every lane of `mask` is set.
+    fn all(mask: Self::Mask) -> bool;
     /// Lane-wise `if mask { a } else { b }`.
     fn select(mask: Self::Mask, a: Self, b: Self) -> Self;
     /// Lane-wise absolute value.
@@ -65,6 +67,10 @@ impl Real for f64 {
     #[inline(always)]
     fn lt(self, other: Self) -> bool {
         self < other
+    }
+    #[inline(always)]
+    fn all(mask: bool) -> bool {
+        mask
     }
     #[inline(always)]
     fn select(mask: bool, a: Self, b: Self) -> Self {

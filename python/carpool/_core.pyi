@@ -84,6 +84,7 @@ STATUS_NUMERICAL_FAILURE: Final[int]
 """Status bit: the vehicle's state became non-finite or absurd; terminated."""
 STATUS_ROAD_END: Final[int]
 """Status bit: the vehicle passed the end of an open road; truncated."""
+VEHICLE_FIELDS: Final[list[str]]
 PARAM_NAMES: Final[list[str]]
 """Names of the per-env physical parameters, in ``BatchEngine.params`` column order."""
 

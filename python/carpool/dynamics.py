@@ -43,17 +43,10 @@ MODELS: Final = ("kinematic", "dynamic", "linear")
 INTEGRATORS: Final = ("euler", "rk4")
 """The integrator names accepted by :func:`simulate`."""
 
-VEHICLE_KEYS: Final = (
-    "mass_kg",
-    "yaw_inertia_kgm2",
-    "lf_m",
-    "lr_m",
-    "c_alpha_front_n_per_rad",
-    "c_alpha_rear_n_per_rad",
-    "track_width_m",
-    "max_steer_rad",
-)
-"""The keys of a vehicle dict, in order."""
+VEHICLE_KEYS: Final = tuple(_core.VEHICLE_FIELDS)
+"""The keys of a vehicle dict, in order (``mass_kg``, ``yaw_inertia_kgm2``, ``lf_m``,
+``lr_m``, ``c_alpha_front_n_per_rad``, ``c_alpha_rear_n_per_rad``, ``track_width_m``,
+``max_steer_rad``), as the Rust ``VehicleParams`` defines them."""
 
 STATE_NAMES: Final = {
     "kinematic": ("x_m", "y_m", "yaw_rad"),

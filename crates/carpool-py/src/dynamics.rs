@@ -390,6 +390,7 @@ pub fn _panic_for_tests(py: Python<'_>) -> PyResult<()> {
 
 /// Adds the functions to the module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("VEHICLE_FIELDS", VEHICLE_FIELDS.to_vec())?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(derivative, m)?)?;
     m.add_function(wrap_pyfunction!(linearize, m)?)?;

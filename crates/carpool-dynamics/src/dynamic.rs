@@ -2,8 +2,8 @@
 //! towards the kinematic model at low speed so that Vx may reach zero.
 
 use crate::integrate::{OdeState, OdeSystem};
-use crate::math::{atan, sin_cos, tan};
-use crate::{DynamicsError, Real, VehicleParams};
+use crate::math::{SinCos, atan, tan};
+use crate::{DynamicsError, Integrator, Real, VehicleParams};
 
 /// State of the dynamic model.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -230,15 +230,80 @@ impl<T: Real> OdeSystem<T, DynamicState<T>> for HeldDynamics<'_, T> {
 /// ẋ of the dynamic model, blended to the kinematic one at low speed.
 #[inline(always)]
 pub fn derivative<T: Real>(c: &Chassis<T>, u: &HeldInput<T>, s: &DynamicState<T>) -> DynamicState<T> {
+    derivative_with_heading(c, u, s, SinCos::of(s.yaw_rad))
+}
+
+/// [`derivative`] given the sine and cosine of `s.yaw_rad` (the integrator carries them).
+#[inline(always)]
+pub fn derivative_with_heading<T: Real>(
+    c: &Chassis<T>,
+    u: &HeldInput<T>,
+    s: &DynamicState<T>,
+    heading: SinCos<T>,
+) -> DynamicState<T> {
     let f = tire_forces(c, u, s);
     let vy_dot_dyn = (f.fy_front_n + f.fy_rear_n) * c.inv_mass - u.vx * s.yaw_rate_radps;
     let r_dot_dyn = (c.lf_m * f.fy_front_n - c.lr_m * f.fy_rear_n) * c.inv_yaw_inertia;
-    let (sin_psi, cos_psi) = sin_cos(s.yaw_rad);
+    let SinCos { sin: sin_psi, cos: cos_psi } = heading;
     DynamicState {
         x_m: u.vx * cos_psi - s.vy_mps * sin_psi,
         y_m: u.vx * sin_psi + s.vy_mps * cos_psi,
         yaw_rad: s.yaw_rate_radps,
         vy_mps: u.w_dynamic * vy_dot_dyn + u.kin_gain * (u.vy_kin - s.vy_mps),
         yaw_rate_radps: u.w_dynamic * r_dot_dyn + u.kin_gain * (u.r_kin - s.yaw_rate_radps),
+    }
+}
+
+impl<T: Real> HeldDynamics<'_, T> {
+    /// One `integrator` step of length `h` from `x`, whose heading has sine and cosine
+    /// `heading`. Returns the new state and its heading's sine and cosine.
+    ///
+    /// The stages and their combination are those of [`Integrator::step_system`]; only the
+    /// heading's sine and cosine differ in how they are found: each stage turns the step's
+    /// `heading` by its own yaw increment ([`SinCos::turned`]) instead of reducing the
+    /// stage's yaw from scratch, which was 40% of the model's cost. Callers start a run of
+    /// steps from `SinCos::of(x.yaw_rad)` and so bound the drift to that run.
+    #[inline(always)]
+    pub fn step(
+        &self,
+        integrator: Integrator,
+        x: DynamicState<T>,
+        heading: SinCos<T>,
+        h: T,
+    ) -> (DynamicState<T>, SinCos<T>) {
+        let f = |s: &DynamicState<T>, sc: SinCos<T>| derivative_with_heading(self.chassis, self.input, s, sc);
+        match integrator {
+            Integrator::Euler => {
+                let k1 = f(&x, heading);
+                let next = x.add_scaled(k1, h);
+                (next, heading.turned(h * k1.yaw_rad, next.yaw_rad))
+            }
+            Integrator::Rk4 => {
+                let half = h * T::splat(0.5);
+                let k1 = f(&x, heading);
+                let x2 = x.add_scaled(k1, half);
+                let k2 = f(&x2, heading.turned(half * k1.yaw_rad, x2.yaw_rad));
+                let x3 = x.add_scaled(k2, half);
+                let k3 = f(&x3, heading.turned(half * k2.yaw_rad, x3.yaw_rad));
+                let x4 = x.add_scaled(k3, h);
+                let k4 = f(&x4, heading.turned(h * k3.yaw_rad, x4.yaw_rad));
+                let sixth = h * T::splat(1.0 / 6.0);
+                let third = h * T::splat(1.0 / 3.0);
+                let next = x.add_scaled(k1, sixth).add_scaled(k2, third).add_scaled(k3, third).add_scaled(k4, sixth);
+                let turn = ((sixth * k1.yaw_rad + third * k2.yaw_rad) + third * k3.yaw_rad) + sixth * k4.yaw_rad;
+                (next, heading.turned(turn, next.yaw_rad))
+            }
+        }
+    }
+
+    /// `substeps` steps of length `dt / substeps` from `x` (one control period).
+    #[inline(always)]
+    pub fn advance(&self, integrator: Integrator, mut x: DynamicState<T>, dt: T, substeps: u32) -> DynamicState<T> {
+        let h = dt / T::splat(f64::from(substeps.max(1)));
+        let mut heading = SinCos::of(x.yaw_rad);
+        for _ in 0..substeps.max(1) {
+            (x, heading) = self.step(integrator, x, heading, h);
+        }
+        x
     }
 }

@@ -154,3 +154,57 @@ pub fn tan<T: Real>(x: T) -> T {
     let (s, c) = sin_cos(x);
     s / c
 }
+
+/// Largest |δ| that [`SinCos::turned`] serves from its series, rad. Larger turns take
+/// a fresh `sin_cos`.
+pub const TURN_SERIES_MAX_RAD: f64 = 0.1;
+
+/// The sine and cosine of one angle, kept together so that a small change of the angle
+/// can update them without a new argument reduction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SinCos<T> {
+    /// sin of the angle.
+    pub sin: T,
+    /// cos of the angle.
+    pub cos: T,
+}
+
+impl<T: Real> SinCos<T> {
+    /// sin and cos of `x` (see [`sin_cos`]).
+    #[inline(always)]
+    pub fn of(x: T) -> Self {
+        let (sin, cos) = sin_cos(x);
+        Self { sin, cos }
+    }
+
+    /// sin and cos of the angle turned by `delta`; `x_after` is the turned angle as the
+    /// caller rounded it.
+    ///
+    /// For |δ| ≤ [`TURN_SERIES_MAX_RAD`] this is the angle-addition formula with Taylor
+    /// series for sin δ and cos δ − 1 (truncation below 3e-17) — a third of the work of
+    /// [`sin_cos`] and none of its argument reduction. Lanes with a larger |δ| get
+    /// `sin_cos(x_after)` instead, so each lane's result depends on that lane alone.
+    #[inline(always)]
+    pub fn turned(self, delta: T, x_after: T) -> Self {
+        let small = delta.abs().lt(T::splat(TURN_SERIES_MAX_RAD));
+        let z = delta * delta;
+        // sin δ = δ − δ³/3! + δ⁵/5! − δ⁷/7! + δ⁹/9!
+        let sin_d = delta + delta * z * polevl(z, &TURN_SIN_COEF);
+        // cos δ − 1 = −δ²/2! + δ⁴/4! − δ⁶/6! + δ⁸/8!
+        let cos_d_m1 = z * polevl(z, &TURN_COS_COEF);
+        // Added as corrections to sin and cos, which they barely change.
+        let sin = self.sin + (self.cos * sin_d + self.sin * cos_d_m1);
+        let cos = self.cos + (self.cos * cos_d_m1 - self.sin * sin_d);
+        let turned = Self { sin, cos };
+        if T::all(small) {
+            return turned;
+        }
+        let fresh = Self::of(x_after);
+        Self { sin: T::select(small, turned.sin, fresh.sin), cos: T::select(small, turned.cos, fresh.cos) }
+    }
+}
+
+/// 1/9!, −1/7!, 1/5!, −1/3!: the sine series after its first term, over δ³, in δ².
+const TURN_SIN_COEF: [f64; 4] = [1.0 / 362_880.0, -1.0 / 5040.0, 1.0 / 120.0, -1.0 / 6.0];
+/// 1/8!, −1/6!, 1/4!, −1/2!: the series of cos δ − 1, over δ², in δ².
+const TURN_COS_COEF: [f64; 4] = [1.0 / 40_320.0, -1.0 / 720.0, 1.0 / 24.0, -0.5];

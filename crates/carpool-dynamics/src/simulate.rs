@@ -1,6 +1,6 @@
 //! Open-loop trajectories of any model: each input row is held for one period `dt_s`.
 
-use crate::dynamic::{self, Chassis, DynamicState, HeldInput, LowSpeedBlend, Steer};
+use crate::dynamic::{Chassis, DynamicState, HeldDynamics, HeldInput, LowSpeedBlend, Steer};
 use crate::integrate::Integrator;
 use crate::kinematic::{self, KinematicInput, KinematicState};
 use crate::linear::LinearModel;
@@ -140,7 +140,7 @@ pub fn simulate(
                 let steer = clip(u[1]);
                 s = if model == Model::Dynamic {
                     let held = HeldInput::new(&chassis, u[0], Steer::new(steer), inv_blend, inv_relax);
-                    opts.integrator.advance(s, dt, n, |x| dynamic::derivative(&chassis, &held, &x))
+                    HeldDynamics { chassis: &chassis, input: &held }.advance(opts.integrator, s, dt, n)
                 } else {
                     let lin = LinearModel::new(vehicle, u[0])?;
                     opts.integrator.advance(s, dt, n, |x| lin.derivative(steer, &x))

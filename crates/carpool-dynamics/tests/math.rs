@@ -1,6 +1,6 @@
 //! The vectorizable math against the standard library, and scalar vs lanes bits.
 
-use carpool_dynamics::math::{atan, atan2, sin_cos};
+use carpool_dynamics::math::{SinCos, TURN_SERIES_MAX_RAD, atan, atan2, sin_cos};
 use carpool_dynamics::{F64x8, LANES, Real};
 
 fn ulps(a: f64, b: f64) -> u64 {
@@ -70,6 +70,45 @@ fn lanes_give_the_scalar_bits() {
             assert_eq!(va.lane(i).to_bits(), atan(x).to_bits());
             assert_eq!(v2.lane(i).to_bits(), atan2(x, x * -0.7 + 0.3).to_bits());
             assert_eq!(vq.lane(i).to_bits(), x.sqrt().to_bits());
+        }
+    }
+}
+
+#[test]
+fn turned_sin_cos_match_a_fresh_evaluation() {
+    // Angles anywhere, turns up to twice the series bound (so both paths are taken).
+    let (mut worst, mut worst_near) = (0.0f64, 0.0f64);
+    for a in grid(-40.0, 40.0, 2001).chain(grid(-1.0, 1.0, 2001)) {
+        for d in grid(-2.0 * TURN_SERIES_MAX_RAD, 2.0 * TURN_SERIES_MAX_RAD, 401) {
+            let t = SinCos::of(a).turned(d, a + d);
+            let (s, c) = ((a + d).sin(), (a + d).cos());
+            let err = (t.sin - s).abs().max((t.cos - c).abs());
+            worst = worst.max(err);
+            if a.abs() <= 1.0 {
+                worst_near = worst_near.max(err);
+            }
+        }
+    }
+    // The series turns the exact sum a + δ; std evaluates the rounded one (off by up to
+    // half an ulp of 40 rad, 3.6e-15). Near zero, the rounding is below an ulp of 1.
+    assert!(worst < 4e-15, "turned sin/cos worst {worst:e}");
+    assert!(worst_near < 4.5e-16, "turned sin/cos worst near 0 {worst_near:e}");
+    assert!(SinCos::of(1.0).turned(f64::NAN, f64::NAN).sin.is_nan());
+}
+
+#[test]
+fn turned_lanes_give_the_scalar_bits_whatever_their_neighbours() {
+    // Groups that mix series lanes and fresh lanes: each lane must not depend on the others.
+    let deltas = [0.001, -0.05, 0.3, 0.099, -2.0, 1e-9, 0.0, -0.1];
+    for (g, a0) in grid(-7.0, 7.0, 99).enumerate() {
+        let a: [f64; LANES] = std::array::from_fn(|i| a0 + 0.37 * i as f64);
+        let d: [f64; LANES] = std::array::from_fn(|i| deltas[(i + g) % LANES]);
+        let after: [f64; LANES] = std::array::from_fn(|i| a[i] + d[i]);
+        let v = SinCos::of(F64x8(a)).turned(F64x8(d), F64x8(after));
+        for i in 0..LANES {
+            let s = SinCos::of(a[i]).turned(d[i], after[i]);
+            assert_eq!(v.sin.lane(i).to_bits(), s.sin.to_bits(), "lane {i} of group {g}");
+            assert_eq!(v.cos.lane(i).to_bits(), s.cos.to_bits(), "lane {i} of group {g}");
         }
     }
 }

@@ -197,7 +197,7 @@ impl LaneKeeping {
 
     /// Writes lane `i`'s observation (with noise drawn from `rng` when configured).
     /// Returns `(e_y, e_ψ, beyond_end)` for the reward and flags.
-    #[inline]
+    #[inline(always)]
     fn observe(&self, b: &VehicleBlock, i: usize, lane: &mut LaneState, rng: &mut EnvRng, obs: &mut [f32]) -> Observed {
         let s = b.lane_state(i);
         let vx = b.vx_mps.lane(i);

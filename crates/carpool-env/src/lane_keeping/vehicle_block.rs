@@ -2,6 +2,7 @@
 //! control period: the part of a step that runs on SIMD lanes.
 
 use carpool_dynamics::dynamic::{Chassis, DynamicState, HeldDynamics, HeldInput, Steer};
+use carpool_dynamics::math::SinCos;
 use carpool_dynamics::{F64x8, Integrator, Real, VehicleParams};
 
 /// The physics state of [`carpool_dynamics::LANES`] vehicles.
@@ -107,9 +108,10 @@ impl PeriodIntegrator {
         let chassis = b.chassis;
         let mut state = b.state;
         let mut vx = b.vx_mps;
+        let mut heading = SinCos::of(state.yaw_rad);
         for _ in 0..self.substeps {
             let held = HeldInput::new(&chassis, vx, steer, ib, ir);
-            state = self.integrator.step_system(&HeldDynamics { chassis: &chassis, input: &held }, state, h);
+            (state, heading) = HeldDynamics { chassis: &chassis, input: &held }.step(self.integrator, state, heading, h);
             vx = (vx + b.accel_mps2 * h).clamp(zero, vmax);
         }
         b.state = state;

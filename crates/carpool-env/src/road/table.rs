@@ -484,7 +484,7 @@ impl Road {
 
     /// The arc length `s_m` brought onto the road: wrapped into [0, length) when closed,
     /// clamped to [0, length] when open. NaN stays NaN.
-    #[inline]
+    #[inline(always)]
     pub fn normalize_s(&self, s_m: f64) -> f64 {
         if self.closed {
             // floor instead of rem_euclid (a libm fmod call): this is on the step path.
@@ -497,7 +497,7 @@ impl Road {
     }
 
     /// Interval holding the (normalized) arc length s, and the arc length into it.
-    #[inline]
+    #[inline(always)]
     fn locate(&self, s_m: f64) -> (usize, f64) {
         let s = self.normalize_s(s_m);
         // `as usize` saturates (NaN → 0), so the index is always in range.
@@ -507,7 +507,7 @@ impl Road {
 
     /// Road curvature at arc length `s_m`, 1/m. O(1). Closed roads wrap s; open roads clamp
     /// it to [0, length].
-    #[inline]
+    #[inline(always)]
     pub fn curvature_at(&self, s_m: f64) -> f64 {
         self.samples[self.locate(s_m).0].curvature_1pm
     }
@@ -582,7 +582,7 @@ impl Road {
     /// an arc these are its radii, so this is exactly 0 ≤ s_loc ≤ ds). Neighbours share
     /// a normal line, so the walk cannot oscillate, and each step costs two dot products;
     /// the full local projection runs once, where the walk settles.
-    #[inline]
+    #[inline(always)]
     fn walk(&self, mut i: usize, x: f64, y: f64, max_steps: u32, steps: &mut u32) -> Result<(usize, f64, f64), usize> {
         let n = self.intervals;
         let mut taken = 0;
@@ -633,6 +633,7 @@ impl Road {
         best.1
     }
 
+    #[inline(always)]
     fn finish(&self, i: usize, s_loc: f64, e_y: f64, cursor: &mut RoadCursor) -> Projection {
         let smp = &self.samples[i];
         let mut s = i as f64 * self.ds_m + s_loc;
@@ -663,44 +664,56 @@ impl Road {
     /// is more than [`FALLBACK_LATERAL_LANES`] lane widths off the centreline, it falls back
     /// to a global search (nearest sample, O(n), then the walk). A non-finite point gives a
     /// NaN projection and leaves the cursor as it was.
-    #[inline]
+    #[inline(always)]
     pub fn project(&self, x_m: f64, y_m: f64, cursor: &mut RoadCursor) -> Projection {
         self.project_traced(x_m, y_m, cursor).0
     }
 
     /// [`Road::project`] that also reports how the projection was found.
+    #[inline(always)]
     pub fn project_traced(&self, x_m: f64, y_m: f64, cursor: &mut RoadCursor) -> (Projection, ProjectTrace) {
         let mut trace = ProjectTrace::default();
         if !(x_m.is_finite() && y_m.is_finite()) {
             return (Projection::NAN, trace);
         }
-        let n = self.intervals;
         let local = match cursor.index() {
-            Some(i) if i < n => self.walk(i, x_m, y_m, MAX_WALK_STEPS, &mut trace.interval_steps).ok(),
+            Some(i) if i < self.intervals => self.walk(i, x_m, y_m, MAX_WALK_STEPS, &mut trace.interval_steps).ok(),
             _ => None,
         };
         let settled = match local {
             Some(r) if r.2.abs() <= self.fallback_lateral_m => r,
-            _ => {
-                trace.fell_back = true;
-                let start = self.nearest_interval(x_m, y_m);
-                let global = match self.walk(start, x_m, y_m, MAX_WALK_STEPS, &mut trace.interval_steps) {
-                    Ok(r) => r,
-                    // Cannot happen from the nearest sample on a road whose intervals are
-                    // shorter than the walk's reach; settle where it stopped, still correct
-                    // to within the slab.
-                    Err(i) => {
-                        let (s_loc, e_y) = self.local(i, x_m, y_m);
-                        (i, s_loc, e_y)
-                    }
-                };
-                match local {
-                    Some(r) if r.2.abs() <= global.2.abs() => r,
-                    _ => global,
-                }
-            }
+            _ => self.settle_globally(x_m, y_m, local, &mut trace),
         };
         (self.finish(settled.0, settled.1, settled.2, cursor), trace)
+    }
+
+    /// The fallback of [`Road::project_traced`]: the global search, then the better of its
+    /// result and the walk's (`local`, if the walk settled at all).
+    #[cold]
+    #[inline(never)]
+    fn settle_globally(
+        &self,
+        x_m: f64,
+        y_m: f64,
+        local: Option<(usize, f64, f64)>,
+        trace: &mut ProjectTrace,
+    ) -> (usize, f64, f64) {
+        trace.fell_back = true;
+        let start = self.nearest_interval(x_m, y_m);
+        let global = match self.walk(start, x_m, y_m, MAX_WALK_STEPS, &mut trace.interval_steps) {
+            Ok(r) => r,
+            // Cannot happen from the nearest sample on a road whose intervals are
+            // shorter than the walk's reach; settle where it stopped, still correct
+            // to within the slab.
+            Err(i) => {
+                let (s_loc, e_y) = self.local(i, x_m, y_m);
+                (i, s_loc, e_y)
+            }
+        };
+        match local {
+            Some(r) if r.2.abs() <= global.2.abs() => r,
+            _ => global,
+        }
     }
 
     /// Projects with no hint (after a reset): the global search, O(n). Returns the projection

@@ -4,7 +4,7 @@
 //! AVX-512 (see `carpool-batch`'s kernel dispatch) LLVM turns each operation into one
 //! or two vector instructions; in a portable build they stay correct SSE2 code.
 
-use core::ops::{Add, Div, Mul, Neg, Sub};
+use core::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
 
 use crate::Real;
 
@@ -76,8 +76,56 @@ impl Neg for F64x8 {
 }
 
 /// Lane-wise mask: all bits set where true, so a select is a bitwise blend.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Mask8([u64; LANES]);
+
+impl Mask8 {
+    /// Every lane `v`.
+    #[inline(always)]
+    pub fn splat(v: bool) -> Self {
+        Mask8([u64::from(v).wrapping_neg(); LANES])
+    }
+    /// Lane `i`.
+    #[inline(always)]
+    pub fn lane(&self, i: usize) -> bool {
+        self.0[i] != 0
+    }
+    /// Sets lane `i`.
+    #[inline(always)]
+    pub fn set_lane(&mut self, i: usize, v: bool) {
+        self.0[i] = u64::from(v).wrapping_neg();
+    }
+}
+
+macro_rules! mask_op {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl $tr for Mask8 {
+            type Output = Mask8;
+            #[inline(always)]
+            fn $f(self, o: Mask8) -> Mask8 {
+                let mut out = [0u64; LANES];
+                for i in 0..LANES {
+                    out[i] = self.0[i] $op o.0[i];
+                }
+                Mask8(out)
+            }
+        }
+    };
+}
+mask_op!(BitAnd, bitand, &);
+mask_op!(BitOr, bitor, |);
+
+impl Not for Mask8 {
+    type Output = Mask8;
+    #[inline(always)]
+    fn not(self) -> Mask8 {
+        let mut out = [0u64; LANES];
+        for i in 0..LANES {
+            out[i] = !self.0[i];
+        }
+        Mask8(out)
+    }
+}
 
 impl Real for F64x8 {
     type Mask = Mask8;

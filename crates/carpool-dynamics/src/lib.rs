@@ -29,6 +29,6 @@ pub mod simulate;
 
 pub use error::{DynamicsError, SimulateError};
 pub use integrate::Integrator;
-pub use lanes::{F64x8, LANES};
+pub use lanes::{F64x8, LANES, Mask8};
 pub use params::VehicleParams;
 pub use real::Real;

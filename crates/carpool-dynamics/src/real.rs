@@ -5,7 +5,7 @@
 //! multiply-add, no horizontal reductions), so the scalar and the SIMD paths give the
 //! same bits for the same inputs.
 
-use core::ops::{Add, Div, Mul, Neg, Sub};
+use core::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
 
 /// A scalar or lane-group of `f64` with the operations the models need.
 pub trait Real:
@@ -18,7 +18,12 @@ pub trait Real:
     + Neg<Output = Self>
 {
     /// Lane-wise boolean.
-    type Mask: Copy;
+    type Mask: Copy
+        + core::fmt::Debug
+        + PartialEq
+        + BitAnd<Output = Self::Mask>
+        + BitOr<Output = Self::Mask>
+        + Not<Output = Self::Mask>;
 
     /// Every lane set to `v`.
     fn splat(v: f64) -> Self;
@@ -49,6 +54,11 @@ pub trait Real:
     #[inline(always)]
     fn max(self, other: Self) -> Self {
         Self::select(other.lt(self), self, other)
+    }
+    /// Lane-wise: finite (neither NaN nor ±∞).
+    #[inline(always)]
+    fn is_finite(self) -> Self::Mask {
+        self.abs().lt(Self::splat(f64::INFINITY))
     }
     /// Lane-wise clamp to `[lo, hi]`.
     #[inline(always)]

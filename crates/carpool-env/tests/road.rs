@@ -6,9 +6,10 @@ use std::f64::consts::{FRAC_PI_2, PI, TAU};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use carpool_dynamics::{F64x8, LANES};
 use carpool_env::road::{
     MAX_WALK_STEPS, Road, RoadCursor, RoadError, RoadPool, RoadPoolSpec, RoadSpec, Segment, StartPose, TurnDirection,
-    road_stream, wrap_angle,
+    project_lanes, road_stream, wrap_angle,
 };
 use rand_pcg::Pcg64Mcg;
 
@@ -553,4 +554,55 @@ fn toml_errors_name_file_and_key() {
         let spec = RoadSpec::from_toml_file(configs().join(name)).unwrap();
         spec.build(&mut rng()).unwrap_or_else(|e| panic!("{name}: {e}"));
     }
+}
+
+#[test]
+fn lane_groups_project_each_lane_as_it_would_alone() {
+    // Lanes on different roads (open S-curves with straights, a closed oval), each driving
+    // its own way; some jump (fallback), one goes non-finite, one is inactive.
+    let s_curves = build(&RoadSpec::from_toml_file(configs().join("s_curves.toml")).unwrap());
+    let oval = build(&RoadSpec::from_toml_file(configs().join("oval.toml")).unwrap());
+    let roads: [&Road; LANES] = std::array::from_fn(|i| if i % 3 == 0 { &oval } else { &s_curves });
+    let mut cursors: [RoadCursor; LANES] = std::array::from_fn(|i| roads[i].cursor_at(3.0 + 40.0 * i as f64));
+    let mut alone = cursors;
+    let (mut compared, mut straight, mut fell_back) = (0, 0, 0);
+    for step in 0..600 {
+        let (mut x, mut y) = ([0.0; LANES], [0.0; LANES]);
+        for i in 0..LANES {
+            let s = 3.0 + 40.0 * i as f64 + 0.9 * step as f64 * (1.0 + 0.1 * i as f64);
+            // Lane 2 jumps 300 m every 100 steps; lane 5 wanders far off the centreline.
+            let s = if i == 2 { s + 300.0 * f64::from(step / 100) } else { s };
+            let offset = if i == 5 { 8.0 * (0.05 * step as f64).sin() } else { 1.5 * (0.1 * step as f64).sin() };
+            (x[i], y[i]) = roads[i].pose_at(s).offset(offset);
+        }
+        if step == 300 {
+            x[4] = f64::NAN;
+        }
+        let active = if step % 7 == 0 { 0b1111_0111 } else { 0xff };
+        let before = cursors;
+        let group = project_lanes(&roads, F64x8(x), F64x8(y), &mut cursors, active);
+        for i in 0..LANES {
+            if active & (1 << i) == 0 {
+                assert_eq!(cursors[i], before[i], "inactive lane {i} moved");
+                continue;
+            }
+            let (p, trace) = roads[i].project_traced(x[i], y[i], &mut alone[i]);
+            fell_back += usize::from(trace.fell_back);
+            straight += usize::from(p.curvature_1pm == 0.0);
+            let g = group.lane(i);
+            let bits = |p: &carpool_env::road::Projection| {
+                [p.s_m.to_bits(), p.e_y_m.to_bits(), p.heading_rad.to_bits(), p.curvature_1pm.to_bits()]
+            };
+            if p.s_m.is_nan() {
+                assert!(g.s_m.is_nan() && g.e_y_m.is_nan(), "step {step} lane {i}");
+            } else {
+                assert_eq!(bits(&g), bits(&p), "step {step} lane {i}");
+                assert_eq!(g.beyond_end, p.beyond_end);
+            }
+            assert_eq!(cursors[i], alone[i], "step {step} lane {i}");
+            compared += 1;
+        }
+    }
+    // Every path was taken: the group's geometry on straights and curves, the fallback.
+    assert!(compared > 4000 && straight > 100 && fell_back >= 5, "{compared} {straight} {fell_back}");
 }

@@ -15,7 +15,7 @@ use std::sync::Arc;
 
 use carpool_dynamics::dynamic::DynamicState;
 use carpool_dynamics::params::VEHICLE_FIELDS;
-use carpool_dynamics::{F64x8, LANES, VehicleParams, preset};
+use carpool_dynamics::{F64x8, LANES, Mask8, Real, VehicleParams, preset};
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 
@@ -24,7 +24,7 @@ use crate::block_task::{BlockOut, BlockTask};
 use crate::config::{MAX_PREVIEW_DISTANCES, TaskConfig};
 use crate::randomization::{EpisodeParams, Nominal, RandomizationConfig};
 use crate::rng::EnvRng;
-use crate::road::{Road, RoadCursor, RoadPool, RoadPoolSpec, wrap_angle};
+use crate::road::{Road, RoadCursor, RoadExtent, RoadPool, RoadPoolSpec, project_lanes, wrap_angle};
 use crate::spec::EnvSpec;
 use observation::{
     E_PSI, E_Y, FIRST_PREVIEW, ObsLayout, SPEED, STATUS_NUMERICAL_FAILURE, STATUS_OFF_LANE, STATUS_ROAD_END, STEER, VY,
@@ -195,61 +195,79 @@ impl LaneKeeping {
         }
     }
 
-    /// Writes lane `i`'s observation (with noise drawn from `rng` when configured).
-    /// Returns `(e_y, e_ψ, beyond_end)` for the reward and flags.
-    #[inline(always)]
-    fn observe(&self, b: &VehicleBlock, i: usize, lane: &mut LaneState, rng: &mut EnvRng, obs: &mut [f32]) -> Observed {
+    /// Projects lane `i` alone (after a reset) and writes its observation.
+    fn observe_lane(&self, b: &VehicleBlock, i: usize, lane: &mut LaneState, rng: &mut EnvRng, obs: &mut [f32]) {
         let s = b.lane_state(i);
-        let vx = b.vx_mps.lane(i);
         let road = &self.roads[lane.road as usize];
         let p = road.project(s.x_m, s.y_m, &mut lane.cursor);
-        let e_psi = wrap_angle(s.yaw_rad - p.heading_rad);
-        let mut raw = [0.0f64; FIRST_PREVIEW + MAX_PREVIEW_DISTANCES];
-        let n = self.layout.dim();
-        raw[E_Y] = p.e_y_m;
-        raw[E_PSI] = e_psi;
-        raw[VY] = s.vy_mps;
-        raw[YAW_RATE] = s.yaw_rate_radps;
-        raw[STEER] = b.steer_rad.lane(i);
-        raw[SPEED] = vx;
-        for (k, d) in self.layout.preview_m.iter().enumerate() {
-            raw[FIRST_PREVIEW + k] = road.curvature_at(p.s_m + d);
-        }
-        let noise = lane.params.obs_noise;
-        for k in 0..n {
-            let mut v = raw[k];
-            if noise > 0.0 {
-                let z: f64 = StandardNormal.sample(rng);
-                v += noise * self.layout.scale[k] * z;
-            }
-            obs[k] = (v * self.layout.out_gain[k]) as f32;
-        }
-        let ds = p.s_m - lane.s_m;
-        let len = road.length_m();
-        let ds = if road.is_closed() && ds < -0.5 * len {
-            ds + len
-        } else if road.is_closed() && ds > 0.5 * len {
-            ds - len
-        } else {
-            ds
-        };
-        lane.s_m = p.s_m;
-        Observed {
+        let fixed = FixedObs {
             e_y_m: p.e_y_m,
-            e_psi_rad: e_psi,
-            ds_m: ds,
-            beyond_end: p.beyond_end,
-            half_lane_m: 0.5 * road.lane_width_m(),
+            e_psi_rad: wrap_angle(s.yaw_rad - p.heading_rad),
+            vy_mps: s.vy_mps,
+            yaw_rate_radps: s.yaw_rate_radps,
+            steer_rad: b.steer_rad.lane(i),
+            speed_mps: b.vx_mps.lane(i),
+        };
+        self.write_observation(road, &fixed, p.s_m, lane.params.obs_noise, rng, obs);
+        lane.s_m = p.s_m;
+    }
+
+    /// Writes one env's observation row: the fixed components, then the road's curvature
+    /// at the preview distances ahead of `s_m`; with noise drawn from `rng` when the
+    /// episode has any.
+    #[inline(always)]
+    fn write_observation(
+        &self,
+        road: &Road,
+        fixed: &FixedObs,
+        s_m: f64,
+        noise: f64,
+        rng: &mut EnvRng,
+        obs: &mut [f32],
+    ) {
+        let mut raw = [0.0f64; FIRST_PREVIEW + MAX_PREVIEW_DISTANCES];
+        raw[E_Y] = fixed.e_y_m;
+        raw[E_PSI] = fixed.e_psi_rad;
+        raw[VY] = fixed.vy_mps;
+        raw[YAW_RATE] = fixed.yaw_rate_radps;
+        raw[STEER] = fixed.steer_rad;
+        raw[SPEED] = fixed.speed_mps;
+        for (k, d) in self.layout.preview_m.iter().enumerate() {
+            raw[FIRST_PREVIEW + k] = road.curvature_at(s_m + d);
+        }
+        let n = self.layout.dim();
+        let gain = &self.layout.out_gain[..n];
+        if noise > 0.0 {
+            for k in 0..n {
+                let z: f64 = StandardNormal.sample(rng);
+                obs[k] = ((raw[k] + noise * self.layout.scale[k] * z) * gain[k]) as f32;
+            }
+        } else {
+            for k in 0..n {
+                obs[k] = (raw[k] * gain[k]) as f32;
+            }
         }
     }
 }
 
-struct Observed {
+/// The observation's components before the curvature previews, in their units.
+struct FixedObs {
     e_y_m: f64,
     e_psi_rad: f64,
-    ds_m: f64,
-    beyond_end: bool,
-    half_lane_m: f64,
+    vy_mps: f64,
+    yaw_rate_radps: f64,
+    steer_rad: f64,
+    speed_mps: f64,
+}
+
+/// Distance gained along the road from `s_old_m` to `s_new_m`, m: on a closed road the
+/// shorter way round the wrap.
+#[inline(always)]
+fn progress_m<T: Real>(s_new_m: T, s_old_m: T, road: RoadExtent<T>) -> T {
+    let ds = s_new_m - s_old_m;
+    let half = T::splat(0.5) * road.length_m;
+    let wrapped = T::select(ds.lt(-half), ds + road.length_m, T::select(ds.gt(half), ds - road.length_m, ds));
+    T::select(road.closed, wrapped, ds)
 }
 
 /// One env's vehicle at a moment (for rendering and controllers).
@@ -327,7 +345,7 @@ impl BlockTask for LaneKeeping {
             s_m: pose.s_m,
             lag_alpha: if tau > 0.0 { 1.0 - (-self.config.dt_s / tau).exp() } else { 1.0 },
         };
-        self.observe(b, i, lane, rng, obs);
+        self.observe_lane(b, i, lane, rng, obs);
     }
 
     #[inline(always)]
@@ -363,6 +381,47 @@ impl BlockTask for LaneKeeping {
 
         self.period.advance(b);
 
+        // The road frame of the whole group: the walk lane by lane, the geometry, heading
+        // error and reward on the lane group (the same bits as one lane at a time).
+        let st = &b.state;
+        let absurd = |v: F64x8, limit: f64| !v.abs().lt(F64x8::splat(limit));
+        let insane = !(st.x_m.is_finite() & st.y_m.is_finite() & st.yaw_rad.is_finite() & b.vx_mps.is_finite())
+            | absurd(st.vy_mps, ABSURD_VY_MPS)
+            | absurd(st.yaw_rate_radps, ABSURD_YAW_RATE_RADPS);
+        let mut active = 0u8;
+        let mut cursors = [RoadCursor::NONE; LANES];
+        let mut prev_s = F64x8::splat(0.0);
+        let mut half_lane = F64x8::splat(1.0);
+        let mut max_steer = F64x8::splat(1.0);
+        let mut extent = RoadExtent { length_m: F64x8::splat(1.0), closed: Mask8::splat(false) };
+        let roads: [&Road; LANES] = std::array::from_fn(|i| {
+            let lane = lanes.get(i).map_or(0, |l| l.road);
+            &*self.roads[lane as usize]
+        });
+        for (i, lane) in lanes.iter().enumerate() {
+            if skip & (1 << i) != 0 || insane.lane(i) {
+                continue;
+            }
+            active |= 1 << i;
+            cursors[i] = lane.cursor;
+            prev_s.set_lane(i, lane.s_m);
+            half_lane.set_lane(i, 0.5 * roads[i].lane_width_m());
+            max_steer.set_lane(i, lane.params.vehicle.max_steer_rad);
+            let e = roads[i].extent();
+            extent.length_m.set_lane(i, e.length_m);
+            extent.closed.set_lane(i, e.closed);
+        }
+        let p = project_lanes(&roads, st.x_m, st.y_m, &mut cursors, active);
+        let e_psi = wrap_angle(st.yaw_rad - p.heading_rad);
+        let off_lane = p.e_y_m.abs().gt(half_lane);
+        let terms = self.config.reward.terms(&StepOutcome {
+            lateral_frac: p.e_y_m / half_lane,
+            e_psi_rad: e_psi,
+            steer_change_frac: (b.steer_rad - F64x8(prev_steer)) / max_steer,
+            progress_frac: progress_m(p.s_m, prev_s, extent) / F64x8::splat(self.nominal_step_m),
+            failed: off_lane,
+        });
+
         let odim = self.spec.obs_dim();
         let nterms = TERM_NAMES.len();
         for (i, lane) in lanes.iter_mut().enumerate() {
@@ -370,13 +429,8 @@ impl BlockTask for LaneKeeping {
                 continue;
             }
             let obs = &mut out.obs[i * odim..(i + 1) * odim];
-            let terms = &mut out.terms[i * nterms..(i + 1) * nterms];
-            let s = b.lane_state(i);
-            let sane =
-                [s.x_m, s.y_m, s.yaw_rad, s.vy_mps, s.yaw_rate_radps, b.vx_mps.lane(i)].iter().all(|v| v.is_finite())
-                    && s.vy_mps.abs() < ABSURD_VY_MPS
-                    && s.yaw_rate_radps.abs() < ABSURD_YAW_RATE_RADPS;
-            if !sane {
+            let out_terms = &mut out.terms[i * nterms..(i + 1) * nterms];
+            if insane.lane(i) {
                 obs.fill(0.0);
                 let t = self.config.reward.terms(&StepOutcome {
                     lateral_frac: 0.0,
@@ -385,27 +439,30 @@ impl BlockTask for LaneKeeping {
                     progress_frac: 0.0,
                     failed: true,
                 });
-                write_terms(terms, &t, &mut out.reward[i]);
+                write_terms(out_terms, &t, &mut out.reward[i]);
                 out.terminated[i] = true;
                 out.truncated[i] = false;
                 out.status[i] = STATUS_NUMERICAL_FAILURE;
                 continue;
             }
-            let o = self.observe(b, i, lane, &mut rngs[i], obs);
-            let off_lane = o.e_y_m.abs() > o.half_lane_m;
-            let t = self.config.reward.terms(&StepOutcome {
-                lateral_frac: o.e_y_m / o.half_lane_m,
-                e_psi_rad: o.e_psi_rad,
-                steer_change_frac: (b.steer_rad.lane(i) - prev_steer[i]) / lane.params.vehicle.max_steer_rad,
-                progress_frac: o.ds_m / self.nominal_step_m,
-                failed: off_lane,
-            });
-            write_terms(terms, &t, &mut out.reward[i]);
-            out.terminated[i] = off_lane;
-            out.truncated[i] = !off_lane && o.beyond_end;
-            out.status[i] = if off_lane {
+            let (s_m, beyond_end, off) = (p.s_m.lane(i), p.beyond_end.lane(i), off_lane.lane(i));
+            let fixed = FixedObs {
+                e_y_m: p.e_y_m.lane(i),
+                e_psi_rad: e_psi.lane(i),
+                vy_mps: st.vy_mps.lane(i),
+                yaw_rate_radps: st.yaw_rate_radps.lane(i),
+                steer_rad: b.steer_rad.lane(i),
+                speed_mps: b.vx_mps.lane(i),
+            };
+            self.write_observation(roads[i], &fixed, s_m, lane.params.obs_noise, &mut rngs[i], obs);
+            lane.s_m = s_m;
+            lane.cursor = cursors[i];
+            write_terms(out_terms, &std::array::from_fn(|k| terms[k].lane(i)), &mut out.reward[i]);
+            out.terminated[i] = off;
+            out.truncated[i] = !off && beyond_end;
+            out.status[i] = if off {
                 STATUS_OFF_LANE
-            } else if o.beyond_end {
+            } else if beyond_end {
                 STATUS_ROAD_END
             } else {
                 0

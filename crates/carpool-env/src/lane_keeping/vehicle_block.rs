@@ -111,7 +111,8 @@ impl PeriodIntegrator {
         let mut heading = SinCos::of(state.yaw_rad);
         for _ in 0..self.substeps {
             let held = HeldInput::new(&chassis, vx, steer, ib, ir);
-            (state, heading) = HeldDynamics { chassis: &chassis, input: &held }.step(self.integrator, state, heading, h);
+            (state, heading) =
+                HeldDynamics { chassis: &chassis, input: &held }.step(self.integrator, state, heading, h);
             vx = (vx + b.accel_mps2 * h).clamp(zero, vmax);
         }
         b.state = state;

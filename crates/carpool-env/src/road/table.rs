@@ -4,6 +4,7 @@
 use std::f64::consts::TAU;
 use std::fmt;
 
+use carpool_dynamics::Real;
 use carpool_dynamics::math::{atan2, sin_cos};
 use rand::{Rng, RngExt};
 
@@ -27,12 +28,13 @@ const TINY_CURVATURE_1PM: f64 = 1e-9;
 /// being a useful approximation of a clothoid and the walk's slabs get thin.
 pub const MAX_TURN_PER_INTERVAL_RAD: f64 = 0.5;
 
-/// Wraps an angle to (−π, π], rad. NaN in, NaN out.
-#[inline]
-pub fn wrap_angle(rad: f64) -> f64 {
+/// Wraps an angle to (−π, π], rad, lane-wise for a lane group. NaN in, NaN out.
+#[inline(always)]
+pub fn wrap_angle<T: Real>(rad: T) -> T {
+    let (pi, tau) = (T::splat(std::f64::consts::PI), T::splat(TAU));
     // floor instead of rem_euclid: one instruction rather than a libm fmod call.
-    let r = rad - TAU * ((rad + std::f64::consts::PI) * (1.0 / TAU)).floor();
-    if r <= -std::f64::consts::PI { r + TAU } else { r }
+    let r = rad - tau * ((rad + pi) * T::splat(1.0 / TAU)).floor();
+    T::select(r.gt(-pi), r, r + tau)
 }
 
 /// The pose the road starts at (of its first sample).
@@ -133,21 +135,23 @@ impl RoadPose {
 }
 
 /// A vehicle point projected onto the road (EQUATIONS §5).
+/// `T = f64` for one vehicle; [`F64x8`] for a lane group, each lane on its own road
+/// ([`project_lanes`](super::project_lanes)).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Projection {
+pub struct Projection<T: Real = f64> {
     /// Arc length of the foot point, m. Closed roads: in [0, length). Open roads: may be < 0
     /// or > length when the point is past an end (then `beyond_end`).
-    pub s_m: f64,
+    pub s_m: T,
     /// Signed lateral distance from the centreline to the point, left positive, m.
-    pub e_y_m: f64,
+    pub e_y_m: T,
     /// Road heading at the foot point, rad (continuous along the road, not wrapped); the
     /// heading error is `wrap_angle(psi - heading_rad)`.
-    pub heading_rad: f64,
+    pub heading_rad: T,
     /// Road curvature at the foot point, 1/m.
-    pub curvature_1pm: f64,
+    pub curvature_1pm: T,
     /// Open roads only: the point is before the start (s < 0) or past the end (s > length);
     /// the foot point is then on the end interval's arc continued. Always false when closed.
-    pub beyond_end: bool,
+    pub beyond_end: T::Mask,
 }
 
 impl Projection {
@@ -531,7 +535,13 @@ impl Road {
     /// A cursor pointing at arc length `s_m` (for a reset at a known start position, so that
     /// the first projection needs no global search).
     pub fn cursor_at(&self, s_m: f64) -> RoadCursor {
-        RoadCursor { index: self.locate(s_m).0 as u32 }
+        Self::cursor_of(self.locate(s_m).0)
+    }
+
+    /// A cursor at interval `i`.
+    #[inline(always)]
+    pub(crate) fn cursor_of(i: usize) -> RoadCursor {
+        RoadCursor { index: i as u32 }
     }
 
     /// A uniformly random start arc length, m: in [0, length) on a closed road, in
@@ -546,26 +556,37 @@ impl Road {
         }
     }
 
+    /// The start of interval `i` as the projection reads it.
+    #[inline(always)]
+    pub(crate) fn interval_start(&self, i: usize) -> IntervalStart<f64> {
+        let smp = &self.samples[i];
+        IntervalStart {
+            s_m: i as f64 * self.ds_m,
+            x_m: smp.x_m,
+            y_m: smp.y_m,
+            cos_heading: smp.cos_heading,
+            sin_heading: smp.sin_heading,
+            heading_rad: smp.heading_rad,
+            curvature_1pm: smp.curvature_1pm,
+        }
+    }
+
     /// Local projection onto interval i: (s into the interval, e_y).
     #[inline(always)]
     fn local(&self, i: usize, x: f64, y: f64) -> (f64, f64) {
-        let smp = &self.samples[i];
-        let (dx, dy) = (x - smp.x_m, y - smp.y_m);
-        let a = dx * smp.cos_heading + dy * smp.sin_heading;
-        let b = dy * smp.cos_heading - dx * smp.sin_heading;
-        let k = smp.curvature_1pm;
-        let q = 1.0 - k * b;
-        let ka = k * a;
-        let s_loc = if k.abs() < TINY_CURVATURE_1PM {
-            // atan2(κa, q)/κ = a/q − κ²a³/(3q³) + …; the dropped term is < 1e-18·a³.
-            a / q
-        } else {
-            atan2::<f64>(ka, q) / k
-        };
-        // Signed distance to the circle through the interval, in a form that is exact for
-        // κ = 0 and cancels nothing for small κ: (2b − κ(a²+b²)) / (1 + |1 − κ(b + i·a)|).
-        let e_y = (2.0 * b - k * (a * a + b * b)) / (1.0 + (q * q + ka * ka).sqrt());
-        (s_loc, e_y)
+        self.interval_start(i).local(x, y)
+    }
+
+    /// Where the projection's last step needs the road's ends.
+    #[inline(always)]
+    pub(crate) fn extent(&self) -> RoadExtent<f64> {
+        RoadExtent { length_m: self.length_m, closed: self.closed }
+    }
+
+    /// |e_y| beyond which a walk's result is re-checked by the global search, m.
+    #[inline(always)]
+    pub(crate) fn fallback_lateral_m(&self) -> f64 {
+        self.fallback_lateral_m
     }
 
     /// Signed distance of the point ahead of sample j's normal line, m.
@@ -576,14 +597,14 @@ impl Road {
     }
 
     /// Walks from interval `i` towards the point, at most `max_steps` steps. `Ok` with the
-    /// settled interval and its local result, or `Err(i)` where the bound was hit.
+    /// interval where it settled, or `Err(i)` where the bound was hit.
     ///
     /// Interval i holds the points between the normal lines at samples i and i + 1 (for
     /// an arc these are its radii, so this is exactly 0 ≤ s_loc ≤ ds). Neighbours share
     /// a normal line, so the walk cannot oscillate, and each step costs two dot products;
     /// the full local projection runs once, where the walk settles.
     #[inline(always)]
-    fn walk(&self, mut i: usize, x: f64, y: f64, max_steps: u32, steps: &mut u32) -> Result<(usize, f64, f64), usize> {
+    fn walk(&self, mut i: usize, x: f64, y: f64, max_steps: u32, steps: &mut u32) -> Result<usize, usize> {
         let n = self.intervals;
         let mut taken = 0;
         loop {
@@ -596,8 +617,7 @@ impl Road {
             };
             let at_end = !self.closed && ((dir < 0 && i == 0) || (dir > 0 && i == n - 1));
             if dir == 0 || at_end {
-                let (s_loc, e_y) = self.local(i, x, y);
-                return Ok((i, s_loc, e_y));
+                return Ok(i);
             }
             if taken == max_steps {
                 return Err(i);
@@ -612,6 +632,35 @@ impl Road {
             taken += 1;
             *steps += 1;
         }
+    }
+
+    /// [`Road::walk`] followed by the local projection where it settled.
+    #[inline(always)]
+    fn walk_local(
+        &self,
+        i: usize,
+        x: f64,
+        y: f64,
+        max_steps: u32,
+        steps: &mut u32,
+    ) -> Result<(usize, f64, f64), usize> {
+        self.walk(i, x, y, max_steps, steps).map(|j| {
+            let (s_loc, e_y) = self.local(j, x, y);
+            (j, s_loc, e_y)
+        })
+    }
+
+    /// The interval where the step-path walk from `cursor` settles for (x_m, y_m), or `None`
+    /// where [`Road::project`] would need more than the walk (no hint, a non-finite point,
+    /// the walk's bound hit); the caller then projects with [`Road::project`]. The lateral
+    /// re-check against [`Road::fallback_lateral_m`] is the caller's too.
+    #[inline(always)]
+    pub(crate) fn walk_from(&self, cursor: RoadCursor, x_m: f64, y_m: f64) -> Option<usize> {
+        if !(x_m.is_finite() && y_m.is_finite()) {
+            return None;
+        }
+        let i = cursor.index().filter(|&i| i < self.intervals)?;
+        self.walk(i, x_m, y_m, MAX_WALK_STEPS, &mut 0).ok()
     }
 
     /// The nearest sample's interval: the global search, O(n). Only for the fallback.
@@ -635,26 +684,8 @@ impl Road {
 
     #[inline(always)]
     fn finish(&self, i: usize, s_loc: f64, e_y: f64, cursor: &mut RoadCursor) -> Projection {
-        let smp = &self.samples[i];
-        let mut s = i as f64 * self.ds_m + s_loc;
-        let mut beyond_end = false;
-        if self.closed {
-            if s < 0.0 {
-                s += self.length_m;
-            } else if s >= self.length_m {
-                s -= self.length_m;
-            }
-        } else {
-            beyond_end = s < 0.0 || s > self.length_m;
-        }
         cursor.index = i as u32;
-        Projection {
-            s_m: s,
-            e_y_m: e_y,
-            heading_rad: smp.heading_rad + smp.curvature_1pm * s_loc,
-            curvature_1pm: smp.curvature_1pm,
-            beyond_end,
-        }
+        self.interval_start(i).finish(s_loc, e_y, self.extent())
     }
 
     /// Projects the point (x_m, y_m) onto the road, starting from `cursor` and updating it.
@@ -677,7 +708,9 @@ impl Road {
             return (Projection::NAN, trace);
         }
         let local = match cursor.index() {
-            Some(i) if i < self.intervals => self.walk(i, x_m, y_m, MAX_WALK_STEPS, &mut trace.interval_steps).ok(),
+            Some(i) if i < self.intervals => {
+                self.walk_local(i, x_m, y_m, MAX_WALK_STEPS, &mut trace.interval_steps).ok()
+            }
             _ => None,
         };
         let settled = match local {
@@ -700,7 +733,7 @@ impl Road {
     ) -> (usize, f64, f64) {
         trace.fell_back = true;
         let start = self.nearest_interval(x_m, y_m);
-        let global = match self.walk(start, x_m, y_m, MAX_WALK_STEPS, &mut trace.interval_steps) {
+        let global = match self.walk_local(start, x_m, y_m, MAX_WALK_STEPS, &mut trace.interval_steps) {
             Ok(r) => r,
             // Cannot happen from the nearest sample on a road whose intervals are
             // shorter than the walk's reach; settle where it stopped, still correct
@@ -722,5 +755,68 @@ impl Road {
         let mut cursor = RoadCursor::NONE;
         let p = self.project(x_m, y_m, &mut cursor);
         (p, cursor)
+    }
+}
+
+/// The start of a table interval as the projection reads it: for one vehicle (`f64`) or
+/// a lane group, each lane on its own road and interval ([`F64x8`]).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct IntervalStart<T> {
+    /// Arc length of the interval's first sample, m.
+    pub s_m: T,
+    pub x_m: T,
+    pub y_m: T,
+    pub cos_heading: T,
+    pub sin_heading: T,
+    pub heading_rad: T,
+    pub curvature_1pm: T,
+}
+
+/// The road's ends as the projection's last step needs them.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct RoadExtent<T: Real> {
+    /// Road length, m.
+    pub length_m: T,
+    /// Closed circuit (s wraps) or open road.
+    pub closed: T::Mask,
+}
+
+impl<T: Real> IntervalStart<T> {
+    /// Local projection of (x, y) onto the interval: (s into the interval, e_y). Branch-free,
+    /// so a lane group gives each lane the bits of the scalar call.
+    #[inline(always)]
+    pub fn local(&self, x: T, y: T) -> (T, T) {
+        let (one, two) = (T::splat(1.0), T::splat(2.0));
+        let (dx, dy) = (x - self.x_m, y - self.y_m);
+        let a = dx * self.cos_heading + dy * self.sin_heading;
+        let b = dy * self.cos_heading - dx * self.sin_heading;
+        let k = self.curvature_1pm;
+        let q = one - k * b;
+        let ka = k * a;
+        // Nearly straight: atan2(κa, q)/κ = a/q − κ²a³/(3q³) + …; the dropped term is
+        // < 1e-18·a³. Lanes on straights would divide 0 by 0 on the other side: discarded.
+        let tiny = k.abs().lt(T::splat(TINY_CURVATURE_1PM));
+        let s_loc = T::select(tiny, a / q, atan2(ka, q) / k);
+        // Signed distance to the circle through the interval, in a form that is exact for
+        // κ = 0 and cancels nothing for small κ: (2b − κ(a²+b²)) / (1 + |1 − κ(b + i·a)|).
+        let e_y = (two * b - k * (a * a + b * b)) / (one + (q * q + ka * ka).sqrt());
+        (s_loc, e_y)
+    }
+
+    /// The projection from the local result on this interval: the arc length brought onto
+    /// the road, the heading and curvature there.
+    #[inline(always)]
+    pub fn finish(&self, s_loc: T, e_y: T, road: RoadExtent<T>) -> Projection<T> {
+        let zero = T::splat(0.0);
+        let s = self.s_m + s_loc;
+        let before = s.lt(zero);
+        let wrapped = T::select(before, s + road.length_m, T::select(s.lt(road.length_m), s, s - road.length_m));
+        Projection {
+            s_m: T::select(road.closed, wrapped, s),
+            e_y_m: e_y,
+            heading_rad: self.heading_rad + self.curvature_1pm * s_loc,
+            curvature_1pm: self.curvature_1pm,
+            beyond_end: !road.closed & (before | s.gt(road.length_m)),
+        }
     }
 }

@@ -48,9 +48,33 @@ fn p1evl<T: Real>(x: T, coef: &[f64]) -> T {
     acc
 }
 
+/// Below this |x|, [`atan`] is its Taylor series (no division).
+pub const ATAN_SERIES_MAX: f64 = 0.1;
+
+/// −1/3, 1/5, …, −1/15: the series of atan x after its first term, over x³, in x²,
+/// highest power first. The first term dropped, x¹⁷/17, is below 6e-18·|x| for
+/// |x| < [`ATAN_SERIES_MAX`].
+const ATAN_SERIES: [f64; 7] = [-1.0 / 15.0, 1.0 / 13.0, -1.0 / 11.0, 1.0 / 9.0, -1.0 / 7.0, 1.0 / 5.0, -1.0 / 3.0];
+
 /// Arc tangent, in (−π/2, π/2). NaN in, NaN out.
+///
+/// Lanes with |x| < [`ATAN_SERIES_MAX`] (vehicle slip angles, nearly always) take the
+/// Taylor series, the others Cephes' rational form with its argument reduction; each
+/// lane's result depends on that lane alone, so a lane group gives the scalar bits.
 #[inline(always)]
 pub fn atan<T: Real>(x: T) -> T {
+    let series = x.abs().lt(T::splat(ATAN_SERIES_MAX));
+    let z = x * x;
+    let by_series = x + x * z * polevl(z, &ATAN_SERIES);
+    if T::all(series) {
+        return by_series;
+    }
+    T::select(series, by_series, atan_rational(x))
+}
+
+/// Cephes' `atan`: a rational approximation after reducing |x| to at most tan(π/8).
+#[inline(always)]
+fn atan_rational<T: Real>(x: T) -> T {
     let zero = T::splat(0.0);
     let one = T::splat(1.0);
     let ax = x.abs();
@@ -59,10 +83,11 @@ pub fn atan<T: Real>(x: T) -> T {
         // Every lane needs no reduction: the general path below with num = |x|, den = 1,
         // base = more = 0, written out without the division by one and the selects.
         // Same operations on the same values, so the same bits (a lane group takes this
-        // branch exactly when each of its lanes would alone).
+        // branch exactly when each of its lanes would alone). The general path's two
+        // additions of +0 are left out too: they change nothing, as |x|·r + |x| is never −0.
         let z = ax * ax;
         let r = z * polevl(z, &ATAN_P) / p1evl(z, &ATAN_Q);
-        let y = zero + ((ax * r + ax) + zero);
+        let y = ax * r + ax;
         return T::select(x.lt(zero), -y, y);
     }
     let big = ax.gt(T::splat(TAN_3PI_8));

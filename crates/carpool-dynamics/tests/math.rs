@@ -18,9 +18,15 @@ fn grid(lo: f64, hi: f64, n: usize) -> impl Iterator<Item = f64> {
 #[test]
 fn atan_is_within_two_ulp_of_std() {
     let mut worst = 0;
-    for x in grid(-50.0, 50.0, 200_001).chain(grid(-1e6, 1e6, 10_001)) {
+    // Densely around the series' bound (|x| < 0.1) as well as far out.
+    for x in grid(-50.0, 50.0, 200_001).chain(grid(-1e6, 1e6, 10_001)).chain(grid(-0.2, 0.2, 400_001)) {
         worst = worst.max(ulps(atan(x), x.atan()));
     }
+    for x in [1e-300, 5e-324, 1e-8, 0.099_999_999_999_999_99] {
+        assert!(ulps(atan(x), x.atan()) <= 1 && ulps(atan(-x), (-x).atan()) <= 1, "atan({x})");
+    }
+    // (atan(−0) is +0 here, −0 in std: the one place the sign of a zero differs.)
+    assert_eq!(atan(-0.0f64), 0.0);
     assert!(worst <= 2, "atan worst error {worst} ulp");
     assert!(atan(f64::NAN).is_nan());
     assert_eq!(atan(f64::INFINITY), std::f64::consts::FRAC_PI_2);
@@ -55,7 +61,8 @@ fn atan2_matches_std_in_every_quadrant() {
 
 #[test]
 fn lanes_give_the_scalar_bits() {
-    let xs: Vec<f64> = grid(-20.0, 20.0, 8 * 1000 + 7).collect();
+    // Coarse steps mix series, rational and reduced lanes in most groups.
+    let xs: Vec<f64> = grid(-20.0, 20.0, 8 * 1000 + 7).chain(grid(-0.3, 0.3, 8 * 500 + 3)).collect();
     for chunk in xs.chunks_exact(LANES) {
         let v = F64x8(chunk.try_into().unwrap());
         let (vs, vc) = sin_cos(v);

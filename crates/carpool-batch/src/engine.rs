@@ -491,8 +491,8 @@ impl<T: BlockTask> Engine<T> {
     pub fn params(&self, out: &mut [f64]) -> Result<(), BatchError> {
         let np = self.task.param_names().len();
         check_len("params", out.len(), self.num_envs * np)?;
-        for (lane, row) in self.lanes.iter().zip(out.chunks_exact_mut(np)) {
-            self.task.write_params(lane, row);
+        for (i, (lane, row)) in self.lanes.iter().zip(out.chunks_exact_mut(np)).enumerate() {
+            self.task.write_params(&self.blocks[i / LANES], i % LANES, lane, row);
         }
         Ok(())
     }

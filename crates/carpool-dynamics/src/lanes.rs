@@ -85,6 +85,15 @@ impl Mask8 {
     pub fn splat(v: bool) -> Self {
         Mask8([u64::from(v).wrapping_neg(); LANES])
     }
+    /// Lane i set where bit i of `bits` is.
+    #[inline(always)]
+    pub fn from_bits(bits: u8) -> Self {
+        let mut m = [0u64; LANES];
+        for i in 0..LANES {
+            m[i] = u64::from((bits >> i) & 1).wrapping_neg();
+        }
+        Mask8(m)
+    }
     /// Lane `i`.
     #[inline(always)]
     pub fn lane(&self, i: usize) -> bool {

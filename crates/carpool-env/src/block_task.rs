@@ -83,8 +83,9 @@ pub trait BlockTask: Send + Sync {
         NonFiniteAction::Error
     }
 
-    /// Writes lane's current parameters, in [`BlockTask::param_names`] order.
-    fn write_params(&self, lane: &Self::Lane, out: &mut [f64]);
+    /// Writes the current parameters of lane `index` of `block` (bookkeeping `lane`), in
+    /// [`BlockTask::param_names`] order.
+    fn write_params(&self, block: &Self::Block, index: usize, lane: &Self::Lane, out: &mut [f64]);
 }
 
 const _: () = assert!(LANES <= 8, "skip masks are u8");

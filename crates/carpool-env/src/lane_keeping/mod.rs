@@ -7,6 +7,7 @@
 //! Terminated when the CG leaves the lane or the state fails numerically; truncated at
 //! the end of an open road (the engine adds the time limit).
 
+pub mod lane_block;
 pub mod observation;
 pub mod reward;
 pub mod vehicle_block;
@@ -24,14 +25,15 @@ use crate::block_task::{BlockOut, BlockTask};
 use crate::config::{MAX_PREVIEW_DISTANCES, TaskConfig};
 use crate::randomization::{EpisodeParams, Nominal, RandomizationConfig};
 use crate::rng::EnvRng;
-use crate::road::{Road, RoadCursor, RoadExtent, RoadPool, RoadPoolSpec, project_lanes, wrap_angle};
+use crate::road::{Road, RoadExtent, RoadPool, RoadPoolSpec, project_lanes, wrap_angle};
 use crate::spec::EnvSpec;
+use lane_block::LaneBlock;
 use observation::{
     E_PSI, E_Y, FIRST_PREVIEW, ObsLayout, SPEED, STATUS_NUMERICAL_FAILURE, STATUS_OFF_LANE, STATUS_ROAD_END, STEER, VY,
     YAW_RATE,
 };
 use reward::{StepOutcome, TERM_NAMES};
-use vehicle_block::{PeriodIntegrator, VehicleBlock};
+use vehicle_block::PeriodIntegrator;
 
 /// Above these |Vy| (m/s) or |r| (rad/s) a vehicle counts as numerically failed.
 const ABSURD_VY_MPS: f64 = 1e3;
@@ -53,19 +55,11 @@ pub const PARAM_NAMES: [&str; VEHICLE_FIELDS.len() + EPISODE_FIELDS.len()] = {
     out
 };
 
-/// One env's bookkeeping.
+/// One env's bookkeeping outside the step path (what a step reads is in [`LaneBlock`]).
 #[derive(Debug, Clone)]
 pub struct LaneState {
     /// Parameters of the current episode.
     pub params: EpisodeParams,
-    /// Index of the road in the pool.
-    pub road: u32,
-    /// Projection hint.
-    pub cursor: RoadCursor,
-    /// Arc length at the last projection, m.
-    pub s_m: f64,
-    /// Fraction of the gap to the command the actuator closes per period.
-    lag_alpha: f64,
 }
 
 /// The lane-keeping task, shared read-only by every env of a batch.
@@ -184,22 +178,24 @@ impl LaneKeeping {
     }
 
     /// Lane `i`'s vehicle as it is now (for rendering and controllers).
-    pub fn snapshot(&self, block: &VehicleBlock, i: usize, lane: &LaneState) -> VehicleSnapshot {
+    pub fn snapshot(&self, block: &LaneBlock, i: usize, lane: &LaneState) -> VehicleSnapshot {
+        let v = &block.vehicles;
         VehicleSnapshot {
-            state: block.lane_state(i),
-            vx_mps: block.vx_mps.lane(i),
-            steer_rad: block.steer_rad.lane(i),
-            road: lane.road,
-            s_m: lane.s_m,
+            state: v.lane_state(i),
+            vx_mps: v.vx_mps.lane(i),
+            steer_rad: v.steer_rad.lane(i),
+            road: block.road[i],
+            s_m: block.s_m.lane(i),
             vehicle: lane.params.vehicle,
         }
     }
 
     /// Projects lane `i` alone (after a reset) and writes its observation.
-    fn observe_lane(&self, b: &VehicleBlock, i: usize, lane: &mut LaneState, rng: &mut EnvRng, obs: &mut [f32]) {
+    fn observe_lane(&self, block: &mut LaneBlock, i: usize, rng: &mut EnvRng, obs: &mut [f32]) {
+        let b = &block.vehicles;
         let s = b.lane_state(i);
-        let road = &self.roads[lane.road as usize];
-        let p = road.project(s.x_m, s.y_m, &mut lane.cursor);
+        let road = &self.roads[block.road[i] as usize];
+        let p = road.project(s.x_m, s.y_m, &mut block.cursor[i]);
         let fixed = FixedObs {
             e_y_m: p.e_y_m,
             e_psi_rad: wrap_angle(s.yaw_rad - p.heading_rad),
@@ -208,8 +204,8 @@ impl LaneKeeping {
             steer_rad: b.steer_rad.lane(i),
             speed_mps: b.vx_mps.lane(i),
         };
-        self.write_observation(road, &fixed, p.s_m, lane.params.obs_noise, rng, obs);
-        lane.s_m = p.s_m;
+        self.write_observation(road, &fixed, p.s_m, block.obs_noise.lane(i), rng, obs);
+        block.s_m.set_lane(i, p.s_m);
     }
 
     /// Writes one env's observation row: the fixed components, then the road's curvature
@@ -288,7 +284,7 @@ pub struct VehicleSnapshot {
 }
 
 impl BlockTask for LaneKeeping {
-    type Block = VehicleBlock;
+    type Block = LaneBlock;
     type Lane = LaneState;
 
     fn spec(&self) -> &EnvSpec {
@@ -299,21 +295,15 @@ impl BlockTask for LaneKeeping {
         &PARAM_NAMES
     }
 
-    fn new_block(&self) -> VehicleBlock {
-        VehicleBlock::parked(&self.nominal.vehicle)
+    fn new_block(&self) -> LaneBlock {
+        LaneBlock::parked(&self.nominal.vehicle)
     }
 
     fn new_lane(&self) -> LaneState {
-        LaneState {
-            params: RandomizationConfig::nominal(&self.nominal),
-            road: 0,
-            cursor: RoadCursor::NONE,
-            s_m: 0.0,
-            lag_alpha: 1.0,
-        }
+        LaneState { params: RandomizationConfig::nominal(&self.nominal) }
     }
 
-    fn reset_lane(&self, b: &mut VehicleBlock, i: usize, lane: &mut LaneState, rng: &mut EnvRng, obs: &mut [f32]) {
+    fn reset_lane(&self, block: &mut LaneBlock, i: usize, lane: &mut LaneState, rng: &mut EnvRng, obs: &mut [f32]) {
         let params = self.config.randomization.draw(&self.nominal, rng);
         let road_index = rng.random_range(0..self.roads.len() as u32);
         let road = &self.roads[road_index as usize];
@@ -323,6 +313,7 @@ impl BlockTask for LaneKeeping {
         let e_psi0 = init.heading_offset_rad * (2.0 * rng.random::<f64>() - 1.0);
         let pose = road.pose_at(s0);
         let (x, y) = pose.offset(e_y0);
+        let b = &mut block.vehicles;
         b.set_lane_state(
             i,
             &DynamicState {
@@ -338,20 +329,20 @@ impl BlockTask for LaneKeeping {
         b.accel_mps2.set_lane(i, 0.0);
         b.set_chassis(i, &params.vehicle);
         let tau = params.actuator_lag_s;
-        *lane = LaneState {
-            params,
-            road: road_index,
-            cursor: road.cursor_at(s0),
-            s_m: pose.s_m,
-            lag_alpha: if tau > 0.0 { 1.0 - (-self.config.dt_s / tau).exp() } else { 1.0 },
-        };
-        self.observe_lane(b, i, lane, rng, obs);
+        block.road[i] = road_index;
+        block.cursor[i] = road.cursor_at(s0);
+        block.s_m.set_lane(i, pose.s_m);
+        block.max_steer_rad.set_lane(i, params.vehicle.max_steer_rad);
+        block.lag_alpha.set_lane(i, if tau > 0.0 { 1.0 - (-self.config.dt_s / tau).exp() } else { 1.0 });
+        block.obs_noise.set_lane(i, params.obs_noise);
+        *lane = LaneState { params };
+        self.observe_lane(block, i, rng, obs);
     }
 
     #[inline(always)]
     fn step_block(
         &self,
-        b: &mut VehicleBlock,
+        block: &mut LaneBlock,
         lanes: &mut [LaneState],
         rngs: &mut [EnvRng],
         actions: &[f32],
@@ -359,24 +350,27 @@ impl BlockTask for LaneKeeping {
         out: BlockOut<'_>,
     ) {
         let adim = self.spec.action_dim();
-        let mut prev_steer = [0.0f64; LANES];
-        for (i, lane) in lanes.iter().enumerate() {
-            let prev = b.steer_rad.lane(i);
-            prev_steer[i] = prev;
-            if skip & (1 << i) != 0 {
-                continue;
+        let n = lanes.len();
+        // Lanes beyond the batch and lanes to be reset keep their input.
+        let keep = Mask8::from_bits(skip | !((1u16 << n) - 1) as u8);
+        let command = |c: usize| {
+            let mut v = F64x8::splat(0.0);
+            for i in 0..n {
+                v.set_lane(i, f64::from(actions[i * adim + c]));
             }
-            let a = &actions[i * adim..(i + 1) * adim];
-            let max_steer = lane.params.vehicle.max_steer_rad;
-            let mut target = f64::from(a[0]).clamp(-1.0, 1.0) * max_steer;
-            if self.rate_limit_rad_per_period > 0.0 {
-                let r = self.rate_limit_rad_per_period;
-                target = target.clamp(prev - r, prev + r);
-            }
-            b.steer_rad.set_lane(i, prev + lane.lag_alpha * (target - prev));
-            if adim > 1 {
-                b.accel_mps2.set_lane(i, f64::from(a[1]).clamp(-1.0, 1.0) * self.config.action.max_accel_mps2);
-            }
+            v.clamp(F64x8::splat(-1.0), F64x8::splat(1.0))
+        };
+        let b = &mut block.vehicles;
+        let prev_steer = b.steer_rad;
+        let mut target = command(0) * block.max_steer_rad;
+        if self.rate_limit_rad_per_period > 0.0 {
+            let r = F64x8::splat(self.rate_limit_rad_per_period);
+            target = target.clamp(prev_steer - r, prev_steer + r);
+        }
+        b.steer_rad = F64x8::select(keep, prev_steer, prev_steer + block.lag_alpha * (target - prev_steer));
+        if adim > 1 {
+            let accel = command(1) * F64x8::splat(self.config.action.max_accel_mps2);
+            b.accel_mps2 = F64x8::select(keep, b.accel_mps2, accel);
         }
 
         self.period.advance(b);
@@ -389,42 +383,35 @@ impl BlockTask for LaneKeeping {
             | absurd(st.vy_mps, ABSURD_VY_MPS)
             | absurd(st.yaw_rate_radps, ABSURD_YAW_RATE_RADPS);
         let mut active = 0u8;
-        let mut cursors = [RoadCursor::NONE; LANES];
-        let mut prev_s = F64x8::splat(0.0);
         let mut half_lane = F64x8::splat(1.0);
-        let mut max_steer = F64x8::splat(1.0);
         let mut extent = RoadExtent { length_m: F64x8::splat(1.0), closed: Mask8::splat(false) };
-        let roads: [&Road; LANES] = std::array::from_fn(|i| {
-            let lane = lanes.get(i).map_or(0, |l| l.road);
-            &*self.roads[lane as usize]
-        });
-        for (i, lane) in lanes.iter().enumerate() {
+        let roads: [&Road; LANES] = std::array::from_fn(|i| &*self.roads[block.road[i] as usize]);
+        for i in 0..n {
             if skip & (1 << i) != 0 || insane.lane(i) {
                 continue;
             }
             active |= 1 << i;
-            cursors[i] = lane.cursor;
-            prev_s.set_lane(i, lane.s_m);
             half_lane.set_lane(i, 0.5 * roads[i].lane_width_m());
-            max_steer.set_lane(i, lane.params.vehicle.max_steer_rad);
             let e = roads[i].extent();
             extent.length_m.set_lane(i, e.length_m);
             extent.closed.set_lane(i, e.closed);
         }
-        let p = project_lanes(&roads, st.x_m, st.y_m, &mut cursors, active);
+        let prev_s = block.s_m;
+        let p = project_lanes(&roads, st.x_m, st.y_m, &mut block.cursor, active);
+        block.s_m = F64x8::select(Mask8::from_bits(active), p.s_m, prev_s);
         let e_psi = wrap_angle(st.yaw_rad - p.heading_rad);
         let off_lane = p.e_y_m.abs().gt(half_lane);
         let terms = self.config.reward.terms(&StepOutcome {
             lateral_frac: p.e_y_m / half_lane,
             e_psi_rad: e_psi,
-            steer_change_frac: (b.steer_rad - F64x8(prev_steer)) / max_steer,
+            steer_change_frac: (b.steer_rad - prev_steer) / block.max_steer_rad,
             progress_frac: progress_m(p.s_m, prev_s, extent) / F64x8::splat(self.nominal_step_m),
             failed: off_lane,
         });
 
         let odim = self.spec.obs_dim();
         let nterms = TERM_NAMES.len();
-        for (i, lane) in lanes.iter_mut().enumerate() {
+        for i in 0..n {
             if skip & (1 << i) != 0 {
                 continue;
             }
@@ -454,9 +441,7 @@ impl BlockTask for LaneKeeping {
                 steer_rad: b.steer_rad.lane(i),
                 speed_mps: b.vx_mps.lane(i),
             };
-            self.write_observation(roads[i], &fixed, s_m, lane.params.obs_noise, &mut rngs[i], obs);
-            lane.s_m = s_m;
-            lane.cursor = cursors[i];
+            self.write_observation(roads[i], &fixed, s_m, block.obs_noise.lane(i), &mut rngs[i], obs);
             write_terms(out_terms, &std::array::from_fn(|k| terms[k].lane(i)), &mut out.reward[i]);
             out.terminated[i] = off;
             out.truncated[i] = !off && beyond_end;
@@ -471,22 +456,28 @@ impl BlockTask for LaneKeeping {
     }
 
     #[inline(always)]
-    fn integrate_block(&self, b: &mut VehicleBlock) {
-        self.period.advance(b);
+    fn integrate_block(&self, block: &mut LaneBlock) {
+        self.period.advance(&mut block.vehicles);
     }
 
     fn non_finite_actions(&self) -> crate::config::NonFiniteAction {
         self.config.action.non_finite
     }
 
-    fn write_params(&self, lane: &LaneState, out: &mut [f64]) {
+    fn write_params(&self, block: &LaneBlock, i: usize, lane: &LaneState, out: &mut [f64]) {
         let p = &lane.params;
         let (vehicle, episode) = out.split_at_mut(VEHICLE_FIELDS.len());
         for (o, (_, v)) in vehicle.iter_mut().zip(p.vehicle.fields()) {
             *o = v;
         }
-        let extra =
-            [p.speed_mps, p.friction, p.obs_noise, p.actuator_lag_s, f64::from(p.preset_index), f64::from(lane.road)];
+        let extra = [
+            p.speed_mps,
+            p.friction,
+            p.obs_noise,
+            p.actuator_lag_s,
+            f64::from(p.preset_index),
+            f64::from(block.road[i]),
+        ];
         episode[..extra.len()].copy_from_slice(&extra);
     }
 }

@@ -212,6 +212,9 @@ pub struct Road {
     /// n + 1 samples (n intervals); on a closed road the last equals the first (heading
     /// +2πk).
     samples: Vec<RoadSample>,
+    /// The samples' curvatures again, packed: the previews read them far ahead of the
+    /// vehicle, and eight to a cache line they miss a sixth as often as the samples do.
+    curvature_1pm: Vec<f64>,
     intervals: usize,
     ds_m: f64,
     inv_ds: f64,
@@ -430,6 +433,7 @@ impl Road {
             samples[n].y_m = samples[0].y_m;
         }
         Ok(Self {
+            curvature_1pm: samples.iter().map(|smp| smp.curvature_1pm).collect(),
             samples,
             intervals: n,
             ds_m: ds,
@@ -513,7 +517,7 @@ impl Road {
     /// it to [0, length].
     #[inline(always)]
     pub fn curvature_at(&self, s_m: f64) -> f64 {
-        self.samples[self.locate(s_m).0].curvature_1pm
+        self.curvature_1pm[self.locate(s_m).0]
     }
 
     /// Centreline pose at arc length `s_m`, exact on the table's arcs. O(1). Closed roads
@@ -601,37 +605,41 @@ impl Road {
     ///
     /// Interval i holds the points between the normal lines at samples i and i + 1 (for
     /// an arc these are its radii, so this is exactly 0 ≤ s_loc ≤ ds). Neighbours share
-    /// a normal line, so the walk cannot oscillate, and each step costs two dot products;
+    /// a normal line, so the walk cannot oscillate, and each step costs one dot product;
     /// the full local projection runs once, where the walk settles.
     #[inline(always)]
     fn walk(&self, mut i: usize, x: f64, y: f64, max_steps: u32, steps: &mut u32) -> Result<usize, usize> {
-        let n = self.intervals;
+        let last = self.intervals - 1;
         let mut taken = 0;
-        loop {
-            let dir: i8 = if self.ahead_of(i, x, y) < 0.0 {
-                -1
-            } else if self.ahead_of(i + 1, x, y) > 0.0 {
-                1
-            } else {
-                0
-            };
-            let at_end = !self.closed && ((dir < 0 && i == 0) || (dir > 0 && i == n - 1));
-            if dir == 0 || at_end {
-                return Ok(i);
+        // Once the direction is known, one normal line per step: the line just crossed is
+        // known to be behind (or ahead of) the point.
+        if self.ahead_of(i, x, y) < 0.0 {
+            while self.ahead_of(i, x, y) < 0.0 {
+                if !self.closed && i == 0 {
+                    break;
+                }
+                if taken == max_steps {
+                    *steps += taken;
+                    return Err(i);
+                }
+                i = if i == 0 { last } else { i - 1 };
+                taken += 1;
             }
-            if taken == max_steps {
-                return Err(i);
+        } else {
+            while self.ahead_of(i + 1, x, y) > 0.0 {
+                if !self.closed && i == last {
+                    break;
+                }
+                if taken == max_steps {
+                    *steps += taken;
+                    return Err(i);
+                }
+                i = if i == last { 0 } else { i + 1 };
+                taken += 1;
             }
-            i = if dir < 0 {
-                if i == 0 { n - 1 } else { i - 1 }
-            } else if i == n - 1 {
-                0
-            } else {
-                i + 1
-            };
-            taken += 1;
-            *steps += 1;
         }
+        *steps += taken;
+        Ok(i)
     }
 
     /// [`Road::walk`] followed by the local projection where it settled.

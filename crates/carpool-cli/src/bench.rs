@@ -259,7 +259,7 @@ fn run_one(task: &Arc<LaneKeeping>, args: &Args, n: usize, threads: Option<usize
             Mode::Integrate => engine.integrate_only(),
         }
         done += 1;
-        if done % tick == 0 {
+        if done.is_multiple_of(tick) {
             if done > pb.length().unwrap_or(0) {
                 pb.set_length(done * 2);
             }

@@ -298,11 +298,11 @@ pub fn derivative<'py>(
             Model::Dynamic if blend.enabled() => Some(false),
             Model::Dynamic | Model::Linear => Some(true),
         };
-        if let Some(strict) = positive {
-            if (strict && u[0] <= 0.0) || u[0] < 0.0 {
-                let reason = if strict { "must be > 0 for this model" } else { "must be >= 0" };
-                return Err(SimulateError::BadElement { what: "input", row: 0, col: 0, value: u[0], reason }.into());
-            }
+        if let Some(strict) = positive
+            && ((strict && u[0] <= 0.0) || u[0] < 0.0)
+        {
+            let reason = if strict { "must be > 0 for this model" } else { "must be >= 0" };
+            return Err(SimulateError::BadElement { what: "input", row: 0, col: 0, value: u[0], reason }.into());
         }
         let clip = |d: f64| p.clip_steer(d);
         Ok::<_, CoreError>(match model {

@@ -93,16 +93,17 @@ fn to_toml(obj: &Bound<'_, PyAny>, key: &str) -> PyResult<toml::Value> {
 /// except a dict with a `kind` key (a tagged table such as a road spec), which
 /// replaces the table at `key` whole.
 fn apply_override(table: &mut toml::Table, key: &str, value: &Bound<'_, PyAny>) -> PyResult<()> {
-    if let Ok(d) = value.cast::<PyDict>() {
-        if !d.contains("kind")? && !d.is_empty() {
-            for (k, v) in d.iter() {
-                let k = k.cast::<PyString>().map_err(|_| {
-                    CoreError::Config(format!("config key `{key}`: table keys must be str, got {}", describe(&k)))
-                })?;
-                apply_override(table, &format!("{key}.{k}"), &v)?;
-            }
-            return Ok(());
+    if let Ok(d) = value.cast::<PyDict>()
+        && !d.contains("kind")?
+        && !d.is_empty()
+    {
+        for (k, v) in d.iter() {
+            let k = k.cast::<PyString>().map_err(|_| {
+                CoreError::Config(format!("config key `{key}`: table keys must be str, got {}", describe(&k)))
+            })?;
+            apply_override(table, &format!("{key}.{k}"), &v)?;
         }
+        return Ok(());
     }
     let v = to_toml(value, key)?;
     set_path(table, key, v).map_err(CoreError::from)?;
@@ -317,10 +318,10 @@ impl BatchEngine {
 
     /// Marks the engine broken when `r` is an `InternalError` (a caught panic).
     fn watch<T>(&self, py: Python<'_>, r: PyResult<T>) -> PyResult<T> {
-        if let Err(e) = &r {
-            if ErrorKind::Internal.type_object(py).is_ok_and(|t| e.is_instance(py, t)) {
-                self.broken.store(true, std::sync::atomic::Ordering::Relaxed);
-            }
+        if let Err(e) = &r
+            && ErrorKind::Internal.type_object(py).is_ok_and(|t| e.is_instance(py, t))
+        {
+            self.broken.store(true, std::sync::atomic::Ordering::Relaxed);
         }
         r
     }

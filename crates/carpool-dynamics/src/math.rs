@@ -1,9 +1,11 @@
 //! Branch-free `atan`, `sin`/`cos` and `tan` over [`Real`].
 //!
 //! A libm call inside the vehicle loop would stop it from vectorizing, so the models
-//! use these instead: Cephes' rational `atan` and its `sin`/`cos` polynomials with a
-//! three-part π/4 argument reduction, written with selects instead of branches. Both
-//! stay within a few ulp of glibc over the ranges vehicles see (tested).
+//! use these instead: `atan` as its Taylor series for small arguments and Cephes' rational
+//! form otherwise, Cephes' `sin`/`cos` polynomials with a three-part π/4 argument
+//! reduction, and [`SinCos::turned`] for small changes of an angle whose sine and cosine
+//! are known; written with selects instead of branches, chosen lane by lane. All stay
+//! within a few ulp of glibc over the ranges vehicles see (tested).
 
 use crate::Real;
 

@@ -8,8 +8,8 @@ use std::sync::Arc;
 
 use carpool_dynamics::{F64x8, LANES};
 use carpool_env::road::{
-    MAX_WALK_STEPS, Road, RoadCursor, RoadError, RoadPool, RoadPoolSpec, RoadSpec, Segment, StartPose, TurnDirection,
-    project_lanes, road_stream, wrap_angle,
+    MAX_WALK_STEPS, Road, RoadCursor, RoadError, RoadExtent, RoadPool, RoadPoolSpec, RoadSpec, Segment, StartPose,
+    TurnDirection, project_lanes, road_stream, wrap_angle,
 };
 use rand_pcg::Pcg64Mcg;
 
@@ -580,7 +580,8 @@ fn lane_groups_project_each_lane_as_it_would_alone() {
         }
         let active = if step % 7 == 0 { 0b1111_0111 } else { 0xff };
         let before = cursors;
-        let group = project_lanes(&roads, F64x8(x), F64x8(y), &mut cursors, active);
+        let extent = RoadExtent::of_lanes(&roads, active);
+        let group = project_lanes(&roads, &extent, F64x8(x), F64x8(y), &mut cursors, active);
         for i in 0..LANES {
             if active & (1 << i) == 0 {
                 assert_eq!(cursors[i], before[i], "inactive lane {i} moved");

@@ -1,6 +1,6 @@
 //! A lane group of the lane-keeping task: the vehicles, and what a step reads of each
-//! episode, as structure of arrays. A step touches nothing else of an env, so thousands of
-//! envs stream through the cache as compactly as their physics.
+//! episode, as structure of arrays, so the step's action handling runs on the lane group
+//! and touches no per-env bookkeeping.
 
 use carpool_dynamics::{F64x8, LANES, Real, VehicleParams};
 

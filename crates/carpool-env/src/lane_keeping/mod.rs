@@ -384,7 +384,6 @@ impl BlockTask for LaneKeeping {
             | absurd(st.yaw_rate_radps, ABSURD_YAW_RATE_RADPS);
         let mut active = 0u8;
         let mut half_lane = F64x8::splat(1.0);
-        let mut extent = RoadExtent { length_m: F64x8::splat(1.0), closed: Mask8::splat(false) };
         let roads: [&Road; LANES] = std::array::from_fn(|i| &*self.roads[block.road[i] as usize]);
         for i in 0..n {
             if skip & (1 << i) != 0 || insane.lane(i) {
@@ -392,12 +391,10 @@ impl BlockTask for LaneKeeping {
             }
             active |= 1 << i;
             half_lane.set_lane(i, 0.5 * roads[i].lane_width_m());
-            let e = roads[i].extent();
-            extent.length_m.set_lane(i, e.length_m);
-            extent.closed.set_lane(i, e.closed);
         }
         let prev_s = block.s_m;
-        let p = project_lanes(&roads, st.x_m, st.y_m, &mut block.cursor, active);
+        let extent = RoadExtent::of_lanes(&roads, active);
+        let p = project_lanes(&roads, &extent, st.x_m, st.y_m, &mut block.cursor, active);
         block.s_m = F64x8::select(Mask8::from_bits(active), p.s_m, prev_s);
         let e_psi = wrap_angle(st.yaw_rad - p.heading_rad);
         let off_lane = p.e_y_m.abs().gt(half_lane);

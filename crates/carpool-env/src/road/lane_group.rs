@@ -38,9 +38,28 @@ impl Projection<F64x8> {
     }
 }
 
+impl RoadExtent<F64x8> {
+    /// Lane i's road's extent, for the lanes whose bit is set in `active`; a 1 m open
+    /// road in the others.
+    #[inline(always)]
+    pub fn of_lanes(roads: &[&Road; LANES], active: u8) -> Self {
+        let mut out = Self { length_m: F64x8::splat(1.0), closed: Mask8::splat(false) };
+        for i in 0..LANES {
+            if active & (1 << i) != 0 {
+                let e = roads[i].extent();
+                out.length_m.set_lane(i, e.length_m);
+                out.closed.set_lane(i, e.closed);
+            }
+        }
+        out
+    }
+}
+
 /// Projects lane i's point `(x[i], y[i])` onto `roads[i]` from `cursors[i]`, for the lanes
 /// whose bit is set in `active`, and moves their cursors on. Other lanes' results are
-/// unspecified and their cursors stay as they are.
+/// unspecified and their cursors stay as they are. `extent` is
+/// [`RoadExtent::of_lanes`]`(roads, active)`, which the caller keeps for its own
+/// arc-length arithmetic.
 ///
 /// Each lane gets exactly the bits [`Road::project`] gives it alone: the walk (a search)
 /// runs lane by lane, the geometry on the whole group with the same branch-free
@@ -49,6 +68,7 @@ impl Projection<F64x8> {
 #[inline(always)]
 pub fn project_lanes(
     roads: &[&Road; LANES],
+    extent: &RoadExtent<F64x8>,
     x_m: F64x8,
     y_m: F64x8,
     cursors: &mut [RoadCursor; LANES],
@@ -64,7 +84,6 @@ pub fn project_lanes(
         heading_rad: zero,
         curvature_1pm: zero,
     };
-    let mut extent = RoadExtent { length_m: F64x8::splat(1.0), closed: Mask8::splat(false) };
     let mut settled = [None; LANES];
     for i in 0..LANES {
         if active & (1 << i) == 0 {
@@ -75,12 +94,9 @@ pub fn project_lanes(
         if let Some(j) = settled[i] {
             start.set_lane(i, &road.interval_start(j));
         }
-        let e = road.extent();
-        extent.length_m.set_lane(i, e.length_m);
-        extent.closed.set_lane(i, e.closed);
     }
     let (s_loc, e_y) = start.local(x_m, y_m);
-    let mut out = start.finish(s_loc, e_y, extent);
+    let mut out = start.finish(s_loc, e_y, *extent);
     for i in 0..LANES {
         if active & (1 << i) == 0 {
             continue;

@@ -20,10 +20,9 @@ pub use error::RoadError;
 pub use lane_group::project_lanes;
 pub use pool::{RoadPool, RoadPoolSpec, road_stream};
 pub use spec::{DEFAULT_DS_M, DEFAULT_LANE_WIDTH_M, RoadSpec, Segment, TurnDirection};
-pub(crate) use table::RoadExtent;
 pub use table::{
     FALLBACK_LATERAL_LANES, MAX_TURN_PER_INTERVAL_RAD, MAX_WALK_STEPS, ProjectTrace, Projection, Road, RoadCursor,
-    RoadPose, RoadSample, StartPose, wrap_angle,
+    RoadExtent, RoadPose, RoadSample, StartPose, wrap_angle,
 };
 
 impl RoadPoolSpec {

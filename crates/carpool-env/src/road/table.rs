@@ -581,9 +581,9 @@ impl Road {
         self.interval_start(i).local(x, y)
     }
 
-    /// Where the projection's last step needs the road's ends.
+    /// The road's ends, as the projection's last step needs them.
     #[inline(always)]
-    pub(crate) fn extent(&self) -> RoadExtent<f64> {
+    pub fn extent(&self) -> RoadExtent<f64> {
         RoadExtent { length_m: self.length_m, closed: self.closed }
     }
 
@@ -772,17 +772,21 @@ impl Road {
 pub(crate) struct IntervalStart<T> {
     /// Arc length of the interval's first sample, m.
     pub s_m: T,
+    /// Position of that sample, m.
     pub x_m: T,
     pub y_m: T,
+    /// Road heading there, with its cosine and sine, rad.
     pub cos_heading: T,
     pub sin_heading: T,
     pub heading_rad: T,
+    /// Curvature of the interval, 1/m.
     pub curvature_1pm: T,
 }
 
-/// The road's ends as the projection's last step needs them.
+/// A road's ends as arc-length arithmetic needs them (the projection's last step, the
+/// progress along the road): for one road, or per lane of a group ([`F64x8`]).
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct RoadExtent<T: Real> {
+pub struct RoadExtent<T: Real> {
     /// Road length, m.
     pub length_m: T,
     /// Closed circuit (s wraps) or open road.

@@ -607,3 +607,61 @@ fn lane_groups_project_each_lane_as_it_would_alone() {
     // Every path was taken: the group's geometry on straights and curves, the fallback.
     assert!(compared > 4000 && straight > 100 && fell_back >= 5, "{compared} {straight} {fell_back}");
 }
+
+/// `curvature_ahead` against `curvature_at(s + d)` from projected points: equal, but at an
+/// interval boundary (where rounding may pick either side) one of the two neighbours.
+fn check_previews(road: &Road, distances: &[f64], points: usize) -> usize {
+    use rand::RngExt;
+    let mut r = rng();
+    let ds = road.ds_m();
+    let mut boundary = 0;
+    for _ in 0..points {
+        // Open roads: some points past either end, where the fallback is taken.
+        let s = if road.is_closed() {
+            r.random::<f64>() * road.length_m()
+        } else {
+            (r.random::<f64>() * 1.02 - 0.01) * road.length_m()
+        };
+        // A quarter of the points on a sample's normal line, where s + d may be a boundary.
+        let on_sample = r.random::<f64>() < 0.25;
+        let s = if on_sample { (s / ds).floor() * ds } else { s };
+        let pose = road.pose_at(s);
+        let (mut x, mut y) = pose.offset(if on_sample { 0.0 } else { 3.0 * r.random::<f64>() - 1.5 });
+        if !road.is_closed() && !(0.0..=road.length_m()).contains(&s) {
+            // Along the end tangent, beyond the end.
+            let past = if s < 0.0 { s } else { s - road.length_m() };
+            x += past * pose.heading_rad.cos();
+            y += past * pose.heading_rad.sin();
+        }
+        let mut cursor = road.cursor_at(s);
+        let p = road.project(x, y, &mut cursor);
+        let interval = cursor.index().expect("projected");
+        for &d in distances {
+            let got = road.curvature_ahead(interval, p.s_local_m, &road.lookahead(d));
+            let want = road.curvature_at(p.s_m + d);
+            if got.to_bits() == want.to_bits() {
+                continue;
+            }
+            let u = road.normalize_s(p.s_m + d) / ds;
+            let near = (u - u.round()).abs() < 1e-9 * u.max(1.0);
+            let neighbours = [road.curvature_at(p.s_m + d - 1e-6), road.curvature_at(p.s_m + d + 1e-6)];
+            assert!(near && neighbours.contains(&got), "s {} + d {d}: {got} vs {want} (u = {u})", p.s_m);
+            boundary += 1;
+        }
+    }
+    boundary
+}
+
+#[test]
+fn previews_ahead_agree_with_curvature_at() {
+    // An open generated road (ds = 0.5 divides the distances) and the closed oval (its ds
+    // does not: the lookahead keeps a remainder), with distances past the end and round it.
+    let open = build(&generated(1500.0));
+    let b = check_previews(&open, &[0.0, 0.25, 10.0, 20.0, 40.0, 123.456, 1600.0, 1e12], 20_000);
+    assert!(b < 100, "{b} boundary cases of 160000");
+    let oval = build(&RoadSpec::from_toml_file(configs().join("oval.toml")).unwrap());
+    assert!((oval.length_m() / oval.ds_m()).fract() == 0.0 && (10.0 / oval.ds_m()).fract() != 0.0);
+    let d = [0.0, 0.25, 10.0, 20.0, 40.0, 123.456, oval.length_m() + 7.0, 5.0 * oval.length_m() + 0.1];
+    let b = check_previews(&oval, &d, 20_000);
+    assert!(b < 100, "{b} boundary cases of 160000");
+}

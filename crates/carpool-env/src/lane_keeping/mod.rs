@@ -25,7 +25,7 @@ use crate::block_task::{BlockOut, BlockTask};
 use crate::config::{MAX_PREVIEW_DISTANCES, TaskConfig};
 use crate::randomization::{EpisodeParams, Nominal, RandomizationConfig};
 use crate::rng::EnvRng;
-use crate::road::{Road, RoadExtent, RoadPool, RoadPoolSpec, project_lanes, wrap_angle};
+use crate::road::{Lookahead, Road, RoadExtent, RoadPool, RoadPoolSpec, project_lanes, wrap_angle};
 use crate::spec::EnvSpec;
 use lane_block::LaneBlock;
 use observation::{
@@ -70,6 +70,8 @@ pub struct LaneKeeping {
     layout: ObsLayout,
     nominal: Nominal,
     roads: Vec<Arc<Road>>,
+    /// Each road's preview distances, split for [`Road::curvature_ahead`].
+    lookahead: Vec<[Lookahead; MAX_PREVIEW_DISTANCES]>,
     period: PeriodIntegrator,
     /// Room an open road keeps after the start: one episode at top speed plus preview.
     start_reserve_m: f64,
@@ -149,7 +151,18 @@ impl LaneKeeping {
             inv_relaxation: 1.0 / config.low_speed_blend.relaxation_s,
             max_speed_mps: config.action.max_speed_mps.max(top_speed),
         };
+        let lookahead = roads
+            .iter()
+            .map(|road| {
+                let mut row = [Lookahead::default(); MAX_PREVIEW_DISTANCES];
+                for (l, d) in row.iter_mut().zip(&config.observation.preview_distances_m) {
+                    *l = road.lookahead(*d);
+                }
+                row
+            })
+            .collect();
         Ok(Self {
+            lookahead,
             rate_limit_rad_per_period: config.action.steer_rate_limit_radps * config.dt_s,
             nominal_step_m: config.speed_mps.max(1.0) * config.dt_s,
             config,
@@ -194,7 +207,8 @@ impl LaneKeeping {
     fn observe_lane(&self, block: &mut LaneBlock, i: usize, rng: &mut EnvRng, obs: &mut [f32]) {
         let b = &block.vehicles;
         let s = b.lane_state(i);
-        let road = &self.roads[block.road[i] as usize];
+        let road_index = block.road[i] as usize;
+        let road = &self.roads[road_index];
         let p = road.project(s.x_m, s.y_m, &mut block.cursor[i]);
         let fixed = FixedObs {
             e_y_m: p.e_y_m,
@@ -204,19 +218,20 @@ impl LaneKeeping {
             steer_rad: b.steer_rad.lane(i),
             speed_mps: b.vx_mps.lane(i),
         };
-        self.write_observation(road, &fixed, p.s_m, block.obs_noise.lane(i), rng, obs);
+        let at = RoadPoint { interval: block.cursor[i].index().unwrap_or(usize::MAX), s_local_m: p.s_local_m };
+        self.write_observation(road_index, at, &fixed, block.obs_noise.lane(i), rng, obs);
         block.s_m.set_lane(i, p.s_m);
     }
 
-    /// Writes one env's observation row: the fixed components, then the road's curvature
-    /// at the preview distances ahead of `s_m`; with noise drawn from `rng` when the
-    /// episode has any.
+    /// Writes one env's observation row: the fixed components, then the curvature of road
+    /// `road_index` at the preview distances ahead of the projected point `at`; with noise
+    /// drawn from `rng` when the episode has any.
     #[inline(always)]
     fn write_observation(
         &self,
-        road: &Road,
+        road_index: usize,
+        at: RoadPoint,
         fixed: &FixedObs,
-        s_m: f64,
         noise: f64,
         rng: &mut EnvRng,
         obs: &mut [f32],
@@ -228,8 +243,10 @@ impl LaneKeeping {
         raw[YAW_RATE] = fixed.yaw_rate_radps;
         raw[STEER] = fixed.steer_rad;
         raw[SPEED] = fixed.speed_mps;
-        for (k, d) in self.layout.preview_m.iter().enumerate() {
-            raw[FIRST_PREVIEW + k] = road.curvature_at(s_m + d);
+        let road = &self.roads[road_index];
+        let previews = &self.lookahead[road_index][..self.layout.preview_m.len()];
+        for (r, ahead) in raw[FIRST_PREVIEW..].iter_mut().zip(previews) {
+            *r = road.curvature_ahead(at.interval, at.s_local_m, ahead);
         }
         let n = self.layout.dim();
         let gain = &self.layout.out_gain[..n];
@@ -244,6 +261,14 @@ impl LaneKeeping {
             }
         }
     }
+}
+
+/// Where a projection put a vehicle on its road: the cursor's interval and
+/// [`Projection::s_local_m`](crate::road::Projection::s_local_m).
+#[derive(Clone, Copy)]
+struct RoadPoint {
+    interval: usize,
+    s_local_m: f64,
 }
 
 /// The observation's components before the curvature previews, in their units.
@@ -429,7 +454,9 @@ impl BlockTask for LaneKeeping {
                 out.status[i] = STATUS_NUMERICAL_FAILURE;
                 continue;
             }
-            let (s_m, beyond_end, off) = (p.s_m.lane(i), p.beyond_end.lane(i), off_lane.lane(i));
+            let (beyond_end, off) = (p.beyond_end.lane(i), off_lane.lane(i));
+            let at =
+                RoadPoint { interval: block.cursor[i].index().unwrap_or(usize::MAX), s_local_m: p.s_local_m.lane(i) };
             let fixed = FixedObs {
                 e_y_m: p.e_y_m.lane(i),
                 e_psi_rad: e_psi.lane(i),
@@ -438,7 +465,7 @@ impl BlockTask for LaneKeeping {
                 steer_rad: b.steer_rad.lane(i),
                 speed_mps: b.vx_mps.lane(i),
             };
-            self.write_observation(roads[i], &fixed, s_m, block.obs_noise.lane(i), &mut rngs[i], obs);
+            self.write_observation(block.road[i] as usize, at, &fixed, block.obs_noise.lane(i), &mut rngs[i], obs);
             write_terms(out_terms, &std::array::from_fn(|k| terms[k].lane(i)), &mut out.reward[i]);
             out.terminated[i] = off;
             out.truncated[i] = !off && beyond_end;

@@ -24,6 +24,7 @@ impl Projection<F64x8> {
             e_y_m: self.e_y_m.lane(i),
             heading_rad: self.heading_rad.lane(i),
             curvature_1pm: self.curvature_1pm.lane(i),
+            s_local_m: self.s_local_m.lane(i),
             beyond_end: self.beyond_end.lane(i),
         }
     }
@@ -34,6 +35,7 @@ impl Projection<F64x8> {
         self.e_y_m.set_lane(i, p.e_y_m);
         self.heading_rad.set_lane(i, p.heading_rad);
         self.curvature_1pm.set_lane(i, p.curvature_1pm);
+        self.s_local_m.set_lane(i, p.s_local_m);
         self.beyond_end.set_lane(i, p.beyond_end);
     }
 }

@@ -149,6 +149,10 @@ pub struct Projection<T: Real = f64> {
     pub heading_rad: T,
     /// Road curvature at the foot point, 1/m.
     pub curvature_1pm: T,
+    /// Arc length from the start of the interval the cursor now points at to the foot
+    /// point, m: in [0, ds] on the road, < 0 or > ds past an open road's end. With the
+    /// cursor it locates previews without a division ([`Road::curvature_ahead`]).
+    pub s_local_m: T,
     /// Open roads only: the point is before the start (s < 0) or past the end (s > length);
     /// the foot point is then on the end interval's arc continued. Always false when closed.
     pub beyond_end: T::Mask,
@@ -156,7 +160,14 @@ pub struct Projection<T: Real = f64> {
 
 impl Projection {
     const NAN: Self =
-        Self { s_m: f64::NAN, e_y_m: f64::NAN, heading_rad: f64::NAN, curvature_1pm: f64::NAN, beyond_end: false };
+        Self {
+            s_m: f64::NAN,
+            e_y_m: f64::NAN,
+            heading_rad: f64::NAN,
+            curvature_1pm: f64::NAN,
+            s_local_m: f64::NAN,
+            beyond_end: false,
+        };
 }
 
 /// The per-env hint of where on its road the vehicle was: the index of an interval. Tiny
@@ -520,6 +531,44 @@ impl Road {
         self.curvature_1pm[self.locate(s_m).0]
     }
 
+    /// A fixed distance ahead on this road, split for [`Road::curvature_ahead`].
+    pub fn lookahead(&self, distance_m: f64) -> Lookahead {
+        let mut whole = (distance_m * self.inv_ds).floor();
+        let mut rest_m = distance_m - whole * self.ds_m;
+        // The rounding of the product can leave the rest just outside [0, ds).
+        if rest_m >= self.ds_m {
+            whole += 1.0;
+            rest_m -= self.ds_m;
+        } else if rest_m < 0.0 {
+            whole -= 1.0;
+            rest_m += self.ds_m;
+        }
+        // `as usize` saturates: a distance beyond any open road still clamps to its end.
+        let intervals = whole.max(0.0) as usize;
+        let intervals = if self.closed { intervals % self.intervals } else { intervals };
+        Lookahead { distance_m, intervals, rest_m }
+    }
+
+    /// Road curvature `ahead` of a projected point, 1/m: of the interval holding its
+    /// s + the distance, given the interval the projection's cursor points at and its
+    /// [`Projection::s_local_m`]. The same as `curvature_at(s + distance)` but for the
+    /// rounding at interval boundaries, in integer arithmetic; past an open road's end it
+    /// takes [`Road::curvature_at`] itself.
+    #[inline(always)]
+    pub fn curvature_ahead(&self, interval: usize, s_local_m: f64, ahead: &Lookahead) -> f64 {
+        if !(s_local_m >= 0.0 && s_local_m < self.ds_m && interval < self.intervals) {
+            return self.curvature_at(interval as f64 * self.ds_m + s_local_m + ahead.distance_m);
+        }
+        let k = interval.saturating_add(ahead.intervals) + usize::from(s_local_m + ahead.rest_m >= self.ds_m);
+        // Closed: both terms are below the interval count, so one wrap is enough.
+        let k = if self.closed {
+            if k >= self.intervals { k - self.intervals } else { k }
+        } else {
+            k.min(self.intervals - 1)
+        };
+        self.curvature_1pm[k]
+    }
+
     /// Centreline pose at arc length `s_m`, exact on the table's arcs. O(1). Closed roads
     /// wrap s; open roads clamp it to [0, length].
     pub fn pose_at(&self, s_m: f64) -> RoadPose {
@@ -766,6 +815,18 @@ impl Road {
     }
 }
 
+/// A distance ahead along one road as whole table intervals and the rest
+/// ([`Road::lookahead`]), so that each preview is an index addition.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Lookahead {
+    /// The distance, m.
+    distance_m: f64,
+    /// Whole intervals in it (modulo the interval count on a closed road).
+    intervals: usize,
+    /// The rest, in [0, ds), m.
+    rest_m: f64,
+}
+
 /// The start of a table interval as the projection reads it: for one vehicle (`f64`) or
 /// a lane group, each lane on its own road and interval ([`F64x8`]).
 #[derive(Debug, Clone, Copy)]
@@ -828,6 +889,7 @@ impl<T: Real> IntervalStart<T> {
             e_y_m: e_y,
             heading_rad: self.heading_rad + self.curvature_1pm * s_loc,
             curvature_1pm: self.curvature_1pm,
+            s_local_m: s_loc,
             beyond_end: !road.closed & (before | s.gt(road.length_m)),
         }
     }

@@ -104,8 +104,12 @@ fn straight_past_its_ends_is_flagged() {
 
 #[test]
 fn arc_projection_is_exact_both_ways() {
-    let r = 50.0;
-    for (dir, sign) in [(TurnDirection::Left, 1.0), (TurnDirection::Right, -1.0)] {
+    // R = 50 m keeps |κ·s| inside an interval below the local projection's series bound;
+    // R = 8 m (κ·ds = 0.0625) puts part of each interval beyond it, on atan2.
+    for (r, (dir, sign)) in [50.0, 8.0]
+        .into_iter()
+        .flat_map(|r| [(TurnDirection::Left, 1.0), (TurnDirection::Right, -1.0)].map(|d| (r, d)))
+    {
         let road = build(&segments(vec![arc(r, 1.5 * PI, dir)], false, None));
         assert!((road.length_m() - 1.5 * PI * r).abs() < 1e-12);
         // Centre of the circle: to the left of the start (0, R) for a left turn, (0, −R) right.
@@ -127,7 +131,7 @@ fn arc_projection_is_exact_both_ways() {
             }
         }
         // pose_at is on the circle, with the arc's heading.
-        for &s in &[0.0, 1.3, 77.7, 200.25] {
+        for s in [0.0, 0.0055, 0.33, 0.85].map(|f| f * road.length_m()) {
             let q = road.pose_at(s);
             assert!(((q.x_m - cx).hypot(q.y_m - cy) - r).abs() < 1e-9);
             assert!(wrap_angle(q.heading_rad - sign * s / r).abs() < 1e-12);

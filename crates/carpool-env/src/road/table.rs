@@ -20,9 +20,13 @@ pub const MAX_WALK_STEPS: u32 = 16;
 /// oval, say) after a teleport the walk cannot see, and the walk alone would accept it.
 pub const FALLBACK_LATERAL_LANES: f64 = 2.0;
 
-/// Below this |κ| (1/m) the projection uses the series form of `atan2(κa, 1−κb)/κ`, which
-/// is exact at κ = 0 and loses nothing to the division by a tiny κ.
+/// Below this |κ| (1/m) a projection off the series takes `a/(1−κb)` for
+/// `atan2(κa, 1−κb)/κ`, which would divide 0 by 0 at κ = 0.
 const TINY_CURVATURE_1PM: f64 = 1e-9;
+
+/// Below this |κ·s| the local projection takes atan's series to t⁸: the first term it
+/// drops, t¹⁰/11, is below 9e-18 of the result (an interval has |κ·s| ≤ κ_max·ds ≈ 0.01).
+const ARC_SERIES_MAX: f64 = 0.025;
 
 /// Largest turn per table interval, rad (|κ|·ds). Beyond it the piecewise-arc table stops
 /// being a useful approximation of a clothoid and the walk's slabs get thin.
@@ -855,21 +859,35 @@ pub struct RoadExtent<T: Real> {
 }
 
 impl<T: Real> IntervalStart<T> {
-    /// Local projection of (x, y) onto the interval: (s into the interval, e_y). Branch-free,
-    /// so a lane group gives each lane the bits of the scalar call.
+    /// Local projection of (x, y) onto the interval: (s into the interval, e_y). Each lane
+    /// takes its path by its own values, so a lane group gives each lane the bits of the
+    /// scalar call.
     #[inline(always)]
     pub fn local(&self, x: T, y: T) -> (T, T) {
-        let (one, two) = (T::splat(1.0), T::splat(2.0));
+        let (zero, one, two) = (T::splat(0.0), T::splat(1.0), T::splat(2.0));
         let (dx, dy) = (x - self.x_m, y - self.y_m);
         let a = dx * self.cos_heading + dy * self.sin_heading;
         let b = dy * self.cos_heading - dx * self.sin_heading;
         let k = self.curvature_1pm;
         let q = one - k * b;
         let ka = k * a;
-        // Nearly straight: atan2(κa, q)/κ = a/q − κ²a³/(3q³) + …; the dropped term is
-        // < 1e-18·a³. Lanes on straights would divide 0 by 0 on the other side: discarded.
-        let tiny = k.abs().lt(T::splat(TINY_CURVATURE_1PM));
-        let s_loc = T::select(tiny, a / q, atan2(ka, q) / k);
+        // s = atan2(κa, q)/κ. For q > 0 that is u·atan(t)/t with u = a/q, t = κu: within
+        // an interval |t| ≤ κ·ds/q, below ARC_SERIES_MAX, so one division and a short
+        // series, exactly u on a straight. Other lanes (far off the interval): atan2
+        // itself, or for nearly straight ones, where it would divide 0 by 0, u (dropping
+        // κ²u³/3 < 1e-18·u³).
+        let u = a / q;
+        let t = k * u;
+        let z = t * t;
+        let tail = ((z * T::splat(1.0 / 9.0) - T::splat(1.0 / 7.0)) * z + T::splat(1.0 / 5.0)) * z - T::splat(1.0 / 3.0);
+        let by_series = u + u * z * tail;
+        let series = t.abs().lt(T::splat(ARC_SERIES_MAX)) & q.gt(zero);
+        let s_loc = if T::all(series) {
+            by_series
+        } else {
+            let tiny = k.abs().lt(T::splat(TINY_CURVATURE_1PM));
+            T::select(series, by_series, T::select(tiny, u, atan2(ka, q) / k))
+        };
         // Signed distance to the circle through the interval, in a form that is exact for
         // κ = 0 and cancels nothing for small κ: (2b − κ(a²+b²)) / (1 + |1 − κ(b + i·a)|).
         let e_y = (two * b - k * (a * a + b * b)) / (one + (q * q + ka * ka).sqrt());
@@ -892,5 +910,43 @@ impl<T: Real> IntervalStart<T> {
             s_local_m: s_loc,
             beyond_end: !road.closed & (before | s.gt(road.length_m)),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::RngExt;
+
+    use super::*;
+
+    /// The local projection's arc length against std's atan2 over the range the walk
+    /// produces and beyond it (both sides of the series bound, straights included).
+    #[test]
+    fn local_arc_length_matches_std_atan2() {
+        let mut rng = crate::road::road_stream(3, 1);
+        let mut worst: f64 = 0.0;
+        for n in 0..200_000 {
+            let k = match n % 4 {
+                0 => 0.0,
+                1 => 0.02 * (2.0 * rng.random::<f64>() - 1.0),
+                _ => 0.2 * (2.0 * rng.random::<f64>() - 1.0),
+            };
+            let start = IntervalStart {
+                s_m: 0.0,
+                x_m: 0.0,
+                y_m: 0.0,
+                cos_heading: 1.0,
+                sin_heading: 0.0,
+                heading_rad: 0.0,
+                curvature_1pm: k,
+            };
+            let (a, b) = (1.5 * rng.random::<f64>() - 0.5, 6.0 * (2.0 * rng.random::<f64>() - 1.0));
+            let (s, _) = start.local(a, b);
+            let q = 1.0 - k * b;
+            let want = if k == 0.0 { a / q } else { (k * a).atan2(q) / k };
+            let err = (s - want).abs() / want.abs().max(1e-3);
+            worst = worst.max(err);
+        }
+        assert!(worst < 1e-15, "worst relative error {worst:e}");
     }
 }

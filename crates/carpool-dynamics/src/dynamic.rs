@@ -33,6 +33,32 @@ impl<T: Real> OdeState<T> for DynamicState<T> {
     }
 }
 
+/// Below this magnitude [`DynamicState::flush_tiny`] sets Vy (m/s), r (rad/s) and ψ (rad)
+/// to exactly zero.
+pub const FLUSH_TO_ZERO_BELOW: f64 = 1e-60;
+
+impl<T: Real> DynamicState<T> {
+    /// This state with |Vy|, |r| and |ψ| below [`FLUSH_TO_ZERO_BELOW`] set to exactly 0.
+    ///
+    /// A vehicle with no steering input decays towards zero exponentially; left alone its
+    /// state reaches subnormal numbers within a minute of simulated time, and their
+    /// arithmetic takes microcode assists on x86 (4% of a batch's lanes there made its
+    /// whole integration 12% slower). Zero is a fixed point of the model, so a flushed
+    /// lane stays exactly zero; 1e-60 leaves powers up to the fourth, as the kernels
+    /// form them, normal numbers.
+    #[inline(always)]
+    pub fn flush_tiny(self) -> Self {
+        let (zero, below) = (T::splat(0.0), T::splat(FLUSH_TO_ZERO_BELOW));
+        let flush = |v: T| T::select(v.abs().lt(below), zero, v);
+        Self {
+            yaw_rad: flush(self.yaw_rad),
+            vy_mps: flush(self.vy_mps),
+            yaw_rate_radps: flush(self.yaw_rate_radps),
+            ..self
+        }
+    }
+}
+
 /// The vehicle constants the derivative uses, with the reciprocals precomputed
 /// (divisions are the slowest part of the derivative).
 #[derive(Debug, Clone, Copy)]

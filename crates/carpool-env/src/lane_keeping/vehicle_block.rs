@@ -98,7 +98,8 @@ pub struct PeriodIntegrator {
 
 impl PeriodIntegrator {
     /// Advances every lane of `b` by one period: steering and acceleration are held,
-    /// Vx changes between sub-steps (clamped to [0, max speed]).
+    /// Vx changes between sub-steps (clamped to [0, max speed]); tiny lateral states are
+    /// flushed to zero at the end ([`DynamicState::flush_tiny`]).
     #[inline(always)]
     pub fn advance(&self, b: &mut VehicleBlock) {
         let h = F64x8::splat(self.h_s);
@@ -115,7 +116,45 @@ impl PeriodIntegrator {
                 HeldDynamics { chassis: &chassis, input: &held }.step(self.integrator, state, heading, h);
             vx = (vx + b.accel_mps2 * h).clamp(zero, vmax);
         }
-        b.state = state;
+        b.state = state.flush_tiny();
         b.vx_mps = vx;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use carpool_dynamics::preset;
+
+    use super::*;
+
+    /// Vehicles with no steering decay to exactly zero, never through subnormal numbers.
+    #[test]
+    fn unsteered_vehicles_decay_to_exact_zero() {
+        let vehicle = preset::load("sedan").unwrap();
+        let mut b = VehicleBlock::parked(&vehicle);
+        for i in 0..carpool_dynamics::LANES {
+            b.set_lane_state(
+                i,
+                &DynamicState { x_m: 0.0, y_m: 0.0, yaw_rad: 1e-3 * i as f64, vy_mps: 0.1, yaw_rate_radps: 0.05 * i as f64 },
+            );
+        }
+        b.vx_mps = F64x8::splat(20.0);
+        let period = PeriodIntegrator {
+            integrator: Integrator::Rk4,
+            substeps: 5,
+            h_s: 0.01,
+            inv_blend_speed: 1.0 / 3.0,
+            inv_relaxation: 20.0,
+            max_speed_mps: 40.0,
+        };
+        for _ in 0..4000 {
+            period.advance(&mut b);
+            for v in [b.state.vy_mps, b.state.yaw_rate_radps] {
+                assert!(v.0.iter().all(|x| !x.is_subnormal()), "subnormal lateral state {v:?}");
+            }
+        }
+        for v in [b.state.vy_mps, b.state.yaw_rate_radps] {
+            assert_eq!(v, F64x8::splat(0.0));
+        }
     }
 }

@@ -106,9 +106,8 @@ fn straight_past_its_ends_is_flagged() {
 fn arc_projection_is_exact_both_ways() {
     // R = 50 m keeps |κ·s| inside an interval below the local projection's series bound;
     // R = 8 m (κ·ds = 0.0625) puts part of each interval beyond it, on atan2.
-    for (r, (dir, sign)) in [50.0, 8.0]
-        .into_iter()
-        .flat_map(|r| [(TurnDirection::Left, 1.0), (TurnDirection::Right, -1.0)].map(|d| (r, d)))
+    for (r, (dir, sign)) in
+        [50.0, 8.0].into_iter().flat_map(|r| [(TurnDirection::Left, 1.0), (TurnDirection::Right, -1.0)].map(|d| (r, d)))
     {
         let road = build(&segments(vec![arc(r, 1.5 * PI, dir)], false, None));
         assert!((road.length_m() - 1.5 * PI * r).abs() < 1e-12);

@@ -135,7 +135,13 @@ mod tests {
         for i in 0..carpool_dynamics::LANES {
             b.set_lane_state(
                 i,
-                &DynamicState { x_m: 0.0, y_m: 0.0, yaw_rad: 1e-3 * i as f64, vy_mps: 0.1, yaw_rate_radps: 0.05 * i as f64 },
+                &DynamicState {
+                    x_m: 0.0,
+                    y_m: 0.0,
+                    yaw_rad: 1e-3 * i as f64,
+                    vy_mps: 0.1,
+                    yaw_rate_radps: 0.05 * i as f64,
+                },
             );
         }
         b.vx_mps = F64x8::splat(20.0);

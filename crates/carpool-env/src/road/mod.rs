@@ -21,8 +21,8 @@ pub use lane_group::project_lanes;
 pub use pool::{RoadPool, RoadPoolSpec, road_stream};
 pub use spec::{DEFAULT_DS_M, DEFAULT_LANE_WIDTH_M, RoadSpec, Segment, TurnDirection};
 pub use table::{
-    FALLBACK_LATERAL_LANES, Lookahead, MAX_TURN_PER_INTERVAL_RAD, MAX_WALK_STEPS, ProjectTrace, Projection, Road, RoadCursor,
-    RoadExtent, RoadPose, RoadSample, StartPose, wrap_angle,
+    FALLBACK_LATERAL_LANES, Lookahead, MAX_TURN_PER_INTERVAL_RAD, MAX_WALK_STEPS, ProjectTrace, Projection, Road,
+    RoadCursor, RoadExtent, RoadPose, RoadSample, StartPose, wrap_angle,
 };
 
 impl RoadPoolSpec {

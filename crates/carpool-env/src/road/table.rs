@@ -163,15 +163,14 @@ pub struct Projection<T: Real = f64> {
 }
 
 impl Projection {
-    const NAN: Self =
-        Self {
-            s_m: f64::NAN,
-            e_y_m: f64::NAN,
-            heading_rad: f64::NAN,
-            curvature_1pm: f64::NAN,
-            s_local_m: f64::NAN,
-            beyond_end: false,
-        };
+    const NAN: Self = Self {
+        s_m: f64::NAN,
+        e_y_m: f64::NAN,
+        heading_rad: f64::NAN,
+        curvature_1pm: f64::NAN,
+        s_local_m: f64::NAN,
+        beyond_end: false,
+    };
 }
 
 /// The per-env hint of where on its road the vehicle was: the index of an interval. Tiny
@@ -879,7 +878,8 @@ impl<T: Real> IntervalStart<T> {
         let u = a / q;
         let t = k * u;
         let z = t * t;
-        let tail = ((z * T::splat(1.0 / 9.0) - T::splat(1.0 / 7.0)) * z + T::splat(1.0 / 5.0)) * z - T::splat(1.0 / 3.0);
+        let tail =
+            ((z * T::splat(1.0 / 9.0) - T::splat(1.0 / 7.0)) * z + T::splat(1.0 / 5.0)) * z - T::splat(1.0 / 3.0);
         let by_series = u + u * z * tail;
         let series = t.abs().lt(T::splat(ARC_SERIES_MAX)) & q.gt(zero);
         let s_loc = if T::all(series) {

@@ -660,7 +660,7 @@ fn previews_ahead_agree_with_curvature_at() {
     // An open generated road (ds = 0.5 divides the distances) and the closed oval (its ds
     // does not: the lookahead keeps a remainder), with distances past the end and round it.
     let open = build(&generated(1500.0));
-    let b = check_previews(&open, &[0.0, 0.25, 10.0, 20.0, 40.0, 123.456, 1600.0, 1e12], 20_000);
+    let b = check_previews(&open, &[0.0, 0.25, 10.0, 20.0, 40.0, 123.456, 1600.0, 1e300], 20_000);
     assert!(b < 100, "{b} boundary cases of 160000");
     let oval = build(&RoadSpec::from_toml_file(configs().join("oval.toml")).unwrap());
     assert!((oval.length_m() / oval.ds_m()).fract() == 0.0 && (10.0 / oval.ds_m()).fract() != 0.0);

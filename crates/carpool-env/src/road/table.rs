@@ -546,9 +546,9 @@ impl Road {
             whole -= 1.0;
             rest_m += self.ds_m;
         }
-        // `as usize` saturates: a distance beyond any open road still clamps to its end.
+        // `as usize` saturates; beyond an open road's length every preview is its end.
         let intervals = whole.max(0.0) as usize;
-        let intervals = if self.closed { intervals % self.intervals } else { intervals };
+        let intervals = if self.closed { intervals % self.intervals } else { intervals.min(self.intervals) };
         Lookahead { distance_m, intervals, rest_m }
     }
 
@@ -562,8 +562,8 @@ impl Road {
         if !(s_local_m >= 0.0 && s_local_m < self.ds_m && interval < self.intervals) {
             return self.curvature_at(interval as f64 * self.ds_m + s_local_m + ahead.distance_m);
         }
-        let k = interval.saturating_add(ahead.intervals) + usize::from(s_local_m + ahead.rest_m >= self.ds_m);
-        // Closed: both terms are below the interval count, so one wrap is enough.
+        let k = interval + ahead.intervals + usize::from(s_local_m + ahead.rest_m >= self.ds_m);
+        // Both terms are at most the interval count: closed, one wrap is enough.
         let k = if self.closed {
             if k >= self.intervals { k - self.intervals } else { k }
         } else {
@@ -824,7 +824,8 @@ impl Road {
 pub struct Lookahead {
     /// The distance, m.
     distance_m: f64,
-    /// Whole intervals in it (modulo the interval count on a closed road).
+    /// Whole intervals in it (modulo the interval count on a closed road, at most the
+    /// count on an open one).
     intervals: usize,
     /// The rest, in [0, ds), m.
     rest_m: f64,

@@ -25,7 +25,7 @@ use crate::block_task::{BlockOut, BlockTask};
 use crate::config::{MAX_PREVIEW_DISTANCES, TaskConfig};
 use crate::randomization::{EpisodeParams, Nominal, RandomizationConfig};
 use crate::rng::EnvRng;
-use crate::road::{Lookahead, Road, RoadExtent, RoadPool, RoadPoolSpec, project_lanes, wrap_angle};
+use crate::road::{Lookahead, Road, RoadCursor, RoadExtent, RoadPool, RoadPoolSpec, project_lanes, wrap_angle};
 use crate::spec::EnvSpec;
 use lane_block::LaneBlock;
 use observation::{
@@ -218,7 +218,7 @@ impl LaneKeeping {
             steer_rad: b.steer_rad.lane(i),
             speed_mps: b.vx_mps.lane(i),
         };
-        let at = RoadPoint { interval: block.cursor[i].index().unwrap_or(usize::MAX), s_local_m: p.s_local_m };
+        let at = RoadPoint::new(block.cursor[i], p.s_local_m);
         self.write_observation(road_index, at, &fixed, block.obs_noise.lane(i), rng, obs);
         block.s_m.set_lane(i, p.s_m);
     }
@@ -269,6 +269,16 @@ impl LaneKeeping {
 struct RoadPoint {
     interval: usize,
     s_local_m: f64,
+}
+
+impl RoadPoint {
+    /// From the cursor a projection left. A projection of a finite point always sets it;
+    /// an unset one gives an out-of-range interval, which [`Road::curvature_ahead`] does
+    /// not index with.
+    #[inline(always)]
+    fn new(cursor: RoadCursor, s_local_m: f64) -> Self {
+        Self { interval: cursor.index().unwrap_or(usize::MAX), s_local_m }
+    }
 }
 
 /// The observation's components before the curvature previews, in their units.
@@ -455,8 +465,7 @@ impl BlockTask for LaneKeeping {
                 continue;
             }
             let (beyond_end, off) = (p.beyond_end.lane(i), off_lane.lane(i));
-            let at =
-                RoadPoint { interval: block.cursor[i].index().unwrap_or(usize::MAX), s_local_m: p.s_local_m.lane(i) };
+            let at = RoadPoint::new(block.cursor[i], p.s_local_m.lane(i));
             let fixed = FixedObs {
                 e_y_m: p.e_y_m.lane(i),
                 e_psi_rad: e_psi.lane(i),

@@ -42,8 +42,9 @@ impl<T: Real> DynamicState<T> {
     ///
     /// A vehicle with no steering input decays towards zero exponentially; left alone its
     /// state reaches subnormal numbers within a minute of simulated time, and their
-    /// arithmetic takes microcode assists on x86 (4% of a batch's lanes there made its
-    /// whole integration 12% slower). Zero is a fixed point of the model, so a flushed
+    /// arithmetic takes microcode assists on x86 (in the bare-physics bench, with 4% of the
+    /// lanes decaying below 1e-150, the whole integration ran 12% slower). Zero is a fixed
+    /// point of the model, so a flushed
     /// lane stays exactly zero; 1e-60 leaves powers up to the fourth, as the kernels
     /// form them, normal numbers.
     #[inline(always)]

@@ -10,7 +10,7 @@ Each point runs for at least --min-seconds and at least --min-steps steps; --rep
 each engine point several times and keeps the median.
 
 Usage (from the repository root, after `cargo build --release -p carpool-cli`):
-    .venv/bin/python benches/compare_numpy.py [--sizes 1,64,1024,4096,65536] [--json FILE]
+    .venv/bin/python benches/compare_numpy.py [--sizes 1,64,1024,4096,65536] [--simd avx2] [--json FILE]
 
 OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE, where set on this machine, slow a current numpy;
 they are removed from the numpy subprocess's environment only (numpy's elementwise ops,
@@ -56,7 +56,7 @@ def numpy_bench(sizes, mode, min_seconds, min_steps):
     return {r["num_envs"]: r for r in run_json(cmd, numpy_env())}
 
 
-def engine_bench(sizes, threads, modes, min_seconds, min_steps, repeat):
+def engine_bench(sizes, threads, modes, min_seconds, min_steps, repeat, simd=None):
     """{mode: {(N, threads): median env-steps/s}} and one raw record. The modes alternate
     within each repeat, so load from elsewhere on the machine hits them alike."""
     runs: dict[str, dict[tuple[int, int], list[float]]] = {m: {} for m in modes}
@@ -66,6 +66,8 @@ def engine_bench(sizes, threads, modes, min_seconds, min_steps, repeat):
             cmd = [str(CARPOOL), "bench", "--num-envs", ",".join(map(str, sizes))]
             cmd += ["--threads", ",".join(map(str, threads)), "--mode", mode, "--steps", str(min_steps)]
             cmd += ["--min-seconds", str(min_seconds), "--json"]
+            if simd:
+                cmd += ["--simd", simd]
             for r in run_json(cmd):
                 runs[mode].setdefault((r["num_envs"], r["threads"]), []).append(r["env_steps_per_s"])
                 raw = r
@@ -105,6 +107,11 @@ def main(argv=None):
     ap.add_argument("--numpy-min-steps", type=int, default=10)
     ap.add_argument("--repeat", type=int, default=1, help="engine runs per point (median)")
     ap.add_argument("--json", type=Path, help="also write every number to this file")
+    ap.add_argument(
+        "--simd",
+        choices=["baseline", "avx2", "avx512"],
+        help="force the engine's SIMD level (capped at what the CPU has; default: the widest)",
+    )
     args = ap.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(",")]
     if not CARPOOL.exists():
@@ -121,7 +128,7 @@ def main(argv=None):
 
     np_full = numpy_bench(sizes, "full", args.min_seconds, args.numpy_min_steps)
     np_int = numpy_bench(sizes, "integrate", args.min_seconds, args.numpy_min_steps)
-    eng, raw = engine_bench(sizes, [1, 2], ["full", "integrate"], args.min_seconds, args.min_steps, args.repeat)
+    eng, raw = engine_bench(sizes, [1, 2], ["full", "integrate"], args.min_seconds, args.min_steps, args.repeat, args.simd)
     eng_full, eng_int = eng["full"], eng["integrate"]
     simd, substeps = raw["simd"], raw["substeps"]
 

@@ -5,9 +5,16 @@
 //! loop for the engine's lifetime: the caller hands it a job through a mutex and
 //! condition variable (no allocation), and the driver splits the job with rayon from
 //! inside the pool, where jobs go to the workers' own, reused deques.
+//!
+//! Waking a sleeping thread costs tens of microseconds in a virtual machine (an
+//! inter-processor interrupt and a VM exit), several per step. So each side watches for
+//! the other for a bounded time (see [`CALLER_SPIN`], [`DRIVER_SPIN`]) before it sleeps:
+//! steps that follow each other closely hand over without a wake-up.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
 
 use crate::BatchError;
 
@@ -27,10 +34,40 @@ struct Slot {
     shutdown: bool,
 }
 
+/// How long the caller watches for its job to finish before it sleeps: short, because
+/// a watching caller takes a core the job could use.
+const CALLER_SPIN: Duration = Duration::from_micros(20);
+/// How long the driver watches for the next job before it sleeps: long enough for a
+/// caller that steps in a loop, short enough to cost nothing noticeable otherwise.
+const DRIVER_SPIN: Duration = Duration::from_micros(200);
+
 struct Shared {
     slot: Mutex<Slot>,
     work: Condvar,
     done: Condvar,
+    /// `Slot::submitted`, `Slot::completed` and `Slot::shutdown` as last stored, readable
+    /// without the lock for watching; the slot stays the authority.
+    submitted: AtomicU64,
+    completed: AtomicU64,
+    shutdown: AtomicBool,
+}
+
+/// Checks `ready` for up to `budget`, yielding the core between short bursts; whether it
+/// became true.
+fn watch(ready: impl Fn() -> bool, budget: Duration) -> bool {
+    let start = Instant::now();
+    loop {
+        for _ in 0..64 {
+            if ready() {
+                return true;
+            }
+            std::hint::spin_loop();
+        }
+        if start.elapsed() >= budget {
+            return ready();
+        }
+        std::thread::yield_now();
+    }
 }
 
 /// A rayon pool of `threads` threads plus its driver.
@@ -47,7 +84,14 @@ impl ShardPool {
             .thread_name(|i| format!("carpool-{i}"))
             .build()
             .map_err(|e| BatchError::ThreadPool(e.to_string()))?;
-        let shared = Arc::new(Shared { slot: Mutex::new(Slot::default()), work: Condvar::new(), done: Condvar::new() });
+        let shared = Arc::new(Shared {
+            slot: Mutex::new(Slot::default()),
+            work: Condvar::new(),
+            done: Condvar::new(),
+            submitted: AtomicU64::new(0),
+            completed: AtomicU64::new(0),
+            shutdown: AtomicBool::new(false),
+        });
         let driver = shared.clone();
         pool.spawn(move || drive(&driver));
         Ok(Self { shared, _pool: pool })
@@ -63,7 +107,11 @@ impl ShardPool {
         slot.job = Some(JobRef(job));
         slot.submitted += 1;
         let ticket = slot.submitted;
+        self.shared.submitted.store(ticket, Ordering::Release);
+        drop(slot);
         self.shared.work.notify_one();
+        watch(|| self.shared.completed.load(Ordering::Acquire) >= ticket, CALLER_SPIN);
+        let mut slot = lock(&self.shared.slot);
         while slot.completed < ticket {
             slot = self.shared.done.wait(slot).unwrap_or_else(|e| e.into_inner());
         }
@@ -77,6 +125,7 @@ impl ShardPool {
 impl Drop for ShardPool {
     fn drop(&mut self) {
         lock(&self.shared.slot).shutdown = true;
+        self.shared.shutdown.store(true, Ordering::Release);
         self.shared.work.notify_one();
     }
 }
@@ -86,14 +135,21 @@ fn lock(m: &Mutex<Slot>) -> std::sync::MutexGuard<'_, Slot> {
 }
 
 fn drive(shared: &Shared) {
-    let mut slot = lock(&shared.slot);
+    let mut completed = 0;
     loop {
-        if slot.shutdown {
-            return;
-        }
-        let Some(job) = slot.job.take() else {
+        watch(
+            || shared.submitted.load(Ordering::Acquire) > completed || shared.shutdown.load(Ordering::Acquire),
+            DRIVER_SPIN,
+        );
+        let mut slot = lock(&shared.slot);
+        let job = loop {
+            if slot.shutdown {
+                return;
+            }
+            if let Some(job) = slot.job.take() {
+                break job;
+            }
             slot = shared.work.wait(slot).unwrap_or_else(|e| e.into_inner());
-            continue;
         };
         drop(slot);
         // SAFETY: `run` keeps the job alive until `completed` reaches its ticket.
@@ -108,6 +164,49 @@ fn drive(shared: &Shared) {
             slot.panic = Some(msg);
         }
         slot.completed = slot.submitted;
+        completed = slot.completed;
+        shared.completed.store(completed, Ordering::Release);
+        drop(slot);
         shared.done.notify_all();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::panic::{AssertUnwindSafe, catch_unwind};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicU32, Ordering};
+
+    use super::*;
+
+    /// Jobs handed over while the driver is still watching and after it has gone to
+    /// sleep all run, once each, and are finished when `run` returns.
+    #[test]
+    fn jobs_run_whether_the_driver_watches_or_sleeps() {
+        let pool = ShardPool::new(2).unwrap();
+        let count = Arc::new(AtomicU32::new(0));
+        for k in 0..300 {
+            if k % 60 == 0 {
+                std::thread::sleep(DRIVER_SPIN * 4);
+            }
+            let before = count.load(Ordering::Relaxed);
+            pool.run(&mut || {
+                count.fetch_add(1, Ordering::Relaxed);
+            });
+            assert_eq!(count.load(Ordering::Relaxed), before + 1);
+        }
+        assert_eq!(count.load(Ordering::Relaxed), 300);
+    }
+
+    /// A panic inside a job comes back to the caller with its message, and the pool
+    /// keeps serving.
+    #[test]
+    fn a_panicking_job_is_raised_in_the_caller() {
+        let pool = ShardPool::new(2).unwrap();
+        let err = catch_unwind(AssertUnwindSafe(|| pool.run(&mut || panic!("shard 3 failed")))).unwrap_err();
+        assert_eq!(err.downcast_ref::<String>().map(String::as_str), Some("shard 3 failed"));
+        let mut ran = false;
+        pool.run(&mut || ran = true);
+        assert!(ran);
     }
 }

@@ -28,10 +28,7 @@ unsafe impl Send for JobRef {}
 #[derive(Default)]
 struct Slot {
     job: Option<JobRef>,
-    submitted: u64,
-    completed: u64,
     panic: Option<String>,
-    shutdown: bool,
 }
 
 /// How long the caller watches for its job to finish before it sleeps: short, because
@@ -45,8 +42,9 @@ struct Shared {
     slot: Mutex<Slot>,
     work: Condvar,
     done: Condvar,
-    /// `Slot::submitted`, `Slot::completed` and `Slot::shutdown` as last stored, readable
-    /// without the lock for watching; the slot stays the authority.
+    /// Jobs handed in and jobs finished so far, and the request to stop. Written with the
+    /// slot's lock held, so that a thread that checks them under the lock before waiting
+    /// on a condition variable misses no change; read without it while watching.
     submitted: AtomicU64,
     completed: AtomicU64,
     shutdown: AtomicBool,
@@ -105,14 +103,13 @@ impl ShardPool {
         let job: *mut (dyn FnMut() + Send + 'static) = unsafe { std::mem::transmute(job as *mut (dyn FnMut() + Send)) };
         let mut slot = lock(&self.shared.slot);
         slot.job = Some(JobRef(job));
-        slot.submitted += 1;
-        let ticket = slot.submitted;
+        let ticket = self.shared.submitted.load(Ordering::Relaxed) + 1;
         self.shared.submitted.store(ticket, Ordering::Release);
         drop(slot);
         self.shared.work.notify_one();
         watch(|| self.shared.completed.load(Ordering::Acquire) >= ticket, CALLER_SPIN);
         let mut slot = lock(&self.shared.slot);
-        while slot.completed < ticket {
+        while self.shared.completed.load(Ordering::Acquire) < ticket {
             slot = self.shared.done.wait(slot).unwrap_or_else(|e| e.into_inner());
         }
         if let Some(msg) = slot.panic.take() {
@@ -124,8 +121,9 @@ impl ShardPool {
 
 impl Drop for ShardPool {
     fn drop(&mut self) {
-        lock(&self.shared.slot).shutdown = true;
+        let slot = lock(&self.shared.slot);
         self.shared.shutdown.store(true, Ordering::Release);
+        drop(slot);
         self.shared.work.notify_one();
     }
 }
@@ -143,7 +141,7 @@ fn drive(shared: &Shared) {
         );
         let mut slot = lock(&shared.slot);
         let job = loop {
-            if slot.shutdown {
+            if shared.shutdown.load(Ordering::Acquire) {
                 return;
             }
             if let Some(job) = slot.job.take() {
@@ -151,6 +149,7 @@ fn drive(shared: &Shared) {
             }
             slot = shared.work.wait(slot).unwrap_or_else(|e| e.into_inner());
         };
+        let ticket = shared.submitted.load(Ordering::Acquire);
         drop(slot);
         // SAFETY: `run` keeps the job alive until `completed` reaches its ticket.
         let result = catch_unwind(AssertUnwindSafe(|| unsafe { (*job.0)() }));
@@ -163,8 +162,7 @@ fn drive(shared: &Shared) {
                 .unwrap_or_else(|| "engine worker panicked".to_owned());
             slot.panic = Some(msg);
         }
-        slot.completed = slot.submitted;
-        completed = slot.completed;
+        completed = ticket;
         shared.completed.store(completed, Ordering::Release);
         drop(slot);
         shared.done.notify_all();
@@ -174,28 +172,31 @@ fn drive(shared: &Shared) {
 #[cfg(test)]
 mod tests {
     use std::panic::{AssertUnwindSafe, catch_unwind};
-    use std::sync::Arc;
-    use std::sync::atomic::{AtomicU32, Ordering};
+    use std::sync::mpsc;
 
     use super::*;
 
     /// Jobs handed over while the driver is still watching and after it has gone to
-    /// sleep all run, once each, and are finished when `run` returns.
+    /// sleep all run, once each, and are finished when `run` returns. A lost wake-up
+    /// would hang: the jobs run on a thread of their own, and the test fails if they
+    /// are not done in time.
     #[test]
     fn jobs_run_whether_the_driver_watches_or_sleeps() {
-        let pool = ShardPool::new(2).unwrap();
-        let count = Arc::new(AtomicU32::new(0));
-        for k in 0..300 {
-            if k % 60 == 0 {
-                std::thread::sleep(DRIVER_SPIN * 4);
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let pool = ShardPool::new(2).unwrap();
+            let mut count = 0u32;
+            for k in 0..300 {
+                if k % 60 == 0 {
+                    std::thread::sleep(DRIVER_SPIN * 4);
+                }
+                let before = count;
+                pool.run(&mut || count += 1);
+                assert_eq!(count, before + 1);
             }
-            let before = count.load(Ordering::Relaxed);
-            pool.run(&mut || {
-                count.fetch_add(1, Ordering::Relaxed);
-            });
-            assert_eq!(count.load(Ordering::Relaxed), before + 1);
-        }
-        assert_eq!(count.load(Ordering::Relaxed), 300);
+            tx.send(count).unwrap();
+        });
+        assert_eq!(rx.recv_timeout(Duration::from_secs(30)), Ok(300));
     }
 
     /// A panic inside a job comes back to the caller with its message, and the pool

@@ -99,7 +99,7 @@ impl ShardPool {
     /// and waits for it. A panic in the job is re-raised here.
     pub(crate) fn run(&self, job: &mut (dyn FnMut() + Send)) {
         // SAFETY: only the lifetime is erased; this call does not return before the
-        // driver has finished with the job (completed == submitted below).
+        // driver has finished with the job (`completed` reaches its ticket below).
         let job: *mut (dyn FnMut() + Send + 'static) = unsafe { std::mem::transmute(job as *mut (dyn FnMut() + Send)) };
         let mut slot = lock(&self.shared.slot);
         slot.job = Some(JobRef(job));
@@ -133,12 +133,10 @@ fn lock(m: &Mutex<Slot>) -> std::sync::MutexGuard<'_, Slot> {
 }
 
 fn drive(shared: &Shared) {
-    let mut completed = 0;
     loop {
-        watch(
-            || shared.submitted.load(Ordering::Acquire) > completed || shared.shutdown.load(Ordering::Acquire),
-            DRIVER_SPIN,
-        );
+        // The driver alone writes `completed`: a job is waiting while `submitted` is ahead.
+        let waiting = || shared.submitted.load(Ordering::Acquire) > shared.completed.load(Ordering::Relaxed);
+        watch(|| waiting() || shared.shutdown.load(Ordering::Acquire), DRIVER_SPIN);
         let mut slot = lock(&shared.slot);
         let job = loop {
             if shared.shutdown.load(Ordering::Acquire) {
@@ -162,8 +160,7 @@ fn drive(shared: &Shared) {
                 .unwrap_or_else(|| "engine worker panicked".to_owned());
             slot.panic = Some(msg);
         }
-        completed = ticket;
-        shared.completed.store(completed, Ordering::Release);
+        shared.completed.store(ticket, Ordering::Release);
         drop(slot);
         shared.done.notify_all();
     }

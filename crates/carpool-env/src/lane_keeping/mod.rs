@@ -388,23 +388,16 @@ impl BlockTask for LaneKeeping {
         let n = lanes.len();
         // Lanes beyond the batch and lanes to be reset keep their input.
         let keep = Mask8::from_bits(skip | !((1u16 << n) - 1) as u8);
-        let command = |c: usize| {
-            let mut v = F64x8::splat(0.0);
-            for i in 0..n {
-                v.set_lane(i, f64::from(actions[i * adim + c]));
-            }
-            v.clamp(F64x8::splat(-1.0), F64x8::splat(1.0))
-        };
         let b = &mut block.vehicles;
         let prev_steer = b.steer_rad;
-        let mut target = command(0) * block.max_steer_rad;
+        let mut target = command(actions, adim, n, 0) * block.max_steer_rad;
         if self.rate_limit_rad_per_period > 0.0 {
             let r = F64x8::splat(self.rate_limit_rad_per_period);
             target = target.clamp(prev_steer - r, prev_steer + r);
         }
         b.steer_rad = F64x8::select(keep, prev_steer, prev_steer + block.lag_alpha * (target - prev_steer));
         if adim > 1 {
-            let accel = command(1) * F64x8::splat(self.config.action.max_accel_mps2);
+            let accel = command(actions, adim, n, 1) * F64x8::splat(self.config.action.max_accel_mps2);
             b.accel_mps2 = F64x8::select(keep, b.accel_mps2, accel);
         }
 
@@ -513,6 +506,18 @@ impl BlockTask for LaneKeeping {
         ];
         episode[..extra.len()].copy_from_slice(&extra);
     }
+}
+
+/// Component `c` of the first `n` rows of `actions` (`adim` per row), clamped to [−1, 1];
+/// 0 in the lanes beyond. A function, not a closure: a closure may be compiled outside
+/// the SIMD level's target and called (the profile showed one).
+#[inline(always)]
+fn command(actions: &[f32], adim: usize, n: usize, c: usize) -> F64x8 {
+    let mut v = F64x8::splat(0.0);
+    for i in 0..n {
+        v.set_lane(i, f64::from(actions[i * adim + c]));
+    }
+    v.clamp(F64x8::splat(-1.0), F64x8::splat(1.0))
 }
 
 #[inline(always)]

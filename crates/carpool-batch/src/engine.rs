@@ -7,7 +7,6 @@ use carpool_dynamics::simd::{SimdKernel, SimdLevel};
 use carpool_env::config::NonFiniteAction;
 use carpool_env::rng::{EnvRng, env_stream};
 use carpool_env::{BlockOut, BlockTask, EnvSpec};
-use rayon::prelude::*;
 
 use crate::buffers::check_len;
 use crate::pool::ShardPool;
@@ -18,8 +17,9 @@ use crate::{AutoresetMode, BatchError, Seeds, StepBuffers};
 pub struct EngineConfig {
     /// Number of envs N (≥ 1).
     pub num_envs: usize,
-    /// Worker threads of the engine's own pool; `None`: one per available core; 1 runs
-    /// on the calling thread.
+    /// Threads that step the envs, the calling thread included (it works alongside
+    /// `num_threads − 1` threads of the engine's own pool); `None`: one per available
+    /// core; 1 runs on the calling thread alone.
     pub num_threads: Option<usize>,
     /// What happens when an episode ends.
     pub autoreset: AutoresetMode,
@@ -108,6 +108,45 @@ struct OutRows {
     truncated: Rows<bool>,
     status: Rows<u8>,
     final_obs: Option<Rows<f32>>,
+}
+
+/// The engine's per-env arrays as raw parts, so that the pool's workers can each take
+/// the shards they claim.
+struct RawParts<T: BlockTask> {
+    blocks: *mut T::Block,
+    n_blocks: usize,
+    lanes: *mut T::Lane,
+    rngs: *mut EnvRng,
+    steps: *mut u32,
+    pending_reset: *mut bool,
+    /// Envs (the length of every per-env array).
+    n: usize,
+}
+
+// SAFETY: the parts are only turned into slices by `shard`, whose contract keeps them
+// disjoint between threads; blocks and lanes are `Send + Sync` by `BlockTask`'s bounds.
+unsafe impl<T: BlockTask> Sync for RawParts<T> {}
+
+impl<T: BlockTask> RawParts<T> {
+    /// Shard `c`, of `cb` blocks and `cl` = `cb`·LANES envs (the last one clipped).
+    ///
+    /// # Safety
+    /// No other live reference may overlap shard `c`'s ranges (each shard index taken by
+    /// one thread at a time), and the arrays must outlive the shard.
+    unsafe fn shard<'s>(&self, c: usize, cb: usize, cl: usize) -> Shard<'s, T> {
+        let (b0, b1) = (c * cb, ((c + 1) * cb).min(self.n_blocks));
+        let (l0, l1) = (c * cl, ((c + 1) * cl).min(self.n));
+        // SAFETY: in bounds by the clipping above; disjoint by the caller's contract.
+        unsafe {
+            Shard {
+                blocks: std::slice::from_raw_parts_mut(self.blocks.add(b0), b1 - b0),
+                lanes: std::slice::from_raw_parts_mut(self.lanes.add(l0), l1 - l0),
+                rngs: std::slice::from_raw_parts_mut(self.rngs.add(l0), l1 - l0),
+                steps: std::slice::from_raw_parts_mut(self.steps.add(l0), l1 - l0),
+                pending_reset: std::slice::from_raw_parts_mut(self.pending_reset.add(l0), l1 - l0),
+            }
+        }
+    }
 }
 
 /// One parallel task's share of the engine's state.
@@ -325,46 +364,39 @@ impl<T: BlockTask> Engine<T> {
         F: Fn(usize, Shard<'_, T>) + Sync + Send,
     {
         let (cb, cl) = (self.chunk_blocks, self.chunk_blocks * LANES);
-        // Annotated parameters make the closure generic over the slices' lifetimes.
-        type Parts<'s, T> = (
-            usize,
-            (
-                (
-                    ((&'s mut [<T as BlockTask>::Block], &'s mut [<T as BlockTask>::Lane]), &'s mut [EnvRng]),
-                    &'s mut [u32],
-                ),
-                &'s mut [bool],
-            ),
-        );
-        let make = |(c, ((((blocks, lanes), rngs), steps), pending_reset)): Parts<'_, T>| {
-            f(c * cl, Shard { blocks, lanes, rngs, steps, pending_reset })
-        };
         let chunk_blocks_total = self.blocks.len().div_ceil(cb);
         match &self.pool {
             // One shard, or no pool: run here, with no hand-off.
             Some(pool) if chunk_blocks_total > 1 => {
-                let (blocks, lanes, rngs) = (&mut self.blocks, &mut self.lanes, &mut self.rngs);
-                let (steps, pending) = (&mut self.steps, &mut self.pending_reset);
-                pool.run(&mut || {
-                    blocks
-                        .par_chunks_mut(cb)
-                        .zip(lanes.par_chunks_mut(cl))
-                        .zip(rngs.par_chunks_mut(cl))
-                        .zip(steps.par_chunks_mut(cl))
-                        .zip(pending.par_chunks_mut(cl))
-                        .enumerate()
-                        .for_each(make)
+                let parts = RawParts::<T> {
+                    blocks: self.blocks.as_mut_ptr(),
+                    n_blocks: self.blocks.len(),
+                    lanes: self.lanes.as_mut_ptr(),
+                    rngs: self.rngs.as_mut_ptr(),
+                    steps: self.steps.as_mut_ptr(),
+                    pending_reset: self.pending_reset.as_mut_ptr(),
+                    n: self.lanes.len(),
+                };
+                pool.run(chunk_blocks_total, &|c| {
+                    // SAFETY: the pool runs each shard index once, and shard c's ranges
+                    // (blocks [c·cb, (c+1)·cb), lanes [c·cl, (c+1)·cl), clipped) are
+                    // disjoint from every other shard's; `self` is borrowed mutably for
+                    // the whole call.
+                    f(c * cl, unsafe { parts.shard(c, cb, cl) });
                 });
             }
-            _ => self
-                .blocks
-                .chunks_mut(cb)
-                .zip(self.lanes.chunks_mut(cl))
-                .zip(self.rngs.chunks_mut(cl))
-                .zip(self.steps.chunks_mut(cl))
-                .zip(self.pending_reset.chunks_mut(cl))
-                .enumerate()
-                .for_each(make),
+            _ => {
+                let shards = self
+                    .blocks
+                    .chunks_mut(cb)
+                    .zip(self.lanes.chunks_mut(cl))
+                    .zip(self.rngs.chunks_mut(cl))
+                    .zip(self.steps.chunks_mut(cl))
+                    .zip(self.pending_reset.chunks_mut(cl));
+                for (c, ((((blocks, lanes), rngs), steps), pending_reset)) in shards.enumerate() {
+                    f(c * cl, Shard { blocks, lanes, rngs, steps, pending_reset });
+                }
+            }
         }
     }
 

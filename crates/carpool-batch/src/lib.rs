@@ -1,5 +1,6 @@
-//! The batch engine: N independent envs of one [`BlockTask`], stepped in parallel on
-//! the engine's own rayon pool, writing straight into buffers the caller owns.
+//! The batch engine: N independent envs of one [`BlockTask`], stepped in parallel by the
+//! calling thread and the engine's own rayon pool, writing straight into buffers the
+//! caller owns.
 //!
 //! * [`engine`]: [`Engine`], `reset` and `step`.
 //! * [`autoreset`]: the three autoreset modes.

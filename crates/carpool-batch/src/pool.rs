@@ -1,18 +1,23 @@
-//! The engine's own rayon pool, driven without allocating.
+//! The engine's own thread pool: the caller and the pool's threads split a step's shards
+//! between them, without allocating.
 //!
-//! Work handed to a rayon pool from outside it goes through the pool's global queue,
-//! which allocates a block every few dozen jobs. So one pool thread runs a *driver*
-//! loop for the engine's lifetime: the caller hands it a job through a mutex and
-//! condition variable (no allocation), and the driver splits the job with rayon from
-//! inside the pool, where jobs go to the workers' own, reused deques.
+//! The caller is one of the workers. It publishes a job (a shard count and a function of
+//! the shard index), every participant claims shards from one counter until none are
+//! left, and the caller returns once every helper that joined has finished. So a step
+//! costs no hand-off to another thread and no wake-up of the caller at its end.
 //!
 //! Waking a sleeping thread costs tens of microseconds in a virtual machine (an
-//! inter-processor interrupt and a VM exit), several per step. So each side watches for
-//! the other for a bounded time (see [`CALLER_SPIN`], [`DRIVER_SPIN`]) before it sleeps:
-//! steps that follow each other closely hand over without a wake-up.
+//! inter-processor interrupt and a VM exit). So a helper watches for the next job for a
+//! bounded time ([`HELPER_SPIN`]) before it sleeps, and the caller watches for the
+//! helpers to finish ([`CALLER_SPIN`]) before it does: steps that follow each other
+//! closely wake nobody.
+//!
+//! The helpers are the threads of a rayon pool of their own, each running the helper
+//! loop for the engine's lifetime; shards are claimed in any order, but a shard's work
+//! depends on nothing outside it, so results do not depend on who ran it.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
@@ -20,33 +25,40 @@ use crate::BatchError;
 
 /// A job borrowed for the duration of one [`ShardPool::run`] call.
 #[derive(Clone, Copy)]
-struct JobRef(*mut (dyn FnMut() + Send + 'static));
-// SAFETY: the job is `Send`, and `run` keeps it alive (and unused) until the driver is
-// done with it.
+struct JobRef(*const (dyn Fn(usize) + Sync + 'static));
+// SAFETY: the job is `Sync`, and `run` keeps it alive until every helper that took it
+// has finished with it.
 unsafe impl Send for JobRef {}
 
 #[derive(Default)]
 struct Slot {
-    job: Option<JobRef>,
+    /// The open job and its shard count; `None` once the caller has closed it.
+    job: Option<(JobRef, usize)>,
+    /// Helpers working on the open (or just closed) job.
+    running: usize,
+    /// The first panic of the job, re-raised by the caller.
     panic: Option<String>,
 }
 
-/// How long the caller watches for its job to finish before it sleeps: short, because
-/// a watching caller takes a core the job could use.
-const CALLER_SPIN: Duration = Duration::from_micros(20);
-/// How long the driver watches for the next job before it sleeps: long enough for a
-/// caller that steps in a loop, short enough to cost nothing noticeable otherwise.
-const DRIVER_SPIN: Duration = Duration::from_micros(200);
+/// How long the caller watches for the helpers to finish before it sleeps: they finish
+/// about when it does, since all claim from one counter.
+const CALLER_SPIN: Duration = Duration::from_micros(50);
+/// How long a helper watches for the next job before it sleeps: long enough for a caller
+/// that steps in a loop, short enough to cost nothing noticeable otherwise.
+const HELPER_SPIN: Duration = Duration::from_micros(200);
 
 struct Shared {
     slot: Mutex<Slot>,
     work: Condvar,
     done: Condvar,
-    /// Jobs handed in and jobs finished so far, and the request to stop. Written with the
-    /// slot's lock held, so that a thread that checks them under the lock before waiting
-    /// on a condition variable misses no change; read without it while watching.
-    submitted: AtomicU64,
-    completed: AtomicU64,
+    /// Jobs published so far; written with the slot's lock held, so that a helper that
+    /// checks it under the lock before waiting misses no job. Read without it while
+    /// watching.
+    published: AtomicU64,
+    /// The next shard to claim in the current job.
+    next: AtomicUsize,
+    /// [`Slot::running`], readable without the lock while the caller watches.
+    running: AtomicUsize,
     shutdown: AtomicBool,
 }
 
@@ -68,17 +80,27 @@ fn watch(ready: impl Fn() -> bool, budget: Duration) -> bool {
     }
 }
 
-/// A rayon pool of `threads` threads plus its driver.
+/// The text of a caught panic.
+fn panic_message(e: &(dyn std::any::Any + Send)) -> String {
+    e.downcast_ref::<&str>()
+        .map(|s| (*s).to_owned())
+        .or_else(|| e.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "engine worker panicked".to_owned())
+}
+
+/// The caller plus `threads − 1` helper threads.
 pub(crate) struct ShardPool {
     shared: Arc<Shared>,
-    // Kept alive for the driver; dropped after it is told to stop.
+    // Kept alive for the helpers; dropped after they are told to stop.
     _pool: rayon::ThreadPool,
 }
 
 impl ShardPool {
+    /// A pool of `threads` ≥ 2 workers in all, the caller included.
     pub(crate) fn new(threads: usize) -> Result<Self, BatchError> {
+        let helpers = threads.saturating_sub(1).max(1);
         let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
+            .num_threads(helpers)
             .thread_name(|i| format!("carpool-{i}"))
             .build()
             .map_err(|e| BatchError::ThreadPool(e.to_string()))?;
@@ -86,36 +108,64 @@ impl ShardPool {
             slot: Mutex::new(Slot::default()),
             work: Condvar::new(),
             done: Condvar::new(),
-            submitted: AtomicU64::new(0),
-            completed: AtomicU64::new(0),
+            published: AtomicU64::new(0),
+            next: AtomicUsize::new(0),
+            running: AtomicUsize::new(0),
             shutdown: AtomicBool::new(false),
         });
-        let driver = shared.clone();
-        pool.spawn(move || drive(&driver));
+        for _ in 0..helpers {
+            let shared = shared.clone();
+            pool.spawn(move || help(&shared));
+        }
         Ok(Self { shared, _pool: pool })
     }
 
-    /// Runs `job` on a pool thread (from where it may use rayon's parallel iterators)
-    /// and waits for it. A panic in the job is re-raised here.
-    pub(crate) fn run(&self, job: &mut (dyn FnMut() + Send)) {
-        // SAFETY: only the lifetime is erased; this call does not return before the
-        // driver has finished with the job (`completed` reaches its ticket below).
-        let job: *mut (dyn FnMut() + Send + 'static) = unsafe { std::mem::transmute(job as *mut (dyn FnMut() + Send)) };
-        let mut slot = lock(&self.shared.slot);
-        slot.job = Some(JobRef(job));
-        let ticket = self.shared.submitted.load(Ordering::Relaxed) + 1;
-        self.shared.submitted.store(ticket, Ordering::Release);
+    /// Runs `job(0) … job(shards − 1)`, each once, on this thread and the helpers, and
+    /// returns when all have finished. A panic in any is re-raised here, after the rest
+    /// have finished.
+    pub(crate) fn run(&self, shards: usize, job: &(dyn Fn(usize) + Sync)) {
+        // SAFETY: only the lifetime is erased; this call does not return before the job
+        // is closed and no helper runs it any more (`running` back to 0 below).
+        let erased: *const (dyn Fn(usize) + Sync + 'static) =
+            unsafe { std::mem::transmute(job as *const (dyn Fn(usize) + Sync)) };
+        let shared = &*self.shared;
+        let mut slot = lock(&shared.slot);
+        shared.next.store(0, Ordering::Relaxed);
+        slot.job = Some((JobRef(erased), shards));
+        shared.published.fetch_add(1, Ordering::Release);
         drop(slot);
-        self.shared.work.notify_one();
-        watch(|| self.shared.completed.load(Ordering::Acquire) >= ticket, CALLER_SPIN);
-        let mut slot = lock(&self.shared.slot);
-        while self.shared.completed.load(Ordering::Acquire) < ticket {
-            slot = self.shared.done.wait(slot).unwrap_or_else(|e| e.into_inner());
+        shared.work.notify_all();
+
+        let mine = catch_unwind(AssertUnwindSafe(|| claim(shared, shards, job)));
+
+        // Close the job: a helper that comes for it from now on finds none.
+        let mut slot = lock(&shared.slot);
+        slot.job = None;
+        drop(slot);
+        watch(|| shared.running.load(Ordering::Acquire) == 0, CALLER_SPIN);
+        let mut slot = lock(&shared.slot);
+        while slot.running > 0 {
+            slot = shared.done.wait(slot).unwrap_or_else(|e| e.into_inner());
         }
-        if let Some(msg) = slot.panic.take() {
-            drop(slot);
+        let theirs = slot.panic.take();
+        drop(slot);
+        if let Err(e) = mine {
+            panic!("{}", panic_message(&*e));
+        }
+        if let Some(msg) = theirs {
             panic!("{msg}");
         }
+    }
+}
+
+/// Claims and runs shards of `job` until none are left.
+fn claim(shared: &Shared, shards: usize, job: &(dyn Fn(usize) + Sync)) {
+    loop {
+        let c = shared.next.fetch_add(1, Ordering::Relaxed);
+        if c >= shards {
+            return;
+        }
+        job(c);
     }
 }
 
@@ -124,7 +174,7 @@ impl Drop for ShardPool {
         let slot = lock(&self.shared.slot);
         self.shared.shutdown.store(true, Ordering::Release);
         drop(slot);
-        self.shared.work.notify_one();
+        self.shared.work.notify_all();
     }
 }
 
@@ -132,79 +182,115 @@ fn lock(m: &Mutex<Slot>) -> std::sync::MutexGuard<'_, Slot> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn drive(shared: &Shared) {
+/// A helper's loop: join each published job while it is open, claim shards with the
+/// caller, report when done.
+fn help(shared: &Shared) {
+    let mut seen = 0u64;
     loop {
-        // The driver alone writes `completed`: a job is waiting while `submitted` is ahead.
-        let waiting = || shared.submitted.load(Ordering::Acquire) > shared.completed.load(Ordering::Relaxed);
-        watch(|| waiting() || shared.shutdown.load(Ordering::Acquire), DRIVER_SPIN);
+        watch(
+            || shared.published.load(Ordering::Acquire) > seen || shared.shutdown.load(Ordering::Acquire),
+            HELPER_SPIN,
+        );
         let mut slot = lock(&shared.slot);
-        let job = loop {
+        let (job, shards) = loop {
             if shared.shutdown.load(Ordering::Acquire) {
                 return;
             }
-            if let Some(job) = slot.job.take() {
-                break job;
+            let published = shared.published.load(Ordering::Acquire);
+            if published > seen {
+                seen = published;
+                // Closed already (the caller ran every shard): wait for the next.
+                if let Some(open) = slot.job {
+                    break open;
+                }
+                continue;
             }
             slot = shared.work.wait(slot).unwrap_or_else(|e| e.into_inner());
         };
-        let ticket = shared.submitted.load(Ordering::Acquire);
+        slot.running += 1;
+        shared.running.store(slot.running, Ordering::Release);
         drop(slot);
-        // SAFETY: `run` keeps the job alive until `completed` reaches its ticket.
-        let result = catch_unwind(AssertUnwindSafe(|| unsafe { (*job.0)() }));
+        // SAFETY: the caller does not return while `running` counts this helper.
+        let result = catch_unwind(AssertUnwindSafe(|| claim(shared, shards, unsafe { &*job.0 })));
         slot = lock(&shared.slot);
-        if let Err(e) = result {
-            let msg = e
-                .downcast_ref::<&str>()
-                .map(|s| (*s).to_owned())
-                .or_else(|| e.downcast_ref::<String>().cloned())
-                .unwrap_or_else(|| "engine worker panicked".to_owned());
-            slot.panic = Some(msg);
+        if let Err(e) = result
+            && slot.panic.is_none()
+        {
+            slot.panic = Some(panic_message(&*e));
         }
-        shared.completed.store(ticket, Ordering::Release);
+        slot.running -= 1;
+        shared.running.store(slot.running, Ordering::Release);
+        let last = slot.running == 0;
         drop(slot);
-        shared.done.notify_all();
+        if last {
+            shared.done.notify_all();
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use std::panic::{AssertUnwindSafe, catch_unwind};
+    use std::sync::atomic::AtomicU32;
     use std::sync::mpsc;
 
     use super::*;
 
-    /// Jobs handed over while the driver is still watching and after it has gone to
-    /// sleep all run, once each, and are finished when `run` returns. A lost wake-up
-    /// would hang: the jobs run on a thread of their own, and the test fails if they
-    /// are not done in time.
+    /// Jobs published while the helper is still watching and after it has gone to sleep
+    /// all run, every shard once, finished when `run` returns, and every job on both
+    /// threads: shard 0 waits until another shard has run, which only the other thread
+    /// can do. A lost wake-up fails the test instead of hanging it (bounded waits).
     #[test]
-    fn jobs_run_whether_the_driver_watches_or_sleeps() {
+    fn every_shard_runs_once_on_both_threads_whether_the_helper_watches_or_sleeps() {
         let (tx, rx) = mpsc::channel();
         std::thread::spawn(move || {
             let pool = ShardPool::new(2).unwrap();
-            let mut count = 0u32;
             for k in 0..300 {
                 if k % 60 == 0 {
-                    std::thread::sleep(DRIVER_SPIN * 4);
+                    std::thread::sleep(HELPER_SPIN * 4);
                 }
-                let before = count;
-                pool.run(&mut || count += 1);
-                assert_eq!(count, before + 1);
+                let counts: Vec<AtomicU32> = (0..16).map(|_| AtomicU32::new(0)).collect();
+                let others = AtomicU32::new(0);
+                let joined = AtomicBool::new(false);
+                pool.run(counts.len(), &|c| {
+                    counts[c].fetch_add(1, Ordering::Relaxed);
+                    if c == 0 {
+                        let start = Instant::now();
+                        while others.load(Ordering::Acquire) == 0 && start.elapsed() < Duration::from_secs(10) {
+                            std::thread::yield_now();
+                        }
+                        joined.store(others.load(Ordering::Acquire) > 0, Ordering::Relaxed);
+                    } else {
+                        others.fetch_add(1, Ordering::Release);
+                    }
+                });
+                assert!(counts.iter().all(|n| n.load(Ordering::Relaxed) == 1), "job {k}: a shard ran twice or not");
+                assert!(joined.load(Ordering::Relaxed), "job {k}: one thread did all the work");
             }
-            tx.send(count).unwrap();
+            tx.send(()).unwrap();
         });
-        assert_eq!(rx.recv_timeout(Duration::from_secs(30)), Ok(300));
+        rx.recv_timeout(Duration::from_secs(120)).expect("the jobs did not finish in time");
     }
 
-    /// A panic inside a job comes back to the caller with its message, and the pool
-    /// keeps serving.
+    /// A panic inside a shard comes back to the caller with its message, whichever thread
+    /// ran it, and the pool keeps serving.
     #[test]
-    fn a_panicking_job_is_raised_in_the_caller() {
+    fn a_panicking_shard_is_raised_in_the_caller() {
         let pool = ShardPool::new(2).unwrap();
-        let err = catch_unwind(AssertUnwindSafe(|| pool.run(&mut || panic!("shard 3 failed")))).unwrap_err();
-        assert_eq!(err.downcast_ref::<String>().map(String::as_str), Some("shard 3 failed"));
-        let mut ran = false;
-        pool.run(&mut || ran = true);
-        assert!(ran);
+        for bad in [0, 7] {
+            let err = catch_unwind(AssertUnwindSafe(|| {
+                pool.run(8, &|c| {
+                    std::thread::sleep(Duration::from_micros(100));
+                    assert!(c != bad, "shard {c} failed");
+                })
+            }))
+            .unwrap_err();
+            assert_eq!(panic_message(&*err), format!("shard {bad} failed"));
+        }
+        let ran = AtomicU32::new(0);
+        pool.run(4, &|_| {
+            ran.fetch_add(1, Ordering::Relaxed);
+        });
+        assert_eq!(ran.load(Ordering::Relaxed), 4);
     }
 }

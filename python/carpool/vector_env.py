@@ -232,7 +232,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
             file, or a dict of config keys (missing keys take their defaults).
         seed: Seed of the first :meth:`reset` that is given no seed (as EnvPool's
             ``seed``); None: that reset draws a seed from the OS.
-        num_threads: Worker threads of the engine's pool; None: one per core.
+        num_threads: Threads that step the envs, the calling one included; None: one per core.
         autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default), ``SAME_STEP`` or
             ``DISABLED`` (then reset ended envs with ``options={"reset_mask": ...}``).
         copy: True (default): every ``reset``/``step`` returns new arrays that no later

@@ -110,8 +110,9 @@ struct OutRows {
     final_obs: Option<Rows<f32>>,
 }
 
-/// The engine's per-env arrays as raw parts, so that the pool's workers can each take
-/// the shards they claim.
+/// The engine's per-env arrays as raw parts, cut into shards by [`RawParts::shard`]: the
+/// one place shard boundaries are computed, whether one thread runs them or several
+/// claim them.
 struct RawParts<T: BlockTask> {
     blocks: *mut T::Block,
     n_blocks: usize,
@@ -124,7 +125,7 @@ struct RawParts<T: BlockTask> {
 }
 
 // SAFETY: the parts are only turned into slices by `shard`, whose contract keeps them
-// disjoint between threads; blocks and lanes are `Send + Sync` by `BlockTask`'s bounds.
+// disjoint, between threads too; blocks and lanes are `Send + Sync` by `BlockTask`'s bounds.
 unsafe impl<T: BlockTask> Sync for RawParts<T> {}
 
 impl<T: BlockTask> RawParts<T> {
@@ -364,39 +365,27 @@ impl<T: BlockTask> Engine<T> {
         F: Fn(usize, Shard<'_, T>) + Sync + Send,
     {
         let (cb, cl) = (self.chunk_blocks, self.chunk_blocks * LANES);
-        let chunk_blocks_total = self.blocks.len().div_ceil(cb);
+        let shards = self.blocks.len().div_ceil(cb);
+        let parts = RawParts::<T> {
+            blocks: self.blocks.as_mut_ptr(),
+            n_blocks: self.blocks.len(),
+            lanes: self.lanes.as_mut_ptr(),
+            rngs: self.rngs.as_mut_ptr(),
+            steps: self.steps.as_mut_ptr(),
+            pending_reset: self.pending_reset.as_mut_ptr(),
+            n: self.lanes.len(),
+        };
+        let job = |c: usize| {
+            // SAFETY: each shard index is run once (by the pool's contract, or by the loop
+            // below), shard c's ranges (blocks [c·cb, (c+1)·cb), lanes [c·cl, (c+1)·cl),
+            // clipped) are disjoint from every other shard's, and `self` is borrowed
+            // mutably for the whole call.
+            f(c * cl, unsafe { parts.shard(c, cb, cl) });
+        };
         match &self.pool {
+            Some(pool) if shards > 1 => pool.run(shards, &job),
             // One shard, or no pool: run here, with no hand-off.
-            Some(pool) if chunk_blocks_total > 1 => {
-                let parts = RawParts::<T> {
-                    blocks: self.blocks.as_mut_ptr(),
-                    n_blocks: self.blocks.len(),
-                    lanes: self.lanes.as_mut_ptr(),
-                    rngs: self.rngs.as_mut_ptr(),
-                    steps: self.steps.as_mut_ptr(),
-                    pending_reset: self.pending_reset.as_mut_ptr(),
-                    n: self.lanes.len(),
-                };
-                pool.run(chunk_blocks_total, &|c| {
-                    // SAFETY: the pool runs each shard index once, and shard c's ranges
-                    // (blocks [c·cb, (c+1)·cb), lanes [c·cl, (c+1)·cl), clipped) are
-                    // disjoint from every other shard's; `self` is borrowed mutably for
-                    // the whole call.
-                    f(c * cl, unsafe { parts.shard(c, cb, cl) });
-                });
-            }
-            _ => {
-                let shards = self
-                    .blocks
-                    .chunks_mut(cb)
-                    .zip(self.lanes.chunks_mut(cl))
-                    .zip(self.rngs.chunks_mut(cl))
-                    .zip(self.steps.chunks_mut(cl))
-                    .zip(self.pending_reset.chunks_mut(cl));
-                for (c, ((((blocks, lanes), rngs), steps), pending_reset)) in shards.enumerate() {
-                    f(c * cl, Shard { blocks, lanes, rngs, steps, pending_reset });
-                }
-            }
+            _ => (0..shards).for_each(job),
         }
     }
 

@@ -34,8 +34,6 @@ unsafe impl Send for JobRef {}
 struct Slot {
     /// The open job and its shard count; `None` once the caller has closed it.
     job: Option<(JobRef, usize)>,
-    /// Helpers working on the open (or just closed) job.
-    running: usize,
     /// The first panic of the job, re-raised by the caller.
     panic: Option<String>,
 }
@@ -57,7 +55,8 @@ struct Shared {
     published: AtomicU64,
     /// The next shard to claim in the current job.
     next: AtomicUsize,
-    /// [`Slot::running`], readable without the lock while the caller watches.
+    /// Helpers working on the open (or just closed) job; changed with the slot's lock
+    /// held, for the same reason as `published`.
     running: AtomicUsize,
     shutdown: AtomicBool,
 }
@@ -138,19 +137,22 @@ impl ShardPool {
 
         let mine = catch_unwind(AssertUnwindSafe(|| claim(shared, shards, job)));
 
-        // Close the job: a helper that comes for it from now on finds none.
+        // Close the job: a helper that comes for it from now on finds none. Then wait
+        // for those that took it.
         let mut slot = lock(&shared.slot);
         slot.job = None;
-        drop(slot);
-        watch(|| shared.running.load(Ordering::Acquire) == 0, CALLER_SPIN);
-        let mut slot = lock(&shared.slot);
-        while slot.running > 0 {
-            slot = shared.done.wait(slot).unwrap_or_else(|e| e.into_inner());
+        if shared.running.load(Ordering::Acquire) > 0 {
+            drop(slot);
+            watch(|| shared.running.load(Ordering::Acquire) == 0, CALLER_SPIN);
+            slot = lock(&shared.slot);
+            while shared.running.load(Ordering::Acquire) > 0 {
+                slot = shared.done.wait(slot).unwrap_or_else(|e| e.into_inner());
+            }
         }
         let theirs = slot.panic.take();
         drop(slot);
         if let Err(e) = mine {
-            panic!("{}", panic_message(&*e));
+            std::panic::resume_unwind(e);
         }
         if let Some(msg) = theirs {
             panic!("{msg}");
@@ -207,8 +209,7 @@ fn help(shared: &Shared) {
             }
             slot = shared.work.wait(slot).unwrap_or_else(|e| e.into_inner());
         };
-        slot.running += 1;
-        shared.running.store(slot.running, Ordering::Release);
+        shared.running.fetch_add(1, Ordering::AcqRel);
         drop(slot);
         // SAFETY: the caller does not return while `running` counts this helper.
         let result = catch_unwind(AssertUnwindSafe(|| claim(shared, shards, unsafe { &*job.0 })));
@@ -218,9 +219,7 @@ fn help(shared: &Shared) {
         {
             slot.panic = Some(panic_message(&*e));
         }
-        slot.running -= 1;
-        shared.running.store(slot.running, Ordering::Release);
-        let last = slot.running == 0;
+        let last = shared.running.fetch_sub(1, Ordering::AcqRel) == 1;
         drop(slot);
         if last {
             shared.done.notify_all();

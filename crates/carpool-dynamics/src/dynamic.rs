@@ -1,8 +1,10 @@
-//! The nonlinear dynamic bicycle model with linear tires (EQUATIONS §3), blended
-//! towards the kinematic model at low speed so that Vx may reach zero.
+//! The nonlinear dynamic bicycle model (`docs/equations.md` §3) with a linear or a
+//! saturating tire (§6), blended towards the kinematic model at low speed so that Vx
+//! may reach zero.
 
 use crate::integrate::{OdeState, OdeSystem};
 use crate::math::{SinCos, atan, tan};
+use crate::tire::{FialaAxle, TireModel, static_axle_loads_n};
 use crate::{DynamicsError, Integrator, Real, VehicleParams};
 
 /// State of the dynamic model.
@@ -78,11 +80,22 @@ pub struct Chassis<T> {
     pub inv_yaw_inertia: T,
     /// 1/L, 1/m.
     pub inv_wheelbase: T,
+    /// The front axle's grip limit, used by the saturating tire only.
+    pub front_grip: FialaAxle<T>,
+    /// The rear axle's grip limit, used by the saturating tire only.
+    pub rear_grip: FialaAxle<T>,
 }
 
 impl Chassis<f64> {
-    /// From validated parameters.
+    /// From validated parameters, with friction coefficient μ = 1.
     pub fn new(p: &VehicleParams) -> Self {
+        Self::with_friction(p, 1.0)
+    }
+
+    /// From validated parameters and the tire–road friction coefficient μ (> 0), which
+    /// only the saturating tire reads.
+    pub fn with_friction(p: &VehicleParams, friction: f64) -> Self {
+        let (load_front_n, load_rear_n) = static_axle_loads_n(p);
         Self {
             lf_m: p.lf_m,
             lr_m: p.lr_m,
@@ -91,6 +104,24 @@ impl Chassis<f64> {
             inv_mass: 1.0 / p.mass_kg,
             inv_yaw_inertia: 1.0 / p.yaw_inertia_kgm2,
             inv_wheelbase: 1.0 / p.wheelbase_m(),
+            front_grip: FialaAxle::new(p.c_alpha_front_n_per_rad, load_front_n, friction),
+            rear_grip: FialaAxle::new(p.c_alpha_rear_n_per_rad, load_rear_n, friction),
+        }
+    }
+
+    /// Every lane of a lane group set to these constants.
+    pub fn splat<T: Real>(&self) -> Chassis<T> {
+        let axle = |a: &FialaAxle<f64>| FialaAxle { grip_n: T::splat(a.grip_n), inv_slide_tan: T::splat(a.inv_slide_tan) };
+        Chassis {
+            lf_m: T::splat(self.lf_m),
+            lr_m: T::splat(self.lr_m),
+            c_front: T::splat(self.c_front),
+            c_rear: T::splat(self.c_rear),
+            inv_mass: T::splat(self.inv_mass),
+            inv_yaw_inertia: T::splat(self.inv_yaw_inertia),
+            inv_wheelbase: T::splat(self.inv_wheelbase),
+            front_grip: axle(&self.front_grip),
+            rear_grip: axle(&self.rear_grip),
         }
     }
 }
@@ -175,6 +206,7 @@ pub struct HeldInput<T> {
     vx: T,
     inv_vx: T,
     steer: T,
+    steer_tan: T,
     /// Weight of the dynamic model, in [0, 1].
     w_dynamic: T,
     /// (1 − w)/τ.
@@ -198,6 +230,7 @@ impl<T: Real> HeldInput<T> {
             vx: vx_mps,
             inv_vx: one / vx_mps.max(T::splat(VX_FLOOR_MPS)),
             steer: steer.rad,
+            steer_tan: steer.tan,
             w_dynamic: w,
             kin_gain: (one - w) * inv_relaxation,
             vy_kin: chassis.lr_m * r_kin,
@@ -206,71 +239,141 @@ impl<T: Real> HeldInput<T> {
     }
 }
 
-/// Tire forces and slip angles at one state (for diagnostics and tests).
+/// A lateral tire law over the whole axles: the part of the derivative that depends on
+/// the tire model. Zero-sized, so the kernels are compiled once per law.
+pub trait TireLaw: Copy + core::fmt::Debug + Send + Sync + 'static {
+    /// The model this law implements.
+    const MODEL: TireModel;
+    /// (Fyf, Fyr), N, at state `s` with input `u`.
+    fn lateral_forces<T: Real>(c: &Chassis<T>, u: &HeldInput<T>, s: &DynamicState<T>) -> (T, T);
+}
+
+/// Fy = Cα·α (the source's tire): α from `atan` of the velocity ratios.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LinearTire;
+
+impl TireLaw for LinearTire {
+    const MODEL: TireModel = TireModel::Linear;
+
+    #[inline(always)]
+    fn lateral_forces<T: Real>(c: &Chassis<T>, u: &HeldInput<T>, s: &DynamicState<T>) -> (T, T) {
+        let theta_front = atan((s.vy_mps + c.lf_m * s.yaw_rate_radps) * u.inv_vx);
+        let theta_rear = atan((s.vy_mps - c.lr_m * s.yaw_rate_radps) * u.inv_vx);
+        (c.c_front * (u.steer - theta_front), c.c_rear * -theta_rear)
+    }
+}
+
+/// The Fiala brush model with its friction limit (`docs/equations.md` §6), from tan α:
+/// tan αf = (tan δ − vf)/(1 + vf·tan δ) and tan αr = −vr for the velocity ratios vf, vr,
+/// so no `atan` is needed.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FialaTire;
+
+impl TireLaw for FialaTire {
+    const MODEL: TireModel = TireModel::Fiala;
+
+    #[inline(always)]
+    fn lateral_forces<T: Real>(c: &Chassis<T>, u: &HeldInput<T>, s: &DynamicState<T>) -> (T, T) {
+        let v_front = (s.vy_mps + c.lf_m * s.yaw_rate_radps) * u.inv_vx;
+        let v_rear = (s.vy_mps - c.lr_m * s.yaw_rate_radps) * u.inv_vx;
+        let fy_front = c.front_grip.force_at_ratio(u.steer_tan - v_front, T::splat(1.0) + v_front * u.steer_tan);
+        (fy_front, c.rear_grip.force(-v_rear))
+    }
+}
+
+/// Tire forces, slip angles and grip use at one state (for diagnostics and tests).
 #[derive(Debug, Clone, Copy)]
 pub struct TireForces<T> {
     /// Front slip angle αf = δ − θvf, rad.
     pub alpha_front_rad: T,
     /// Rear slip angle αr = −θvr, rad.
     pub alpha_rear_rad: T,
-    /// Fyf = Cαf·αf, N.
+    /// Front axle lateral force, N.
     pub fy_front_n: T,
-    /// Fyr = Cαr·αr, N.
+    /// Rear axle lateral force, N.
     pub fy_rear_n: T,
+    /// |Fyf| / (μ·Fzf): 1 when the front axle slides (the linear tire may exceed 1).
+    pub front_utilization: T,
+    /// |Fyr| / (μ·Fzr).
+    pub rear_utilization: T,
 }
 
-#[inline(always)]
-fn tire_forces<T: Real>(c: &Chassis<T>, u: &HeldInput<T>, s: &DynamicState<T>) -> TireForces<T> {
+/// Tire forces of law `L` at a state, with the slip angles (public for tests and
+/// diagnostics; the kernels call [`TireLaw::lateral_forces`] alone).
+pub fn tire_forces_at<T: Real, L: TireLaw>(
+    _law: L,
+    c: &Chassis<T>,
+    u: &HeldInput<T>,
+    s: &DynamicState<T>,
+) -> TireForces<T> {
     let theta_front = atan((s.vy_mps + c.lf_m * s.yaw_rate_radps) * u.inv_vx);
     let theta_rear = atan((s.vy_mps - c.lr_m * s.yaw_rate_radps) * u.inv_vx);
-    let alpha_front_rad = u.steer - theta_front;
-    let alpha_rear_rad = -theta_rear;
+    let (fy_front_n, fy_rear_n) = L::lateral_forces(c, u, s);
     TireForces {
-        alpha_front_rad,
-        alpha_rear_rad,
-        fy_front_n: c.c_front * alpha_front_rad,
-        fy_rear_n: c.c_rear * alpha_rear_rad,
+        alpha_front_rad: u.steer - theta_front,
+        alpha_rear_rad: -theta_rear,
+        fy_front_n,
+        fy_rear_n,
+        front_utilization: fy_front_n.abs() / c.front_grip.grip_n,
+        rear_utilization: fy_rear_n.abs() / c.rear_grip.grip_n,
     }
 }
 
-/// Tire forces at a state (public for tests and diagnostics).
-pub fn tire_forces_at<T: Real>(c: &Chassis<T>, u: &HeldInput<T>, s: &DynamicState<T>) -> TireForces<T> {
-    tire_forces(c, u, s)
+/// [`tire_forces_at`] for a run-time tire model.
+pub fn tire_forces_of<T: Real>(
+    tire: TireModel,
+    c: &Chassis<T>,
+    u: &HeldInput<T>,
+    s: &DynamicState<T>,
+) -> TireForces<T> {
+    match tire {
+        TireModel::Linear => tire_forces_at(LinearTire, c, u, s),
+        TireModel::Fiala => tire_forces_at(FialaTire, c, u, s),
+    }
 }
 
-/// The dynamic model with its input held: an [`OdeSystem`] for the integrators.
+/// The dynamic model with its input held and tire law `L`: an [`OdeSystem`] for the
+/// integrators.
 #[derive(Debug, Clone, Copy)]
-pub struct HeldDynamics<'a, T> {
+pub struct HeldDynamics<'a, T, L = LinearTire> {
     /// Vehicle constants.
     pub chassis: &'a Chassis<T>,
     /// Held input.
     pub input: &'a HeldInput<T>,
+    /// The tire law (zero-sized).
+    pub tire: L,
 }
 
-impl<T: Real> OdeSystem<T, DynamicState<T>> for HeldDynamics<'_, T> {
+impl<T: Real, L: TireLaw> OdeSystem<T, DynamicState<T>> for HeldDynamics<'_, T, L> {
     #[inline(always)]
     fn derivative(&self, x: &DynamicState<T>) -> DynamicState<T> {
-        derivative(self.chassis, self.input, x)
+        derivative_with_heading(self.tire, self.chassis, self.input, x, SinCos::of(x.yaw_rad))
     }
 }
 
-/// ẋ of the dynamic model, blended to the kinematic one at low speed.
+/// ẋ of the dynamic model with tire law `tire`, blended to the kinematic one at low speed.
 #[inline(always)]
-pub fn derivative<T: Real>(c: &Chassis<T>, u: &HeldInput<T>, s: &DynamicState<T>) -> DynamicState<T> {
-    derivative_with_heading(c, u, s, SinCos::of(s.yaw_rad))
+pub fn derivative<T: Real, L: TireLaw>(
+    tire: L,
+    c: &Chassis<T>,
+    u: &HeldInput<T>,
+    s: &DynamicState<T>,
+) -> DynamicState<T> {
+    derivative_with_heading(tire, c, u, s, SinCos::of(s.yaw_rad))
 }
 
 /// [`derivative`] given the sine and cosine of `s.yaw_rad` (the integrator carries them).
 #[inline(always)]
-pub fn derivative_with_heading<T: Real>(
+pub fn derivative_with_heading<T: Real, L: TireLaw>(
+    _tire: L,
     c: &Chassis<T>,
     u: &HeldInput<T>,
     s: &DynamicState<T>,
     heading: SinCos<T>,
 ) -> DynamicState<T> {
-    let f = tire_forces(c, u, s);
-    let vy_dot_dyn = (f.fy_front_n + f.fy_rear_n) * c.inv_mass - u.vx * s.yaw_rate_radps;
-    let r_dot_dyn = (c.lf_m * f.fy_front_n - c.lr_m * f.fy_rear_n) * c.inv_yaw_inertia;
+    let (fy_front_n, fy_rear_n) = L::lateral_forces(c, u, s);
+    let vy_dot_dyn = (fy_front_n + fy_rear_n) * c.inv_mass - u.vx * s.yaw_rate_radps;
+    let r_dot_dyn = (c.lf_m * fy_front_n - c.lr_m * fy_rear_n) * c.inv_yaw_inertia;
     let SinCos { sin: sin_psi, cos: cos_psi } = heading;
     DynamicState {
         x_m: u.vx * cos_psi - s.vy_mps * sin_psi,
@@ -281,7 +384,7 @@ pub fn derivative_with_heading<T: Real>(
     }
 }
 
-impl<T: Real> HeldDynamics<'_, T> {
+impl<T: Real, L: TireLaw> HeldDynamics<'_, T, L> {
     /// One `integrator` step of length `h` from `x`, whose heading has sine and cosine
     /// `heading`. Returns the new state and its heading's sine and cosine.
     ///
@@ -298,7 +401,7 @@ impl<T: Real> HeldDynamics<'_, T> {
         heading: SinCos<T>,
         h: T,
     ) -> (DynamicState<T>, SinCos<T>) {
-        let f = |s: &DynamicState<T>, sc: SinCos<T>| derivative_with_heading(self.chassis, self.input, s, sc);
+        let f = |s: &DynamicState<T>, sc: SinCos<T>| derivative_with_heading(self.tire, self.chassis, self.input, s, sc);
         match integrator {
             Integrator::Euler => {
                 let k1 = f(&x, heading);

@@ -12,6 +12,10 @@ pub enum DynamicsError {
     /// An input of a model (state, speed, steering) was NaN or infinite.
     #[error("`{field}` = {value} is not finite")]
     NotFinite { field: &'static str, value: f64 },
+    /// A choice that does not go with another one (a saturating tire on a model without
+    /// tires).
+    #[error("invalid value `{field}` = {value:?}: {reason}")]
+    Incompatible { field: &'static str, value: String, reason: &'static str },
     /// A name (model, integrator, preset) that is not known.
     #[error("unknown {kind} `{name}`; expected one of: {expected}")]
     UnknownName { kind: &'static str, name: String, expected: String },

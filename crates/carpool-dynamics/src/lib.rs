@@ -2,8 +2,9 @@
 //!
 //! * [`kinematic`]: the kinematic bicycle model with front and rear steering (§1).
 //! * [`ackermann`]: outer/inner wheel angles (§2).
-//! * [`dynamic`]: the nonlinear dynamic bicycle model with linear tires (§3) and the
-//!   low-speed blend to the kinematic model.
+//! * [`dynamic`]: the nonlinear dynamic bicycle model (§3) and the low-speed blend to
+//!   the kinematic model.
+//! * [`tire`]: the lateral tire models, linear and Fiala with a friction limit (§6).
 //! * [`linear`]: the linearized lateral model, its A/B matrices and the understeer
 //!   gradient (§4).
 //! * [`integrate`]: forward Euler and classic RK4 with sub-steps.
@@ -26,9 +27,11 @@ pub mod preset;
 pub mod real;
 pub mod simd;
 pub mod simulate;
+pub mod tire;
 
 pub use error::{DynamicsError, SimulateError};
 pub use integrate::Integrator;
 pub use lanes::{F64x8, LANES, Mask8};
 pub use params::VehicleParams;
 pub use real::Real;
+pub use tire::TireModel;

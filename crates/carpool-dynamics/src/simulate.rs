@@ -1,9 +1,10 @@
 //! Open-loop trajectories of any model: each input row is held for one period `dt_s`.
 
-use crate::dynamic::{Chassis, DynamicState, HeldDynamics, HeldInput, LowSpeedBlend, Steer};
+use crate::dynamic::{Chassis, DynamicState, FialaTire, HeldDynamics, HeldInput, LinearTire, LowSpeedBlend, Steer, TireLaw};
 use crate::integrate::Integrator;
 use crate::kinematic::{self, KinematicInput, KinematicState};
 use crate::linear::LinearModel;
+use crate::tire::{TireModel, validate_friction};
 use crate::{DynamicsError, SimulateError, VehicleParams};
 
 /// Which vehicle model to integrate.
@@ -60,6 +61,27 @@ pub struct SimulateOptions {
     pub substeps: u32,
     /// Low-speed blend of the dynamic model.
     pub blend: LowSpeedBlend,
+    /// Tire model of the dynamic model (the other models have none of their own:
+    /// only `Linear` is accepted for them).
+    pub tire: TireModel,
+    /// Tire–road friction coefficient μ of the saturating tire; a factor on both
+    /// cornering stiffnesses for the linear tire (its meaning in the tasks). > 0,
+    /// default 1.
+    pub friction: f64,
+}
+
+impl SimulateOptions {
+    /// `dt_s` with RK4, one sub-step, the default blend, linear tires and friction 1.
+    pub fn new(dt_s: f64) -> Self {
+        Self {
+            dt_s,
+            integrator: Integrator::Rk4,
+            substeps: 1,
+            blend: LowSpeedBlend::default(),
+            tire: TireModel::Linear,
+            friction: 1.0,
+        }
+    }
 }
 
 fn check_finite(what: &'static str, values: &[f64], cols: usize) -> Result<(), SimulateError> {
@@ -93,6 +115,15 @@ pub fn simulate(
     if opts.substeps == 0 {
         return Err(DynamicsError::NotPositive { field: "substeps", value: 0.0 }.into());
     }
+    validate_friction(opts.friction)?;
+    if opts.tire != TireModel::Linear && model != Model::Dynamic {
+        return Err(DynamicsError::Incompatible {
+            field: "tire",
+            value: opts.tire.name().to_owned(),
+            reason: "only the dynamic model takes a saturating tire (the kinematic model has none; the linear model is the small-slip one)",
+        }
+        .into());
+    }
     let (ns, ni) = (model.state_names().len(), model.input_names().len());
     if x0.len() != ns {
         return Err(SimulateError::Shape { what: "x0", expected: ns, got: x0.len() });
@@ -123,6 +154,13 @@ pub fn simulate(
     out.extend_from_slice(x0);
     let (dt, n) = (opts.dt_s, opts.substeps);
     let clip = |d: f64| vehicle.clip_steer(d);
+    // The linear tire reads `friction` as a stiffness factor (exact for the default 1).
+    let mut vehicle_used = *vehicle;
+    if opts.tire == TireModel::Linear {
+        vehicle_used.c_alpha_front_n_per_rad *= opts.friction;
+        vehicle_used.c_alpha_rear_n_per_rad *= opts.friction;
+    }
+    let vehicle = &vehicle_used;
     match model {
         Model::Kinematic => {
             let mut s = KinematicState { x_m: x0[0], y_m: x0[1], yaw_rad: x0[2] };
@@ -134,13 +172,16 @@ pub fn simulate(
         }
         Model::Dynamic | Model::Linear => {
             let mut s = DynamicState { x_m: x0[0], y_m: x0[1], yaw_rad: x0[2], vy_mps: x0[3], yaw_rate_radps: x0[4] };
-            let chassis = Chassis::new(vehicle);
+            let chassis = Chassis::with_friction(vehicle, opts.friction);
             let (inv_blend, inv_relax) = (opts.blend.inv_blend_speed(), 1.0 / opts.blend.relaxation_s);
             for u in inputs.chunks_exact(ni) {
                 let steer = clip(u[1]);
                 s = if model == Model::Dynamic {
                     let held = HeldInput::new(&chassis, u[0], Steer::new(steer), inv_blend, inv_relax);
-                    HeldDynamics { chassis: &chassis, input: &held }.advance(opts.integrator, s, dt, n)
+                    match opts.tire {
+                        TireModel::Linear => advance(LinearTire, &chassis, &held, opts.integrator, s, dt, n),
+                        TireModel::Fiala => advance(FialaTire, &chassis, &held, opts.integrator, s, dt, n),
+                    }
                 } else {
                     let lin = LinearModel::new(vehicle, u[0])?;
                     opts.integrator.advance(s, dt, n, |x| lin.derivative(steer, &x))
@@ -150,4 +191,17 @@ pub fn simulate(
         }
     }
     Ok(out)
+}
+
+/// One period of the dynamic model with tire law `tire`.
+fn advance<L: TireLaw>(
+    tire: L,
+    chassis: &Chassis<f64>,
+    held: &HeldInput<f64>,
+    integrator: Integrator,
+    s: DynamicState<f64>,
+    dt: f64,
+    substeps: u32,
+) -> DynamicState<f64> {
+    HeldDynamics { chassis, input: held, tire }.advance(integrator, s, dt, substeps)
 }

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use carpool_dynamics::Integrator;
+use carpool_dynamics::{Integrator, TireModel};
 use carpool_dynamics::dynamic::LowSpeedBlend;
 use serde::{Deserialize, Serialize};
 
@@ -149,6 +149,13 @@ pub struct TaskConfig {
     pub low_speed_blend: LowSpeedBlend,
     /// Vehicle preset name or preset file (default "sedan").
     pub vehicle: String,
+    /// Lateral tire model of both axles: `linear` (Fy = Cα·α, no grip limit; default) or
+    /// `fiala` (the brush model, saturating at μ·Fz).
+    pub tire: TireModel,
+    /// Nominal tire–road friction: the coefficient μ for a saturating tire (dry asphalt
+    /// ≈ 0.9–1.0, wet ≈ 0.5–0.7, snow ≈ 0.2–0.3); for the linear tire a factor on both
+    /// cornering stiffnesses. Randomization `friction` draws it. > 0, default 1.
+    pub friction: f64,
     /// Nominal speed, m/s (default 20).
     pub speed_mps: f64,
     /// Roads.
@@ -175,6 +182,8 @@ impl Default for TaskConfig {
             max_episode_steps: 1000,
             low_speed_blend: LowSpeedBlend::default(),
             vehicle: "sedan".to_owned(),
+            tire: TireModel::Linear,
+            friction: 1.0,
             speed_mps: 20.0,
             road: RoadConfig::default(),
             init: InitConfig::default(),
@@ -253,6 +262,7 @@ impl TaskConfig {
     pub fn validate(&self, origin: &str) -> Result<(), EnvError> {
         let positive = [
             ("dt_s", self.dt_s),
+            ("friction", self.friction),
             ("action.max_accel_mps2", self.action.max_accel_mps2),
             ("action.max_speed_mps", self.action.max_speed_mps),
         ];

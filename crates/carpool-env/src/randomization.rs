@@ -148,7 +148,8 @@ pub struct RandomizationConfig {
     pub speed: Option<ParamDist>,
     /// Factor on lf at fixed wheelbase (moves the CG), lr = L − lf.
     pub cg_position: Option<ParamDist>,
-    /// Road-friction factor scaling both cornering stiffnesses.
+    /// Tire–road friction (nominal: the task's `friction`): the coefficient μ for a
+    /// saturating tire; for the linear tire a factor scaling both cornering stiffnesses.
     pub friction: Option<ParamDist>,
     /// Observation noise, std as a fraction of each component's scale (absolute).
     pub obs_noise: Option<ParamDist>,
@@ -184,7 +185,8 @@ pub struct EpisodeParams {
     pub preset_index: u32,
     /// Speed at reset, m/s.
     pub speed_mps: f64,
-    /// Friction factor applied to both stiffnesses (1 = nominal).
+    /// Tire–road friction: μ for a saturating tire; for the linear tire the factor that
+    /// was applied to both stiffnesses (1 = nominal).
     pub friction: f64,
     /// Observation noise std, fraction of each component's scale.
     pub obs_noise: f64,
@@ -203,6 +205,11 @@ pub struct Nominal {
     pub speed_mps: f64,
     /// Actuator lag, s.
     pub actuator_lag_s: f64,
+    /// Friction (μ, or the linear tire's stiffness factor).
+    pub friction: f64,
+    /// Whether `friction` is a grip limit (a saturating tire) rather than a stiffness
+    /// factor (the linear tire).
+    pub friction_is_grip: bool,
 }
 
 impl RandomizationConfig {
@@ -248,11 +255,16 @@ impl RandomizationConfig {
 
     /// The nominal episode: the task's vehicle, nothing drawn.
     pub fn nominal(nominal: &Nominal) -> EpisodeParams {
+        let mut vehicle = nominal.vehicle;
+        if !nominal.friction_is_grip {
+            vehicle.c_alpha_front_n_per_rad *= nominal.friction;
+            vehicle.c_alpha_rear_n_per_rad *= nominal.friction;
+        }
         EpisodeParams {
-            vehicle: nominal.vehicle,
+            vehicle,
             preset_index: 0,
             speed_mps: nominal.speed_mps,
-            friction: 1.0,
+            friction: nominal.friction,
             obs_noise: 0.0,
             actuator_lag_s: nominal.actuator_lag_s,
         }
@@ -284,9 +296,11 @@ impl RandomizationConfig {
         let lf = draw(&self.cg_position, base.lf_m).clamp(0.05 * wheelbase, 0.95 * wheelbase);
         v.lf_m = lf;
         v.lr_m = wheelbase - lf;
-        let friction = draw(&self.friction, 1.0);
-        v.c_alpha_front_n_per_rad *= friction;
-        v.c_alpha_rear_n_per_rad *= friction;
+        let friction = draw(&self.friction, nominal.friction);
+        if !nominal.friction_is_grip {
+            v.c_alpha_front_n_per_rad *= friction;
+            v.c_alpha_rear_n_per_rad *= friction;
+        }
         let obs_noise = draw(&self.obs_noise, 0.0).max(0.0);
         let actuator_lag_s = draw(&self.actuator_lag_s, nominal.actuator_lag_s).max(0.0);
         EpisodeParams { vehicle: v, preset_index: preset_index as u32, speed_mps, friction, obs_noise, actuator_lag_s }

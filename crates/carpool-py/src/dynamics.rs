@@ -4,11 +4,12 @@
 use std::path::PathBuf;
 
 use carpool_dynamics::ackermann::wheel_angles;
-use carpool_dynamics::dynamic::{self, Chassis, DynamicState, HeldInput, LowSpeedBlend, Steer};
+use carpool_dynamics::dynamic::{self, Chassis, DynamicState, FialaTire, HeldInput, LinearTire, LowSpeedBlend, Steer};
 use carpool_dynamics::kinematic::{self, KinematicInput, KinematicState};
 use carpool_dynamics::linear::LinearModel;
 use carpool_dynamics::params::VEHICLE_FIELDS;
 use carpool_dynamics::simulate::{self as sim, Model, SimulateOptions};
+use carpool_dynamics::tire::{self, TireModel};
 use carpool_dynamics::{DynamicsError, Integrator, SimulateError, VehicleParams, preset};
 use numpy::{
     PyArray1, PyArray2, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods,
@@ -194,12 +195,30 @@ fn blend(blend_speed_mps: f64) -> LowSpeedBlend {
     LowSpeedBlend { blend_speed_mps, ..LowSpeedBlend::default() }
 }
 
+/// The `tire` argument (default linear).
+fn tire_arg(obj: Option<&Bound<'_, PyAny>>) -> Result<TireModel, CoreError> {
+    match obj {
+        None => Ok(TireModel::Linear),
+        Some(t) => Ok(TireModel::from_name(&string(t, "tire")?)?),
+    }
+}
+
+/// The `friction` argument (default 1), checked.
+fn friction_arg(obj: Option<&Bound<'_, PyAny>>) -> Result<f64, CoreError> {
+    let friction = match obj {
+        None => 1.0,
+        Some(f) => number(f, "friction")?,
+    };
+    tire::validate_friction(friction)?;
+    Ok(friction)
+}
+
 // ---------------------------------------------------------------------------
 // Python functions.
 
 /// Integrates a model from `x0` through the rows of `inputs`; see `carpool.dynamics.simulate`.
 #[pyfunction]
-#[pyo3(signature = (model, vehicle, x0, inputs, dt_s, integrator = None, substeps = None, blend_speed_mps = None))]
+#[pyo3(signature = (model, vehicle, x0, inputs, dt_s, integrator = None, substeps = None, blend_speed_mps = None, tire = None, friction = None))]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
     py: Python<'py>,
@@ -211,8 +230,11 @@ pub fn simulate<'py>(
     integrator: Option<&Bound<'py, PyAny>>,
     substeps: Option<&Bound<'py, PyAny>>,
     blend_speed_mps: Option<&Bound<'py, PyAny>>,
+    tire: Option<&Bound<'py, PyAny>>,
+    friction: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let model = Model::from_name(&string(model, "model")?).map_err(CoreError::from)?;
+    let (tire, friction) = (tire_arg(tire)?, friction_arg(friction)?);
     let integrator = match integrator {
         None => Integrator::Rk4,
         Some(i) => Integrator::from_name(&string(i, "integrator")?).map_err(CoreError::from)?,
@@ -248,7 +270,7 @@ pub fn simulate<'py>(
     let ns = model.state_names().len();
     let out = call_detached(py, move || {
         let vehicle = vehicle.resolve()?;
-        let opts = SimulateOptions { dt_s, integrator, substeps, blend: blend(blend_speed_mps) };
+        let opts = SimulateOptions { dt_s, integrator, substeps, blend: blend(blend_speed_mps), tire, friction };
         Ok::<_, CoreError>(sim::simulate(model, &vehicle, &x0, &inputs, &opts)?)
     })?;
     PyArray1::from_vec(py, out).reshape([rows, ns])
@@ -256,7 +278,8 @@ pub fn simulate<'py>(
 
 /// ẋ of a model at one state and input row (steering clipped as in `simulate`).
 #[pyfunction]
-#[pyo3(signature = (model, vehicle, state, input, blend_speed_mps = None))]
+#[pyo3(signature = (model, vehicle, state, input, blend_speed_mps = None, tire = None, friction = None))]
+#[allow(clippy::too_many_arguments)]
 pub fn derivative<'py>(
     py: Python<'py>,
     model: &Bound<'py, PyAny>,
@@ -264,8 +287,19 @@ pub fn derivative<'py>(
     state: &Bound<'py, PyAny>,
     input: &Bound<'py, PyAny>,
     blend_speed_mps: Option<&Bound<'py, PyAny>>,
+    tire: Option<&Bound<'py, PyAny>>,
+    friction: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let model = Model::from_name(&string(model, "model")?).map_err(CoreError::from)?;
+    let (tire, friction) = (tire_arg(tire)?, friction_arg(friction)?);
+    if tire != TireModel::Linear && model != Model::Dynamic {
+        return Err(CoreError::from(DynamicsError::Incompatible {
+            field: "tire",
+            value: tire.name().to_owned(),
+            reason: "only the dynamic model takes a saturating tire",
+        })
+        .into());
+    }
     let blend_speed_mps = match blend_speed_mps {
         None => LowSpeedBlend::default().blend_speed_mps,
         Some(b) => number(b, "blend_speed_mps")?,
@@ -284,7 +318,11 @@ pub fn derivative<'py>(
         .into());
     }
     let out = call_detached(py, move || {
-        let p = vehicle.resolve()?;
+        let mut p = vehicle.resolve()?;
+        if tire == TireModel::Linear {
+            p.c_alpha_front_n_per_rad *= friction;
+            p.c_alpha_rear_n_per_rad *= friction;
+        }
         let blend = blend(blend_speed_mps);
         blend.validate()?;
         let check = |what: &'static str, values: &[f64]| match values.iter().position(|v| !v.is_finite()) {
@@ -315,7 +353,7 @@ pub fn derivative<'py>(
             Model::Dynamic | Model::Linear => {
                 let s = DynamicState { x_m: x[0], y_m: x[1], yaw_rad: x[2], vy_mps: x[3], yaw_rate_radps: x[4] };
                 let d = if model == Model::Dynamic {
-                    let chassis = Chassis::new(&p);
+                    let chassis = Chassis::with_friction(&p, friction);
                     let held = HeldInput::new(
                         &chassis,
                         u[0],
@@ -323,7 +361,10 @@ pub fn derivative<'py>(
                         blend.inv_blend_speed(),
                         1.0 / blend.relaxation_s,
                     );
-                    dynamic::derivative(&chassis, &held, &s)
+                    match tire {
+                        TireModel::Linear => dynamic::derivative(LinearTire, &chassis, &held, &s),
+                        TireModel::Fiala => dynamic::derivative(FialaTire, &chassis, &held, &s),
+                    }
                 } else {
                     LinearModel::new(&p, u[0])?.derivative(clip(u[1]), &s)
                 };
@@ -332,6 +373,54 @@ pub fn derivative<'py>(
         })
     })?;
     Ok(PyArray1::from_vec(py, out))
+}
+
+/// The lateral force of an axle (N) at slip angles `alpha` (rad), element-wise over
+/// numpy arrays that broadcast together; see `carpool.dynamics.tire_force`.
+#[pyfunction]
+#[pyo3(signature = (tire, alpha, c_alpha, normal_load, friction = None))]
+pub fn tire_force<'py>(
+    py: Python<'py>,
+    tire: &Bound<'py, PyAny>,
+    alpha: &Bound<'py, PyAny>,
+    c_alpha: &Bound<'py, PyAny>,
+    normal_load: &Bound<'py, PyAny>,
+    friction: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let tire = tire_arg(Some(tire))?;
+    let np = py.import("numpy")?;
+    let one = 1.0f64.into_pyobject(py)?.into_any();
+    let friction = friction.cloned().unwrap_or(one);
+    let broadcast = np.call_method1("broadcast_arrays", (alpha, c_alpha, normal_load, &friction)).map_err(|e| {
+        CoreError::Input(format!("`alpha`, `c_alpha`, `normal_load` and `friction` must broadcast together: {}", e.value(py)))
+    })?;
+    let names = ["alpha", "c_alpha", "normal_load", "friction"];
+    let mut columns = Vec::with_capacity(4);
+    let mut shape = Vec::new();
+    for (k, name) in names.iter().enumerate() {
+        let (values, s) = f64_array(py, &broadcast.get_item(k)?, name)?;
+        shape = s;
+        columns.push(values);
+    }
+    let out = call_detached(py, move || {
+        let [alpha, c_alpha, load, friction] = [&columns[0], &columns[1], &columns[2], &columns[3]];
+        let positive = [("c_alpha", c_alpha), ("normal_load", load), ("friction", friction)];
+        for (what, values) in positive {
+            if let Some(i) = values.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(CoreError::Input(format!(
+                    "invalid value `{what}`[{i}] = {}: must be a finite number > 0",
+                    values[i]
+                )));
+            }
+        }
+        if let Some(i) = alpha.iter().position(|v| !v.is_finite()) {
+            return Err(CoreError::Input(format!("invalid value `alpha`[{i}] = {}: not finite", alpha[i])));
+        }
+        Ok((0..alpha.len())
+            .map(|i| tire::lateral_force_n(tire, alpha[i], c_alpha[i], load[i], friction[i]))
+            .collect::<Vec<f64>>())
+    })?;
+    Ok(PyArray1::from_vec(py, out).reshape(shape)?.to_dyn().clone())
 }
 
 /// `(A, B)` as numpy arrays.
@@ -393,6 +482,8 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("VEHICLE_FIELDS", VEHICLE_FIELDS.to_vec())?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(derivative, m)?)?;
+    m.add_function(wrap_pyfunction!(tire_force, m)?)?;
+    m.add("TIRE_MODELS", TireModel::NAMES.to_vec())?;
     m.add_function(wrap_pyfunction!(linearize, m)?)?;
     m.add_function(wrap_pyfunction!(ackermann, m)?)?;
     m.add_function(wrap_pyfunction!(understeer_gradient, m)?)?;

@@ -99,8 +99,14 @@ impl LaneKeeping {
         if presets.is_empty() {
             presets.push((vehicle, 1.0));
         }
-        let nominal =
-            Nominal { vehicle, presets, speed_mps: config.speed_mps, actuator_lag_s: config.action.actuator_lag_s };
+        let nominal = Nominal {
+            vehicle,
+            presets,
+            speed_mps: config.speed_mps,
+            actuator_lag_s: config.action.actuator_lag_s,
+            friction: config.friction,
+            friction_is_grip: config.tire.saturates(),
+        };
 
         let road_spec = &config.road.spec;
         let pool =
@@ -150,6 +156,7 @@ impl LaneKeeping {
             inv_blend_speed: config.low_speed_blend.inv_blend_speed(),
             inv_relaxation: 1.0 / config.low_speed_blend.relaxation_s,
             max_speed_mps: config.action.max_speed_mps.max(top_speed),
+            tire: config.tire,
         };
         let lookahead = roads
             .iter()
@@ -362,7 +369,7 @@ impl BlockTask for LaneKeeping {
         b.vx_mps.set_lane(i, params.speed_mps);
         b.steer_rad.set_lane(i, 0.0);
         b.accel_mps2.set_lane(i, 0.0);
-        b.set_chassis(i, &params.vehicle);
+        b.set_chassis(i, &params.vehicle, params.friction);
         let tau = params.actuator_lag_s;
         block.road[i] = road_index;
         block.cursor[i] = road.cursor_at(s0);

@@ -1,9 +1,9 @@
 //! Eight vehicles' physics as structure of arrays, and their integration over one
 //! control period: the part of a step that runs on SIMD lanes.
 
-use carpool_dynamics::dynamic::{Chassis, DynamicState, HeldDynamics, HeldInput, Steer};
+use carpool_dynamics::dynamic::{Chassis, DynamicState, FialaTire, HeldDynamics, HeldInput, LinearTire, Steer, TireLaw};
 use carpool_dynamics::math::SinCos;
-use carpool_dynamics::{F64x8, Integrator, Real, VehicleParams};
+use carpool_dynamics::{F64x8, Integrator, Real, TireModel, VehicleParams};
 
 /// The physics state of [`carpool_dynamics::LANES`] vehicles.
 #[derive(Debug, Clone, Copy)]
@@ -24,28 +24,20 @@ pub struct VehicleBlock {
 impl VehicleBlock {
     /// Every lane parked at the origin with `vehicle`'s constants: finite forever.
     pub fn parked(vehicle: &VehicleParams) -> Self {
-        let c = Chassis::new(vehicle);
         let z = F64x8::splat(0.0);
         Self {
             state: DynamicState { x_m: z, y_m: z, yaw_rad: z, vy_mps: z, yaw_rate_radps: z },
             vx_mps: z,
             steer_rad: z,
             accel_mps2: z,
-            chassis: Chassis {
-                lf_m: F64x8::splat(c.lf_m),
-                lr_m: F64x8::splat(c.lr_m),
-                c_front: F64x8::splat(c.c_front),
-                c_rear: F64x8::splat(c.c_rear),
-                inv_mass: F64x8::splat(c.inv_mass),
-                inv_yaw_inertia: F64x8::splat(c.inv_yaw_inertia),
-                inv_wheelbase: F64x8::splat(c.inv_wheelbase),
-            },
+            chassis: Chassis::new(vehicle).splat(),
         }
     }
 
-    /// Sets lane `i`'s vehicle constants.
-    pub fn set_chassis(&mut self, i: usize, vehicle: &VehicleParams) {
-        let c = Chassis::new(vehicle);
+    /// Sets lane `i`'s vehicle constants, with tire–road friction coefficient `friction`
+    /// (read by the saturating tire only).
+    pub fn set_chassis(&mut self, i: usize, vehicle: &VehicleParams, friction: f64) {
+        let c = Chassis::with_friction(vehicle, friction);
         let t = &mut self.chassis;
         t.lf_m.set_lane(i, c.lf_m);
         t.lr_m.set_lane(i, c.lr_m);
@@ -54,6 +46,32 @@ impl VehicleBlock {
         t.inv_mass.set_lane(i, c.inv_mass);
         t.inv_yaw_inertia.set_lane(i, c.inv_yaw_inertia);
         t.inv_wheelbase.set_lane(i, c.inv_wheelbase);
+        t.front_grip.grip_n.set_lane(i, c.front_grip.grip_n);
+        t.front_grip.inv_slide_tan.set_lane(i, c.front_grip.inv_slide_tan);
+        t.rear_grip.grip_n.set_lane(i, c.rear_grip.grip_n);
+        t.rear_grip.inv_slide_tan.set_lane(i, c.rear_grip.inv_slide_tan);
+    }
+
+    /// Lane `i`'s vehicle constants.
+    pub fn lane_chassis(&self, i: usize) -> Chassis<f64> {
+        let t = &self.chassis;
+        Chassis {
+            lf_m: t.lf_m.lane(i),
+            lr_m: t.lr_m.lane(i),
+            c_front: t.c_front.lane(i),
+            c_rear: t.c_rear.lane(i),
+            inv_mass: t.inv_mass.lane(i),
+            inv_yaw_inertia: t.inv_yaw_inertia.lane(i),
+            inv_wheelbase: t.inv_wheelbase.lane(i),
+            front_grip: carpool_dynamics::tire::FialaAxle {
+                grip_n: t.front_grip.grip_n.lane(i),
+                inv_slide_tan: t.front_grip.inv_slide_tan.lane(i),
+            },
+            rear_grip: carpool_dynamics::tire::FialaAxle {
+                grip_n: t.rear_grip.grip_n.lane(i),
+                inv_slide_tan: t.rear_grip.inv_slide_tan.lane(i),
+            },
+        }
     }
 
     /// Lane `i`'s dynamic state.
@@ -94,6 +112,8 @@ pub struct PeriodIntegrator {
     pub inv_relaxation: f64,
     /// Speed cap, m/s.
     pub max_speed_mps: f64,
+    /// Tire model of every vehicle.
+    pub tire: TireModel,
 }
 
 impl PeriodIntegrator {
@@ -102,6 +122,15 @@ impl PeriodIntegrator {
     /// flushed to zero at the end ([`DynamicState::flush_tiny`]).
     #[inline(always)]
     pub fn advance(&self, b: &mut VehicleBlock) {
+        match self.tire {
+            TireModel::Linear => self.advance_with(LinearTire, b),
+            TireModel::Fiala => self.advance_with(FialaTire, b),
+        }
+    }
+
+    /// [`PeriodIntegrator::advance`] with tire law `tire`.
+    #[inline(always)]
+    fn advance_with<L: TireLaw>(&self, tire: L, b: &mut VehicleBlock) {
         let h = F64x8::splat(self.h_s);
         let (ib, ir) = (F64x8::splat(self.inv_blend_speed), F64x8::splat(self.inv_relaxation));
         let (zero, vmax) = (F64x8::splat(0.0), F64x8::splat(self.max_speed_mps));
@@ -113,7 +142,7 @@ impl PeriodIntegrator {
         for _ in 0..self.substeps {
             let held = HeldInput::new(&chassis, vx, steer, ib, ir);
             (state, heading) =
-                HeldDynamics { chassis: &chassis, input: &held }.step(self.integrator, state, heading, h);
+                HeldDynamics { chassis: &chassis, input: &held, tire }.step(self.integrator, state, heading, h);
             vx = (vx + b.accel_mps2 * h).clamp(zero, vmax);
         }
         b.state = state.flush_tiny();
@@ -152,6 +181,7 @@ mod tests {
             inv_blend_speed: 1.0 / 3.0,
             inv_relaxation: 20.0,
             max_speed_mps: 40.0,
+            tire: TireModel::Linear,
         };
         for _ in 0..4000 {
             period.advance(&mut b);

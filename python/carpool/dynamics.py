@@ -1,6 +1,6 @@
 """Vehicle models of carpool: open-loop simulation, linearization, Ackermann geometry, presets.
 
-All quantities are SI: m, s, kg, rad, N, N/rad (see ``EQUATIONS.md``).
+All quantities are SI: m, s, kg, rad, N, N/rad (see ``docs/equations.md``).
 
 Models and their columns:
 
@@ -13,8 +13,10 @@ linear       X [m], Y [m], ψ [rad], Vy [m/s], r [rad/s]   vx_mps, delta_rad
 ===========  ===========================================  ==========================================
 
 * ``kinematic``: §1, the kinematic bicycle with front and rear steering.
-* ``dynamic``: §3, the nonlinear dynamic bicycle with linear tires; below
-  ``blend_speed_mps`` it blends smoothly to the kinematic model so that Vx may reach 0.
+* ``dynamic``: §3, the nonlinear dynamic bicycle with a choice of tire (§6:
+  ``"linear"``, Fy = Cα·α with no grip limit, or ``"fiala"``, the brush model that
+  saturates at μ·Fz); below ``blend_speed_mps`` it blends smoothly to the kinematic
+  model so that Vx may reach 0.
 * ``linear``: §4 for (Vy, r); X, Y, ψ are integrated from them as in §3. Vx must be > 0.
 
 A *vehicle* is a preset name (see :func:`vehicles`), a path to a preset TOML file, or a
@@ -65,6 +67,13 @@ INPUT_NAMES: Final = {
 DEFAULT_BLEND_SPEED_MPS: Final = 3.0
 """Default speed below which the dynamic model blends to the kinematic one, m/s."""
 
+TIRES: Final = tuple(_core.TIRE_MODELS)
+"""The tire models accepted by :func:`simulate` and :func:`tire_force`: ``"linear"``
+and ``"fiala"``."""
+
+GRAVITY_MPS2: Final = 9.81
+"""g used for the static axle loads of the saturating tire, m/s²."""
+
 
 def simulate(
     model: str,
@@ -75,6 +84,8 @@ def simulate(
     integrator: str = "rk4",
     substeps: int = 1,
     blend_speed_mps: float = DEFAULT_BLEND_SPEED_MPS,
+    tire: str = "linear",
+    friction: float = 1.0,
 ) -> npt.NDArray[np.float64]:
     """Integrate ``model`` from ``x0`` through the rows of ``inputs``.
 
@@ -95,11 +106,19 @@ def simulate(
         substeps: sub-steps per period (>= 1).
         blend_speed_mps: dynamic model only: below this speed it blends to the
             kinematic model; 0 disables the blend.
+        tire: dynamic model only: ``"linear"`` (default) or ``"fiala"`` (saturating
+            at μ·Fz with static axle loads Fzf = m·g·lr/L, Fzr = m·g·lf/L). The other
+            models take only ``"linear"``.
+        friction: the tire–road friction coefficient μ of ``"fiala"`` (> 0, default
+            1; dry asphalt ≈ 0.9–1.0, wet ≈ 0.5–0.7); for ``"linear"`` a factor on both
+            cornering stiffnesses, as in the tasks' randomization.
 
     Returns:
         float64 array of shape ``(T + 1, n_states)``; row 0 is ``x0``.
     """
-    return _core.simulate(model, vehicle, x0, inputs, dt_s, integrator, substeps, blend_speed_mps)
+    return _core.simulate(
+        model, vehicle, x0, inputs, dt_s, integrator, substeps, blend_speed_mps, tire, friction
+    )
 
 
 def derivative(
@@ -108,13 +127,48 @@ def derivative(
     state: npt.ArrayLike,
     input: npt.ArrayLike,
     blend_speed_mps: float = DEFAULT_BLEND_SPEED_MPS,
+    tire: str = "linear",
+    friction: float = 1.0,
 ) -> npt.NDArray[np.float64]:
     """The time derivative ẋ of ``model`` at ``state`` under one ``input`` row.
 
     Shapes and columns as in :func:`simulate` (``state``: ``(n_states,)``, ``input``:
-    ``(n_inputs,)``); steering is clipped the same way. Units: the state's per second.
+    ``(n_inputs,)``); steering is clipped the same way; ``tire`` and ``friction`` as in
+    :func:`simulate`. Units: the state's per second.
     """
-    return _core.derivative(model, vehicle, state, input, blend_speed_mps)
+    return _core.derivative(model, vehicle, state, input, blend_speed_mps, tire, friction)
+
+
+def tire_force(
+    tire: str,
+    alpha: npt.ArrayLike,
+    c_alpha: npt.ArrayLike,
+    normal_load: npt.ArrayLike,
+    friction: npt.ArrayLike = 1.0,
+) -> npt.NDArray[np.float64]:
+    """The lateral force curve of one axle, Fy(α) [N], element-wise (§6).
+
+    Args:
+        tire: ``"linear"`` (Fy = friction·Cα·α) or ``"fiala"`` (Fy = μ·Fz·(1 − (1 −
+            min(z, 1))³)·sign α with z = |tan α|·Cα/(3·μ·Fz); |α| ≥ 90° slides).
+        alpha: slip angle α, rad (positive α gives positive Fy).
+        c_alpha: cornering stiffness Cα of the axle, N/rad (> 0).
+        normal_load: normal load Fz of the axle, N (> 0; unused by ``"linear"``).
+        friction: μ for ``"fiala"``, a stiffness factor for ``"linear"`` (> 0).
+
+    The four arguments broadcast together (numpy rules); the result has their
+    broadcast shape (a 0-d array for scalars).
+    """
+    return _core.tire_force(tire, alpha, c_alpha, normal_load, friction)
+
+
+def axle_loads(vehicle: Vehicle) -> tuple[float, float]:
+    """Static normal loads ``(Fzf, Fzr)`` [N] of the front and rear axles:
+    m·g·lr/L and m·g·lf/L (no load transfer), as the saturating tire uses them."""
+    p = load_vehicle(vehicle) if not isinstance(vehicle, dict) else vehicle
+    weight = p["mass_kg"] * GRAVITY_MPS2
+    wheelbase = p["lf_m"] + p["lr_m"]
+    return weight * p["lr_m"] / wheelbase, weight * p["lf_m"] / wheelbase
 
 
 def linearize(
@@ -161,6 +215,10 @@ def load_vehicle(name_or_path: str | os.PathLike[str]) -> dict[str, float]:
 
 __all__ = [
     "DEFAULT_BLEND_SPEED_MPS",
+    "GRAVITY_MPS2",
+    "TIRES",
+    "axle_loads",
+    "tire_force",
     "INPUT_NAMES",
     "INTEGRATORS",
     "MODELS",

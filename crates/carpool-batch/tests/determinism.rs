@@ -10,6 +10,17 @@ use common::{Outputs, rollout, task};
 fn run(threads: usize, chunk: usize, simd: Option<SimdLevel>, mode: AutoresetMode, seed: u64) -> Vec<Outputs> {
     let mut cfg = TaskConfig::default();
     cfg.road.pool_size = 4;
+    run_config(cfg, threads, chunk, simd, mode, seed)
+}
+
+fn run_config(
+    cfg: TaskConfig,
+    threads: usize,
+    chunk: usize,
+    simd: Option<SimdLevel>,
+    mode: AutoresetMode,
+    seed: u64,
+) -> Vec<Outputs> {
     let t = task(cfg);
     let mut ec = EngineConfig::new(203); // not a multiple of the lane count
     ec.num_threads = Some(threads);
@@ -45,6 +56,24 @@ fn simd_levels_give_the_scalar_bits() {
     let reference = run(1, 512, Some(SimdLevel::Baseline), AutoresetMode::NextStep, 3);
     assert_same(&reference, &run(2, 64, None, AutoresetMode::NextStep, 3), "dispatched SIMD level");
     assert_same(&reference, &run(1, 512, Some(SimdLevel::Avx2), AutoresetMode::NextStep, 3), "avx2 (or fallback)");
+}
+
+/// The saturating tire on a slippery road, with μ randomized: the lanes slide (the
+/// sliding branch of the force is taken) and still every level and thread count gives
+/// the scalar bits.
+#[test]
+fn saturating_tires_give_the_same_bits_on_every_level_and_thread_count() {
+    let mut cfg = TaskConfig::default();
+    cfg.road.pool_size = 4;
+    cfg.tire = carpool_dynamics::TireModel::Fiala;
+    cfg.friction = 0.4;
+    cfg.randomization.friction = Some(carpool_env::randomization::ParamDist::uniform_factor(0.5, 1.5));
+    let go = |threads, chunk, simd| run_config(cfg.clone(), threads, chunk, simd, AutoresetMode::NextStep, 5);
+    let reference = go(1, 512, Some(SimdLevel::Baseline));
+    assert_same(&reference, &go(2, 64, None), "dispatched SIMD level, 2 threads");
+    assert_same(&reference, &go(1, 512, Some(SimdLevel::Avx2)), "avx2 (or fallback)");
+    let linear = run(1, 512, Some(SimdLevel::Baseline), AutoresetMode::NextStep, 5);
+    assert!(reference[50].obs != linear[50].obs, "the saturating tire changed nothing");
 }
 
 #[test]

@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use carpool_batch::{Engine, EngineConfig, Seeds, StepBuffers};
+use carpool_dynamics::TireModel;
 use carpool_dynamics::simd::SimdLevel;
 use carpool_env::LaneKeeping;
 use clap::ValueEnum;
@@ -64,6 +65,24 @@ pub const STEER_AMPLITUDE: f32 = 0.02;
 /// Phase step between envs of the steering command, rad.
 pub const STEER_PHASE: f32 = 0.37;
 
+/// A tire model to bench (`--tires`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Tire {
+    /// The linear tire (no grip limit).
+    Linear,
+    /// The Fiala brush tire (saturating at μ·Fz).
+    Fiala,
+}
+
+impl From<Tire> for TireModel {
+    fn from(t: Tire) -> Self {
+        match t {
+            Tire::Linear => TireModel::Linear,
+            Tire::Fiala => TireModel::Fiala,
+        }
+    }
+}
+
 /// Arguments of `bench`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -104,12 +123,22 @@ pub struct Args {
     /// after the run, from /proc/self/status), KiB.
     #[arg(long)]
     pub report_memory: bool,
+    /// Tire models to run the task with, comma-separated (default: the config's). With
+    /// several, each (N, threads) runs every tire in turn, `--repeat` times
+    /// interleaved, and a last line gives each tire's time per step relative to the
+    /// first tire's (best runs compared).
+    #[arg(long, value_enum, value_delimiter = ',', num_args = 1..)]
+    pub tires: Vec<Tire>,
+    /// Runs of each (N, threads, tire), interleaved.
+    #[arg(long, default_value_t = 1)]
+    pub repeat: u32,
 }
 
 /// One run's result.
 #[derive(Debug)]
 struct Report {
     mode: Mode,
+    tire: TireModel,
     num_envs: usize,
     threads: usize,
     simd: SimdLevel,
@@ -135,6 +164,7 @@ impl Report {
         let mut v = serde_json::json!({
             "command": "bench",
             "mode": self.mode.name(),
+            "tire": self.tire.name(),
             "num_envs": self.num_envs,
             "threads": self.threads,
             "simd": self.simd.name(),
@@ -154,10 +184,11 @@ impl Report {
 
     fn line(&self) -> String {
         let mut s = format!(
-            "N={:<7} threads={} mode={:<9} simd={:<8} {:>12.4e} env-steps/s {:>12.4e} sub-steps/s  ({} steps in {:.3} s)",
+            "N={:<7} threads={} mode={:<9} tire={:<6} simd={:<8} {:>12.4e} env-steps/s {:>12.4e} sub-steps/s  ({} steps in {:.3} s)",
             self.num_envs,
             self.threads,
             self.mode.name(),
+            self.tire.name(),
             self.simd.name(),
             self.env_steps_per_s(),
             self.env_steps_per_s() * f64::from(self.substeps),
@@ -199,17 +230,59 @@ pub fn run(args: Args) -> Result<(), CliError> {
     if args.steps == 0 {
         return Err(CliError::Argument { name: "--steps", value: "0".into(), reason: "must be >= 1" });
     }
+    if args.repeat == 0 {
+        return Err(CliError::Argument { name: "--repeat", value: "0".into(), reason: "must be >= 1" });
+    }
     let config = load_config(args.config.as_deref())?;
-    let task = build_task(config, args.config.as_deref())?;
+    let tires: Vec<TireModel> =
+        if args.tires.is_empty() { vec![config.tire] } else { args.tires.iter().map(|&t| t.into()).collect() };
+    let mut tasks = Vec::new();
+    for &tire in &tires {
+        let mut c = config.clone();
+        c.tire = tire;
+        tasks.push(build_task(c, args.config.as_deref())?);
+    }
     let threads: Vec<Option<usize>> =
         if args.threads.is_empty() { vec![None] } else { args.threads.iter().map(|t| Some(*t)).collect() };
     for &n in &args.num_envs {
         for &t in &threads {
-            let report = run_one(&task, &args, n, t)?;
-            if args.json {
-                println!("{}", report.json());
-            } else {
-                println!("{}", report.line());
+            // Best env-steps/s of each tire over the interleaved repeats.
+            let mut best = vec![0.0f64; tires.len()];
+            let mut threads_used = 0;
+            for _ in 0..args.repeat {
+                for (k, task) in tasks.iter().enumerate() {
+                    let report = run_one(task, &args, n, t)?;
+                    best[k] = best[k].max(report.env_steps_per_s());
+                    threads_used = report.threads;
+                    if args.json {
+                        println!("{}", report.json());
+                    } else {
+                        println!("{}", report.line());
+                    }
+                }
+            }
+            if tires.len() > 1 {
+                let ratios: Vec<String> = tires
+                    .iter()
+                    .zip(&best)
+                    .skip(1)
+                    .map(|(tire, b)| format!("{}/{} = {:.3}", tire.name(), tires[0].name(), best[0] / b))
+                    .collect();
+                if args.json {
+                    let v = serde_json::json!({
+                        "command": "bench-tires",
+                        "num_envs": n,
+                        "threads": threads_used,
+                        "best_env_steps_per_s": tires.iter().zip(&best).map(|(t, b)| (t.name().to_owned(), serde_json::Value::from(*b))).collect::<serde_json::Map<_, _>>(),
+                    });
+                    println!("{v}");
+                } else {
+                    println!(
+                        "N={n:<7} threads={threads_used} time per step, best of {}: {}",
+                        args.repeat,
+                        ratios.join(", ")
+                    );
+                }
             }
         }
     }
@@ -280,6 +353,7 @@ fn run_one(task: &Arc<LaneKeeping>, args: &Args, n: usize, threads: Option<usize
     });
     Ok(Report {
         mode: args.mode,
+        tire: task.config().tire,
         num_envs: n,
         threads: engine.num_threads(),
         simd: engine.simd_level(),

@@ -35,7 +35,9 @@ fn bench(c: &mut Criterion) {
         yaw_rate_radps: F64x8::splat(0.05),
     };
     c.bench_function(&format!("dynamic_rk4_step_x{LANES} (portable build)"), |b| {
-        b.iter(|| Integrator::Rk4.step(black_box(sx), F64x8::splat(0.01), |x| dynamic::derivative(LinearTire, &cx, &hx, &x)))
+        b.iter(|| {
+            Integrator::Rk4.step(black_box(sx), F64x8::splat(0.01), |x| dynamic::derivative(LinearTire, &cx, &hx, &x))
+        })
     });
     let level = SimdLevel::detect();
     c.bench_function(&format!("dynamic_rk4_step_x{LANES} ({}, 100 steps per iter)", level.name()), |b| {

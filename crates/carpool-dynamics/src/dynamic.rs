@@ -111,7 +111,8 @@ impl Chassis<f64> {
 
     /// Every lane of a lane group set to these constants.
     pub fn splat<T: Real>(&self) -> Chassis<T> {
-        let axle = |a: &FialaAxle<f64>| FialaAxle { grip_n: T::splat(a.grip_n), inv_slide_tan: T::splat(a.inv_slide_tan) };
+        let axle =
+            |a: &FialaAxle<f64>| FialaAxle { grip_n: T::splat(a.grip_n), inv_slide_tan: T::splat(a.inv_slide_tan) };
         Chassis {
             lf_m: T::splat(self.lf_m),
             lr_m: T::splat(self.lr_m),
@@ -362,6 +363,19 @@ pub fn derivative<T: Real, L: TireLaw>(
     derivative_with_heading(tire, c, u, s, SinCos::of(s.yaw_rad))
 }
 
+/// [`derivative`] for a run-time tire model.
+pub fn derivative_of<T: Real>(
+    tire: TireModel,
+    c: &Chassis<T>,
+    u: &HeldInput<T>,
+    s: &DynamicState<T>,
+) -> DynamicState<T> {
+    match tire {
+        TireModel::Linear => derivative(LinearTire, c, u, s),
+        TireModel::Fiala => derivative(FialaTire, c, u, s),
+    }
+}
+
 /// [`derivative`] given the sine and cosine of `s.yaw_rad` (the integrator carries them).
 #[inline(always)]
 pub fn derivative_with_heading<T: Real, L: TireLaw>(
@@ -401,7 +415,8 @@ impl<T: Real, L: TireLaw> HeldDynamics<'_, T, L> {
         heading: SinCos<T>,
         h: T,
     ) -> (DynamicState<T>, SinCos<T>) {
-        let f = |s: &DynamicState<T>, sc: SinCos<T>| derivative_with_heading(self.tire, self.chassis, self.input, s, sc);
+        let f =
+            |s: &DynamicState<T>, sc: SinCos<T>| derivative_with_heading(self.tire, self.chassis, self.input, s, sc);
         match integrator {
             Integrator::Euler => {
                 let k1 = f(&x, heading);

@@ -1,6 +1,8 @@
 //! Open-loop trajectories of any model: each input row is held for one period `dt_s`.
 
-use crate::dynamic::{Chassis, DynamicState, FialaTire, HeldDynamics, HeldInput, LinearTire, LowSpeedBlend, Steer, TireLaw};
+use crate::dynamic::{
+    Chassis, DynamicState, FialaTire, HeldDynamics, HeldInput, LinearTire, LowSpeedBlend, Steer, TireLaw,
+};
 use crate::integrate::Integrator;
 use crate::kinematic::{self, KinematicInput, KinematicState};
 use crate::linear::LinearModel;

@@ -392,7 +392,10 @@ pub fn tire_force<'py>(
     let one = 1.0f64.into_pyobject(py)?.into_any();
     let friction = friction.cloned().unwrap_or(one);
     let broadcast = np.call_method1("broadcast_arrays", (alpha, c_alpha, normal_load, &friction)).map_err(|e| {
-        CoreError::Input(format!("`alpha`, `c_alpha`, `normal_load` and `friction` must broadcast together: {}", e.value(py)))
+        CoreError::Input(format!(
+            "`alpha`, `c_alpha`, `normal_load` and `friction` must broadcast together: {}",
+            e.value(py)
+        ))
     })?;
     let names = ["alpha", "c_alpha", "normal_load", "friction"];
     let mut columns = Vec::with_capacity(4);

@@ -41,10 +41,12 @@ def simulate(
     integrator: str | None = None,
     substeps: int | None = None,
     blend_speed_mps: float | None = None,
+    tire: str | None = None,
+    friction: float | None = None,
 ) -> npt.NDArray[np.float64]:
     """Integrate ``model`` ("kinematic", "dynamic", "linear") from ``x0`` (n_states,)
     through ``inputs`` (T, n_inputs), each row held for ``dt_s`` s; returns (T+1, n_states).
-    Defaults: integrator "rk4", substeps 1, blend_speed_mps 3.0."""
+    Defaults: integrator "rk4", substeps 1, blend_speed_mps 3.0, tire "linear", friction 1."""
 
 def derivative(
     model: str,
@@ -52,8 +54,22 @@ def derivative(
     state: npt.ArrayLike,
     input: npt.ArrayLike,
     blend_speed_mps: float | None = None,
+    tire: str | None = None,
+    friction: float | None = None,
 ) -> npt.NDArray[np.float64]:
     """ẋ of ``model`` at ``state`` (n_states,) under one ``input`` row (n_inputs,)."""
+
+TIRE_MODELS: Final[list[str]]
+
+def tire_force(
+    tire: str,
+    alpha: npt.ArrayLike,
+    c_alpha: npt.ArrayLike,
+    normal_load: npt.ArrayLike,
+    friction: npt.ArrayLike | None = None,
+) -> npt.NDArray[np.float64]:
+    """Lateral force (N) of an axle at slip angles ``alpha`` (rad), element-wise over
+    broadcast arrays; ``friction`` μ (fiala) or stiffness factor (linear), default 1."""
 
 def linearize(
     vehicle: _Vehicle, vx_mps: float
@@ -147,6 +163,10 @@ class BatchEngine:
         """Every env's current physical parameters into ``out`` (float64
         (N, len(param_names))), in SI units as named."""
 
+    def diagnostics(self, out: npt.NDArray[np.float64]) -> None:
+        """Every env's diagnostics of its current state into ``out`` (float64
+        (N, len(diagnostic_names))): lateral acceleration, axle grip use, sideslip."""
+
     def episode_steps(self, out: npt.NDArray[np.uint32]) -> None:
         """Steps taken in each env's current episode into ``out`` (uint32 (N,))."""
 
@@ -192,6 +212,8 @@ class BatchEngine:
     def reward_terms(self) -> list[str]: ...
     @property
     def param_names(self) -> list[str]: ...
+    @property
+    def diagnostic_names(self) -> list[str]: ...
     @property
     def max_episode_steps(self) -> int: ...
     @property

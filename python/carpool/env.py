@@ -45,7 +45,9 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
     """One lane-keeping vehicle (see the module docs).
 
     Args:
-        config: None (default task), a path to a task TOML file, or a dict.
+        config: None (default task), a task id, a path to a task TOML file, or a dict.
+        split: An evaluation split of the task (``"train"``, ``"nominal"``,
+            ``"extreme"``), as :class:`carpool.VectorEnv` takes it; None: as written.
         render_mode: None, or ``"rgb_array"``: :meth:`render` returns a top-down picture
             (uint8 (H, W, 3)) of the road, lane edges, the vehicle at its heading with its
             front wheels steered, and its recent path (works with Gymnasium's
@@ -74,12 +76,13 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
         render_size: tuple[int, int] = (400, 400),
         render_view_m: float = 60.0,
         render_path_length: int = 200,
+        split: str | None = None,
         **overrides: Any,
     ) -> None:
         _check_render_mode(render_mode)
         self.render_mode = render_mode
         self._info_keys = _check_info_keys(info_keys)
-        self._core: BatchEngine = _new_core(1, config, overrides, num_threads, "disabled", 0)
+        self._core: BatchEngine = _new_core(1, config, overrides, num_threads, "disabled", 0, split)
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self._core.dt_s)}
         self.observation_space, self.action_space = make_spaces(self._core)
         self._od = len(self._core.obs_names)

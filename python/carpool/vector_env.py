@@ -117,13 +117,16 @@ def _new_core(
     num_threads: int | None,
     autoreset: str,
     env_index_offset: int,
+    split: str | None = None,
 ) -> BatchEngine:
     if config is not None and not isinstance(config, (str, os.PathLike, Mapping)):
         raise InputTypeError(
-            f"config must be None, a path to a task TOML file or a dict, got {type(config).__name__}"
+            f"config must be None, a task id, a path to a task TOML file or a dict, got {type(config).__name__}"
         )
     if isinstance(config, Mapping) and not isinstance(config, dict):
         config = dict(config)
+    if split is not None and not isinstance(split, str):
+        raise InputTypeError(f"split must be None or a split name (str), got {type(split).__name__} {split!r}")
     return BatchEngine(
         num_envs,
         config=config,
@@ -131,6 +134,7 @@ def _new_core(
         num_threads=num_threads,
         autoreset=autoreset,
         env_index_offset=env_index_offset,
+        split=split,
     )
 
 
@@ -228,8 +232,14 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
 
     Args:
         num_envs: Number of envs N (>= 1).
-        config: The task: None (the default lane-keeping task), a path to a task TOML
-            file, or a dict of config keys (missing keys take their defaults).
+        config: The task: None (the default lane-keeping task), a registered task id
+            such as ``"carpool/LaneKeepingHard-v0"``, a path to a task TOML file, or a
+            dict of config keys (missing keys take their defaults).
+        split: One of the task's evaluation splits (see :attr:`splits`): ``"train"``
+            (the randomization agents train on; the task as written), ``"nominal"`` (no
+            randomization) or ``"extreme"`` (ranges outside the train ranges, held-out
+            vehicles); None (default): the task as written, which is ``"train"``.
+            ``overrides`` are set on top of the split.
         seed: Seed of the first :meth:`reset` that is given no seed (as EnvPool's
             ``seed``); None: that reset draws a seed from the OS.
         num_threads: Threads that step the envs, the calling one included; None: one per core.
@@ -300,6 +310,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         render_size: tuple[int, int] = (400, 400),
         render_view_m: float = 60.0,
         render_path_length: int = 200,
+        split: str | None = None,
         _core: BatchEngine | None = None,
         **overrides: Any,
     ) -> None:
@@ -309,7 +320,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         # `_core`: an engine built elsewhere with the same interface (the shared-memory
         # client passes its connection); otherwise the in-process engine.
         if _core is None:
-            _core = _new_core(num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset)
+            _core = _new_core(num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset, split)
         self._core = _core
         n = self._core.num_envs
         self.num_envs = n
@@ -358,6 +369,22 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
     def param_names(self) -> list[str]:
         """Keys of :meth:`get_params`."""
         return list(self._param_names)
+
+    @property
+    def split(self) -> str | None:
+        """The evaluation split the task was resolved to (None: the task as written)."""
+        return getattr(self._core, "split", None)
+
+    @property
+    def splits(self) -> dict[str, dict[str, Any]]:
+        """The task's evaluation splits: ``{name: {"description": str, "eval_seed": int}}``.
+        Evaluations of a split reset with its ``eval_seed`` (see :mod:`carpool.benchmark`)."""
+        return {name: {"description": d, "eval_seed": int(s)} for name, d, s in getattr(self._core, "splits", ())}
+
+    @property
+    def diagnostic_names(self) -> list[str]:
+        """Keys of :meth:`get_diagnostics` (empty when the engine reports none)."""
+        return list(getattr(self._core, "diagnostic_names", ()))
 
     @property
     def num_threads(self) -> int:
@@ -467,13 +494,34 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         ``lf_m``/``lr_m`` (CG to front/rear axle, m), ``c_alpha_front_n_per_rad``/
         ``c_alpha_rear_n_per_rad`` (axle cornering stiffness, N/rad),
         ``track_width_m`` (m), ``max_steer_rad`` (rad), ``speed_mps`` (m/s),
-        ``friction`` (factor), ``obs_noise`` (std as a fraction of each component's
+        ``friction`` (the tire–road friction coefficient μ with a saturating tire; a
+        stiffness factor with the linear tire), ``obs_noise`` (std as a fraction of each component's
         scale), ``actuator_lag_s`` (s), and the int64 ``preset_index`` and
         ``road_index``. Before the first reset the values are the placeholders of
         un-reset envs.
         """
         self._check_open("get_params")
         return self._params_dict()
+
+    def get_diagnostics(self) -> dict[str, np.ndarray]:
+        """Each env's vehicle diagnostics at its current state: a dict of float64 (N,)
+        arrays, computed on demand (the step does not pay for them).
+
+        Keys (:attr:`diagnostic_names`): ``lateral_accel_mps2`` (a_y = V̇y + Vx·r, the
+        CG's lateral acceleration in the vehicle frame, left positive, m/s²),
+        ``front_utilization`` / ``rear_utilization`` (|Fy|/(μ·Fz) of each axle: 1 when
+        it slides; the linear tire, which has no limit, is measured against μ = 1 and
+        may exceed 1) and ``sideslip_rad`` (β = atan(Vy/Vx), rad). After a step they
+        describe the state the step ended in (with NEXT_STEP autoreset, an env that
+        just ended still holds its final state).
+        """
+        self._check_open("get_diagnostics")
+        names = self.diagnostic_names
+        if not names:
+            raise InputError(f"this env's engine ({type(self._core).__name__}) reports no diagnostics")
+        buf = np.empty((self.num_envs, len(names)), np.float64)
+        self._core.diagnostics(buf)
+        return {name: buf[:, j].copy() for j, name in enumerate(names)}
 
     def reset(
         self,

@@ -508,6 +508,20 @@ impl<T: BlockTask> Engine<T> {
         self.for_each_shard(|_, shard| simd.run(IntegrateShard { task: &*task, blocks: shard.blocks }));
     }
 
+    /// Every env's diagnostics of its current state, `N × diagnostic_names().len()`,
+    /// row-major (see [`BlockTask::write_diagnostics`]).
+    pub fn diagnostics(&self, out: &mut [f64]) -> Result<(), BatchError> {
+        let nd = self.task.diagnostic_names().len();
+        check_len("diagnostics", out.len(), self.num_envs * nd)?;
+        if nd == 0 {
+            return Ok(());
+        }
+        for (i, (lane, row)) in self.lanes.iter().zip(out.chunks_exact_mut(nd)).enumerate() {
+            self.task.write_diagnostics(&self.blocks[i / LANES], i % LANES, lane, row);
+        }
+        Ok(())
+    }
+
     /// Every env's current parameters, `N × param_names().len()`, row-major.
     pub fn params(&self, out: &mut [f64]) -> Result<(), BatchError> {
         let np = self.task.param_names().len();

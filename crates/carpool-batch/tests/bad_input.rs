@@ -84,8 +84,15 @@ fn numerically_failed_vehicles_are_terminated_flagged_and_reset_alone() {
     // Yaw inertias down to 1e-4 of nominal make some vehicles far too stiff for the
     // integrator: they blow up; the others must not notice.
     let mut cfg = TaskConfig::default();
-    cfg.randomization.yaw_inertia =
-        Some(ParamDist { dist: DistKind::LogUniform, low: 1e-4, high: 1.0, mean: None, std: None, relative: true });
+    cfg.randomization.yaw_inertia = Some(ParamDist {
+        dist: DistKind::LogUniform,
+        low: 1e-4,
+        high: 1.0,
+        mean: None,
+        std: None,
+        relative: true,
+        exclude: None,
+    });
     let t = task(cfg);
     let spec = t.spec().clone();
     let n = 64;

@@ -43,6 +43,7 @@ fn shipped_task_files_build() {
     let nominal = TaskConfig::from_file(&tasks_dir().join("lane_keeping_nominal.toml")).unwrap();
     assert!(!nominal.randomization.enabled);
     let mut expected = TaskConfig::default();
+    expected.id = "carpool/LaneKeepingNominal-v0".to_owned();
     expected.randomization.enabled = false;
     assert_eq!(nominal, expected);
 
@@ -62,6 +63,7 @@ fn check_config_prints_the_resolved_config() {
     let (code, stdout, stderr) = check_config(&tasks_dir().join("lane_keeping_nominal.toml"));
     assert_eq!(code, Some(0), "{stderr}");
     let mut expected = TaskConfig::default();
+    expected.id = "carpool/LaneKeepingNominal-v0".to_owned();
     expected.randomization.enabled = false;
     assert_eq!(TaskConfig::from_toml_str("stdout", &stdout).unwrap(), expected);
 }

@@ -86,6 +86,16 @@ pub trait BlockTask: Send + Sync {
     /// Writes the current parameters of lane `index` of `block` (bookkeeping `lane`), in
     /// [`BlockTask::param_names`] order.
     fn write_params(&self, block: &Self::Block, index: usize, lane: &Self::Lane, out: &mut [f64]);
+
+    /// Names of the per-env diagnostics of the current state that
+    /// [`BlockTask::write_diagnostics`] reports (none by default).
+    fn diagnostic_names(&self) -> &[&'static str] {
+        &[]
+    }
+
+    /// Writes lane `index`'s diagnostics at its current state, in
+    /// [`BlockTask::diagnostic_names`] order. Computed on demand, off the step path.
+    fn write_diagnostics(&self, _block: &Self::Block, _index: usize, _lane: &Self::Lane, _out: &mut [f64]) {}
 }
 
 const _: () = assert!(LANES <= 8, "skip masks are u8");

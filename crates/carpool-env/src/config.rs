@@ -3,15 +3,17 @@
 //! Every field has a default (the values of `configs/tasks/lane_keeping.toml`);
 //! unknown keys are errors. Overrides use dotted paths (`reward.lateral = 2.0`).
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
-use carpool_dynamics::{Integrator, TireModel};
 use carpool_dynamics::dynamic::LowSpeedBlend;
+use carpool_dynamics::{Integrator, TireModel};
 use serde::{Deserialize, Serialize};
 
 use crate::EnvError;
 use crate::randomization::RandomizationConfig;
 use crate::road::RoadSpec;
+use crate::splits::{Split, default_splits, merge_table, validate_splits};
 
 /// What to do with a non-finite action.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -35,11 +37,29 @@ pub struct RoadConfig {
     /// The road itself; it carries the lane width (default 3.5 m); the episode ends when
     /// |e_y| exceeds half of it.
     pub spec: RoadSpec,
+    /// Spread the generated pool from gentle to tight roads: road k of K gets the
+    /// curvature bound κ_min·(κ_max/κ_min)^(k/(K−1)), κ_min this (1/m), κ_max the spec's
+    /// `max_curvature_1pm`, and its curvature-rate bound in proportion. Left out
+    /// (default): every road has the spec's bounds.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_max_curvature_1pm: Option<f64>,
+    /// Match each episode's road to its speed V and friction μ: a reset draws its road
+    /// uniformly among those whose sharpest curvature κ has V²·κ ≤ this × μ·g (the
+    /// gentlest road when none does), so that most curves can be held at constant speed.
+    /// μ is the episode's friction with a saturating tire, 1 with the linear one.
+    /// 0 (default): any road, whatever the speed.
+    pub max_lateral_accel_fraction: f64,
 }
 
 impl Default for RoadConfig {
     fn default() -> Self {
-        Self { pool_size: 16, seed: 0, spec: RoadSpec::default() }
+        Self {
+            pool_size: 16,
+            seed: 0,
+            spec: RoadSpec::default(),
+            min_max_curvature_1pm: None,
+            max_lateral_accel_fraction: 0.0,
+        }
     }
 }
 
@@ -170,6 +190,10 @@ pub struct TaskConfig {
     pub reward: RewardConfig,
     /// Domain randomization.
     pub randomization: RandomizationConfig,
+    /// Evaluation splits (`train`, `nominal`, `extreme`, ...; see [`crate::splits`]):
+    /// default those of `carpool/LaneKeeping-v0`. A config resolved to one split
+    /// ([`TaskConfig::with_split`]) has none.
+    pub splits: BTreeMap<String, Split>,
 }
 
 impl Default for TaskConfig {
@@ -191,6 +215,7 @@ impl Default for TaskConfig {
             observation: ObservationConfig::default(),
             reward: RewardConfig::default(),
             randomization: RandomizationConfig::default(),
+            splits: default_splits(),
         }
     }
 }
@@ -258,6 +283,27 @@ impl TaskConfig {
         toml::to_string_pretty(self).expect("a TaskConfig always serializes")
     }
 
+    /// Names of this config's splits.
+    pub fn split_names(&self) -> Vec<&str> {
+        self.splits.keys().map(String::as_str).collect()
+    }
+
+    /// This task resolved to split `name`: the split's keys set on top of the task's
+    /// ([`crate::splits::Split::set`]), validated; the result has no splits of its own.
+    /// `origin` names the task in errors.
+    pub fn with_split(&self, origin: &str, name: &str) -> Result<TaskConfig, EnvError> {
+        let split = self.splits.get(name).ok_or_else(|| {
+            let known = self.split_names().join(", ");
+            EnvError::invalid(origin, "split", name, &format!("unknown split; this task has: {known}"))
+        })?;
+        let origin = format!("{origin}, split {name}");
+        let mut table = self.to_table();
+        table.remove("splits");
+        merge_table(&mut table, &split.set);
+        table.insert("splits".to_owned(), toml::Value::Table(toml::Table::new()));
+        Self::from_table(&origin, table)
+    }
+
     /// Checks every value the types do not.
     pub fn validate(&self, origin: &str) -> Result<(), EnvError> {
         let positive = [
@@ -303,6 +349,36 @@ impl TaskConfig {
         if self.road.pool_size == 0 {
             return Err(EnvError::invalid(origin, "road.pool_size", 0, "must be >= 1"));
         }
+        let fraction = self.road.max_lateral_accel_fraction;
+        if !(fraction.is_finite() && (0.0..=2.0).contains(&fraction)) {
+            return Err(EnvError::invalid(
+                origin,
+                "road.max_lateral_accel_fraction",
+                fraction,
+                "must be in [0, 2] (0 = off; a fraction of μ·g)",
+            ));
+        }
+        if let Some(k_min) = self.road.min_max_curvature_1pm {
+            let k_max = match &self.road.spec {
+                RoadSpec::Generated { max_curvature_1pm, .. } => *max_curvature_1pm,
+                _ => {
+                    return Err(EnvError::invalid(
+                        origin,
+                        "road.min_max_curvature_1pm",
+                        k_min,
+                        "needs a generated road (road.spec.kind = \"generated\")",
+                    ));
+                }
+            };
+            if !(k_min.is_finite() && k_min > 0.0 && k_min <= k_max) {
+                return Err(EnvError::invalid(
+                    origin,
+                    "road.min_max_curvature_1pm",
+                    k_min,
+                    &format!("must be a curvature > 0 and <= road.spec.max_curvature_1pm = {k_max}"),
+                ));
+            }
+        }
         if self.speed_mps <= 0.0 && !self.low_speed_blend.enabled() {
             return Err(EnvError::invalid(
                 origin,
@@ -331,6 +407,13 @@ impl TaskConfig {
                 ));
             }
         }
-        self.randomization.validate(origin)
+        self.randomization.validate(origin)?;
+        if !self.splits.is_empty() {
+            validate_splits(origin, &self.splits)?;
+            for name in self.splits.keys() {
+                self.with_split(origin, name)?;
+            }
+        }
+        Ok(())
     }
 }

@@ -4,6 +4,8 @@
 //! * [`lane_keeping`]: the task — observation, action, reward, termination.
 //! * [`randomization`]: per-env parameter draws at reset.
 //! * [`config`]: the task's TOML configuration.
+//! * [`splits`]: a task's evaluation splits (train, nominal, extreme).
+//! * [`tasks`]: the built-in tasks (their TOML compiled in).
 //! * [`block_task`]: what the batch engine needs of a task.
 //! * [`controllers`]: classical lateral controllers (Stanley, pure pursuit, LQR) on observation batches.
 //! * [`render`]: top-down pictures of one env (tiny-skia).
@@ -18,6 +20,8 @@ pub mod render;
 pub mod rng;
 pub mod road;
 pub mod spec;
+pub mod splits;
+pub mod tasks;
 
 pub use block_task::{BlockOut, BlockTask};
 pub use config::TaskConfig;

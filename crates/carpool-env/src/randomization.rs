@@ -39,6 +39,11 @@ pub struct ParamDist {
     /// `true` (default): the draw is a factor of the nominal value; `false`: the value.
     #[serde(default = "yes")]
     pub relative: bool,
+    /// `[a, b]` inside [low, high] to leave out, so that draws lie in [low, a] ∪ [b, high]
+    /// (uniform over the union; the evaluation splits use it to draw outside the training
+    /// range). Uniform only; default none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exclude: Option<[f64; 2]>,
 }
 
 fn yes() -> bool {
@@ -48,7 +53,7 @@ fn yes() -> bool {
 impl ParamDist {
     /// A uniform factor on [low, high].
     pub fn uniform_factor(low: f64, high: f64) -> Self {
-        Self { dist: DistKind::Uniform, low, high, mean: None, std: None, relative: true }
+        Self { dist: DistKind::Uniform, low, high, mean: None, std: None, relative: true, exclude: None }
     }
 
     /// Checks bounds and shape parameters; `key` names the field in errors.
@@ -60,6 +65,29 @@ impl ParamDist {
                 format!("[{}, {}]", self.low, self.high),
                 "need finite low <= high",
             ));
+        }
+        if let Some([a, b]) = self.exclude {
+            if self.dist != DistKind::Uniform {
+                return Err(EnvError::invalid(
+                    origin,
+                    &format!("{key}.exclude"),
+                    format!("[{a}, {b}]"),
+                    "is only supported with dist = \"uniform\"",
+                ));
+            }
+            if !(a.is_finite() && b.is_finite() && self.low <= a && a < b && b <= self.high && self.low < self.high)
+                || (a == self.low && b == self.high)
+            {
+                return Err(EnvError::invalid(
+                    origin,
+                    &format!("{key}.exclude"),
+                    format!("[{a}, {b}]"),
+                    &format!(
+                        "must be a gap [a, b] with low = {} <= a < b <= high = {}, leaving some of the range",
+                        self.low, self.high
+                    ),
+                ));
+            }
         }
         if self.dist == DistKind::LogUniform && self.low <= 0.0 {
             return Err(EnvError::invalid(origin, &format!("{key}.low"), self.low, "log_uniform needs low > 0"));
@@ -86,7 +114,14 @@ impl ParamDist {
     /// One draw; `nominal` is the value a relative draw scales.
     pub fn sample(&self, rng: &mut EnvRng, nominal: f64) -> f64 {
         let v = match self.dist {
-            DistKind::Uniform => self.low + (self.high - self.low) * rng.random::<f64>(),
+            DistKind::Uniform => match self.exclude {
+                None => self.low + (self.high - self.low) * rng.random::<f64>(),
+                Some([a, b]) => {
+                    // One uniform draw over the kept length, mapped across the gap.
+                    let x = self.low + ((a - self.low) + (self.high - b)) * rng.random::<f64>();
+                    if x < a { x } else { x - a + b }
+                }
+            },
             DistKind::LogUniform => {
                 let (a, b) = (self.low.ln(), self.high.ln());
                 (a + (b - a) * rng.random::<f64>()).exp()

@@ -110,13 +110,16 @@ fn apply_override(table: &mut toml::Table, key: &str, value: &Bound<'_, PyAny>) 
     Ok(())
 }
 
-/// The task config: a path, a dict, TOML text or the default, then overrides.
+/// The task config and the overrides to set on top of it: `(origin, config table,
+/// overrides table)`. The config is a built-in task id, a path, a dict, TOML text or the
+/// default; the overrides, a dict of dotted keys or nested dicts, become one table
+/// merged later by [`carpool_env::splits::merge_table`].
 fn resolve_config(
     config: Option<&Bound<'_, PyAny>>,
     toml_text: Option<&str>,
     overrides: Option<&Bound<'_, PyAny>>,
-) -> PyResult<(String, toml::Table)> {
-    let (origin, mut table) = match (config, toml_text) {
+) -> PyResult<(String, toml::Table, toml::Table)> {
+    let (origin, table) = match (config, toml_text) {
         (Some(_), Some(_)) => {
             return Err(CoreError::Config("give `config` or `toml`, not both".into()).into());
         }
@@ -128,7 +131,14 @@ fn resolve_config(
         (None, None) => ("config".to_owned(), toml::Table::new()),
         (Some(c), None) if c.is_none() => ("config".to_owned(), toml::Table::new()),
         (Some(c), None) => {
-            if let Ok(d) = c.cast::<PyDict>() {
+            let builtin = c.cast::<PyString>().ok().and_then(|s| carpool_env::tasks::builtin(&s.to_string()));
+            if let Some(task) = builtin {
+                let origin = format!("{} ({})", task.id, task.file);
+                let t: toml::Table = toml::from_str(task.toml).map_err(|e| {
+                    CoreError::from(EnvError::Config { origin: origin.clone(), message: e.to_string() })
+                })?;
+                (origin, t)
+            } else if let Ok(d) = c.cast::<PyDict>() {
                 match to_toml(d.as_any(), "config")? {
                     toml::Value::Table(t) => ("config".to_owned(), t),
                     _ => unreachable!("a dict converts to a table"),
@@ -151,6 +161,7 @@ fn resolve_config(
             }
         }
     };
+    let mut over = toml::Table::new();
     if let Some(o) = overrides.filter(|o| !o.is_none()) {
         let d = o.cast::<PyDict>().map_err(|_| {
             CoreError::InputType(format!("`overrides` must be a dict of config keys, got {}", describe(o)))
@@ -160,10 +171,35 @@ fn resolve_config(
                 .cast::<PyString>()
                 .map_err(|_| CoreError::Config(format!("override keys must be str, got {}", describe(&k))))?
                 .to_string();
-            apply_override(&mut table, &k, &v)?;
+            apply_override(&mut over, &k, &v)?;
         }
     }
-    Ok((origin, table))
+    Ok((origin, table, over))
+}
+
+/// The task of `table` (from `origin`), resolved to `split` when one is named, with the
+/// overrides set on top; and the splits of the task as written.
+fn build_config(
+    origin: &str,
+    mut table: toml::Table,
+    over: &toml::Table,
+    split: Option<&str>,
+) -> Result<(TaskConfig, std::collections::BTreeMap<String, carpool_env::splits::Split>), CoreError> {
+    use carpool_env::splits::merge_table;
+    match split {
+        None => {
+            merge_table(&mut table, over);
+            let cfg = TaskConfig::from_table(origin, table)?;
+            let splits = cfg.splits.clone();
+            Ok((cfg, splits))
+        }
+        Some(name) => {
+            let task = TaskConfig::from_table(origin, table)?;
+            let mut resolved = task.with_split(origin, name)?.to_table();
+            merge_table(&mut resolved, over);
+            Ok((TaskConfig::from_table(&format!("{origin}, split {name}"), resolved)?, task.splits))
+        }
+    }
 }
 
 // ---------------------------------------------------------------------------
@@ -276,7 +312,12 @@ pub struct BatchEngine {
     /// Set when a call panicked: the engine's state is then unknown and it is refused.
     spec: EnvSpec,
     param_names: Vec<&'static str>,
+    diagnostic_names: Vec<&'static str>,
     config_toml: String,
+    /// The split the config was resolved to, if any.
+    split: Option<String>,
+    /// `(name, description, eval_seed)` of each split of the task as written.
+    splits: Vec<(String, String, u64)>,
     num_envs: usize,
     num_threads: usize,
     autoreset: AutoresetMode,
@@ -340,14 +381,17 @@ impl BatchEngine {
 #[pymethods]
 impl BatchEngine {
     /// `BatchEngine(num_envs, config=None, overrides=None, num_threads=None,
-    /// autoreset="next_step", env_index_offset=0, toml=None)`.
+    /// autoreset="next_step", env_index_offset=0, toml=None, split=None)`.
     ///
-    /// `config`: None (the default lane-keeping task), a path to a task TOML file, or
-    /// a dict of config keys; `toml`: TOML text instead. `overrides`: a dict of config
-    /// keys (dotted paths such as `"reward.lateral"`, or nested dicts) applied on top.
-    /// Unknown keys are `ConfigError`s naming the key.
+    /// `config`: None (the default lane-keeping task), a built-in task id
+    /// (`"carpool/LaneKeepingHard-v0"`), a path to a task TOML file, or a dict of config
+    /// keys; `toml`: TOML text instead. `split`: one of the task's evaluation splits
+    /// (`"train"`, `"nominal"`, `"extreme"`); None: the task as written. `overrides`: a
+    /// dict of config keys (dotted paths such as `"reward.lateral"`, or nested dicts)
+    /// set on top (of the split). Unknown keys are `ConfigError`s naming the key.
     #[new]
-    #[pyo3(signature = (num_envs, config=None, overrides=None, num_threads=None, autoreset="next_step", env_index_offset=0, toml=None))]
+    #[pyo3(signature = (num_envs, config=None, overrides=None, num_threads=None, autoreset="next_step", env_index_offset=0, toml=None, split=None))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         num_envs: &Bound<'_, PyAny>,
@@ -357,6 +401,7 @@ impl BatchEngine {
         autoreset: &str,
         env_index_offset: u64,
         toml: Option<&str>,
+        split: Option<String>,
     ) -> PyResult<Self> {
         if num_envs.is_instance_of::<PyBool>() || !num_envs.is_instance_of::<PyInt>() {
             let np_int = py.import("numpy")?.getattr("integer")?;
@@ -388,25 +433,31 @@ impl BatchEngine {
                 "unknown autoreset mode {autoreset:?}; expected next_step, same_step or disabled"
             ))
         })?;
-        let (origin, table) = resolve_config(config, toml, overrides)?;
+        let (origin, table, over) = resolve_config(config, toml, overrides)?;
         let n = n as usize;
-        let (engine, config_toml) = call_detached(py, move || -> Result<_, CoreError> {
-            let cfg = TaskConfig::from_table(&origin, table)?;
+        let split_name = split.clone();
+        let (engine, config_toml, splits) = call_detached(py, move || -> Result<_, CoreError> {
+            let (cfg, splits) = build_config(&origin, table, &over, split_name.as_deref())?;
+            let splits: Vec<(String, String, u64)> =
+                splits.into_iter().map(|(name, s)| (name, s.description, s.eval_seed)).collect();
             let config_toml = cfg.to_toml_string();
             let task = Arc::new(LaneKeeping::new(cfg)?);
             let mut ec = EngineConfig::new(n);
             ec.num_threads = num_threads;
             ec.autoreset = mode;
             ec.env_index_offset = env_index_offset;
-            Ok((Engine::new(task, &ec)?, config_toml))
+            Ok((Engine::new(task, &ec)?, config_toml, splits))
         })?;
         Ok(Self {
             spec: engine.spec().clone(),
             param_names: engine.task().param_names().to_vec(),
+            diagnostic_names: engine.task().diagnostic_names().to_vec(),
             num_threads: engine.num_threads(),
             simd: format!("{:?}", engine.simd_level()),
             engine: Mutex::new(Some(engine)),
             config_toml,
+            split,
+            splits,
             num_envs: n,
             autoreset: mode,
             env_index_offset,
@@ -532,6 +583,17 @@ impl BatchEngine {
         let engine = guard.as_mut().expect("checked open");
         let s = slice_mut(&mut a, "out")?;
         let r = call_detached(py, move || engine.params(s));
+        self.watch(py, r)
+    }
+
+    /// Every env's diagnostics of its current state into `out` (float64 (N,
+    /// len(diagnostic_names))): lateral acceleration, axle grip use, sideslip.
+    fn diagnostics(&self, py: Python<'_>, out: &Bound<'_, PyAny>) -> PyResult<()> {
+        let mut guard = self.lock()?;
+        let mut a = readwrite::<f64>(out, "out", &[self.num_envs, self.diagnostic_names.len()])?;
+        let engine = guard.as_mut().expect("checked open");
+        let s = slice_mut(&mut a, "out")?;
+        let r = call_detached(py, move || engine.diagnostics(s));
         self.watch(py, r)
     }
 
@@ -679,6 +741,20 @@ impl BatchEngine {
         self.param_names.clone()
     }
     #[getter]
+    fn diagnostic_names(&self) -> Vec<&'static str> {
+        self.diagnostic_names.clone()
+    }
+    /// The evaluation split the config was resolved to (None: the task as written).
+    #[getter]
+    fn split(&self) -> Option<String> {
+        self.split.clone()
+    }
+    /// The task's evaluation splits: `[(name, description, eval_seed), ...]`.
+    #[getter]
+    fn splits(&self) -> Vec<(String, String, u64)> {
+        self.splits.clone()
+    }
+    #[getter]
     fn max_episode_steps(&self) -> u32 {
         self.spec.max_episode_steps
     }
@@ -706,5 +782,9 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("STATUS_NUMERICAL_FAILURE", o::STATUS_NUMERICAL_FAILURE)?;
     m.add("STATUS_ROAD_END", o::STATUS_ROAD_END)?;
     m.add("PARAM_NAMES", carpool_env::lane_keeping::PARAM_NAMES.to_vec())?;
+    m.add("DIAGNOSTIC_NAMES", carpool_env::lane_keeping::DIAGNOSTIC_NAMES.to_vec())?;
+    let tasks: Vec<(&str, &str)> = carpool_env::tasks::BUILTIN_TASKS.iter().map(|t| (t.id, t.file)).collect();
+    m.add("BUILTIN_TASKS", tasks)?;
+    m.add("REQUIRED_SPLITS", carpool_env::splits::REQUIRED_SPLITS.to_vec())?;
     Ok(())
 }

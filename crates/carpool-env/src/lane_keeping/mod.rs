@@ -14,7 +14,7 @@ pub mod vehicle_block;
 
 use std::sync::Arc;
 
-use carpool_dynamics::dynamic::DynamicState;
+use carpool_dynamics::dynamic::{DynamicState, HeldInput, Steer, derivative_of, tire_forces_of};
 use carpool_dynamics::params::VEHICLE_FIELDS;
 use carpool_dynamics::{F64x8, LANES, Mask8, Real, VehicleParams, preset};
 use rand::RngExt;
@@ -27,6 +27,7 @@ use crate::randomization::{EpisodeParams, Nominal, RandomizationConfig};
 use crate::rng::EnvRng;
 use crate::road::{Lookahead, Road, RoadCursor, RoadExtent, RoadPool, RoadPoolSpec, project_lanes, wrap_angle};
 use crate::spec::EnvSpec;
+use carpool_dynamics::tire::GRAVITY_MPS2;
 use lane_block::LaneBlock;
 use observation::{
     E_PSI, E_Y, FIRST_PREVIEW, ObsLayout, SPEED, STATUS_NUMERICAL_FAILURE, STATUS_OFF_LANE, STATUS_ROAD_END, STEER, VY,
@@ -55,6 +56,25 @@ pub const PARAM_NAMES: [&str; VEHICLE_FIELDS.len() + EPISODE_FIELDS.len()] = {
     out
 };
 
+/// Names of the diagnostics [`BlockTask::write_diagnostics`] reports, at the state after
+/// the last step with the steering held over it:
+/// * `lateral_accel_mps2`: a_y = V̇y + Vx·r, the lateral acceleration of the CG in the
+///   vehicle frame (left positive), m/s²;
+/// * `front_utilization`, `rear_utilization`: |Fy| / (μ·Fz) of each axle, 1 when it
+///   slides (the linear tire has no limit: there μ is taken as 1 and the value may
+///   exceed 1);
+/// * `sideslip_rad`: the body sideslip angle β = atan(Vy / Vx), rad;
+/// * `lateral_error_m`, `heading_error_rad`: e_y and e_ψ of the vehicle on its road,
+///   free of observation noise.
+pub const DIAGNOSTIC_NAMES: [&str; 6] = [
+    "lateral_accel_mps2",
+    "front_utilization",
+    "rear_utilization",
+    "sideslip_rad",
+    "lateral_error_m",
+    "heading_error_rad",
+];
+
 /// One env's bookkeeping outside the step path (what a step reads is in [`LaneBlock`]).
 #[derive(Debug, Clone)]
 pub struct LaneState {
@@ -79,6 +99,9 @@ pub struct LaneKeeping {
     rate_limit_rad_per_period: f64,
     /// Distance a vehicle at the nominal speed covers in a period (progress unit), m.
     nominal_step_m: f64,
+    /// Each road's sharpest |κ| (1/m) and index, gentlest first (for matching roads to
+    /// speed and friction at reset).
+    roads_by_curvature: Vec<(f64, u32)>,
 }
 
 fn load_vehicle(name: &str) -> Result<VehicleParams, EnvError> {
@@ -109,8 +132,14 @@ impl LaneKeeping {
         };
 
         let road_spec = &config.road.spec;
-        let pool =
-            RoadPool::build(&RoadPoolSpec { count: config.road.pool_size, road: road_spec.clone() }, config.road.seed)?;
+        let pool = RoadPool::build(
+            &RoadPoolSpec {
+                count: config.road.pool_size,
+                road: road_spec.clone(),
+                min_max_curvature_1pm: config.road.min_max_curvature_1pm,
+            },
+            config.road.seed,
+        )?;
         let roads = pool.roads().to_vec();
 
         let max_steer = nominal.presets.iter().map(|p| p.0.max_steer_rad).fold(vehicle.max_steer_rad, f64::max);
@@ -168,7 +197,14 @@ impl LaneKeeping {
                 row
             })
             .collect();
+        let mut roads_by_curvature: Vec<(f64, u32)> = roads
+            .iter()
+            .enumerate()
+            .map(|(k, road)| (road.table().iter().map(|p| p.curvature_1pm.abs()).fold(0.0, f64::max), k as u32))
+            .collect();
+        roads_by_curvature.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         Ok(Self {
+            roads_by_curvature,
             lookahead,
             rate_limit_rad_per_period: config.action.steer_rate_limit_radps * config.dt_s,
             nominal_step_m: config.speed_mps.max(1.0) * config.dt_s,
@@ -208,6 +244,21 @@ impl LaneKeeping {
             s_m: block.s_m.lane(i),
             vehicle: lane.params.vehicle,
         }
+    }
+
+    /// A road for an episode with `params`: uniform over the pool, or over the roads whose
+    /// sharpest curve the episode's speed and friction can hold
+    /// (`road.max_lateral_accel_fraction`).
+    fn draw_road(&self, params: &EpisodeParams, rng: &mut EnvRng) -> u32 {
+        let fraction = self.config.road.max_lateral_accel_fraction;
+        if fraction <= 0.0 {
+            return rng.random_range(0..self.roads.len() as u32);
+        }
+        let grip = if self.config.tire.saturates() { params.friction } else { 1.0 };
+        let v2 = params.speed_mps * params.speed_mps;
+        let max_curvature = if v2 > 0.0 { fraction * grip * GRAVITY_MPS2 / v2 } else { f64::INFINITY };
+        let fitting = self.roads_by_curvature.partition_point(|(k, _)| *k <= max_curvature).max(1);
+        self.roads_by_curvature[rng.random_range(0..fitting as u32) as usize].1
     }
 
     /// Projects lane `i` alone (after a reset) and writes its observation.
@@ -347,7 +398,7 @@ impl BlockTask for LaneKeeping {
 
     fn reset_lane(&self, block: &mut LaneBlock, i: usize, lane: &mut LaneState, rng: &mut EnvRng, obs: &mut [f32]) {
         let params = self.config.randomization.draw(&self.nominal, rng);
-        let road_index = rng.random_range(0..self.roads.len() as u32);
+        let road_index = self.draw_road(&params, rng);
         let road = &self.roads[road_index as usize];
         let s0 = road.random_start_s(rng, self.start_reserve_m);
         let init = &self.config.init;
@@ -369,7 +420,9 @@ impl BlockTask for LaneKeeping {
         b.vx_mps.set_lane(i, params.speed_mps);
         b.steer_rad.set_lane(i, 0.0);
         b.accel_mps2.set_lane(i, 0.0);
-        b.set_chassis(i, &params.vehicle, params.friction);
+        // The linear tire has no grip limit; its diagnostics measure grip use against μ = 1.
+        let grip_friction = if self.config.tire.saturates() { params.friction } else { 1.0 };
+        b.set_chassis(i, &params.vehicle, grip_friction);
         let tau = params.actuator_lag_s;
         block.road[i] = road_index;
         block.cursor[i] = road.cursor_at(s0);
@@ -512,6 +565,39 @@ impl BlockTask for LaneKeeping {
             f64::from(block.road[i]),
         ];
         episode[..extra.len()].copy_from_slice(&extra);
+    }
+
+    fn diagnostic_names(&self) -> &[&'static str] {
+        &DIAGNOSTIC_NAMES
+    }
+
+    fn write_diagnostics(&self, block: &LaneBlock, i: usize, _lane: &LaneState, out: &mut [f64]) {
+        let v = &block.vehicles;
+        let s = v.lane_state(i);
+        let chassis = v.lane_chassis(i);
+        let vx = v.vx_mps.lane(i);
+        let held = HeldInput::new(
+            &chassis,
+            vx,
+            Steer::new(v.steer_rad.lane(i)),
+            self.period.inv_blend_speed,
+            self.period.inv_relaxation,
+        );
+        let tire = self.config.tire;
+        let ds = derivative_of(tire, &chassis, &held, &s);
+        let forces = tire_forces_of(tire, &chassis, &held, &s);
+        // A copy of the cursor: the projection walks from it and the env's is untouched.
+        let mut cursor = block.cursor[i];
+        let p = self.roads[block.road[i] as usize].project(s.x_m, s.y_m, &mut cursor);
+        let values = [
+            ds.vy_mps + vx * s.yaw_rate_radps,
+            forces.front_utilization,
+            forces.rear_utilization,
+            s.vy_mps.atan2(vx),
+            p.e_y_m,
+            wrap_angle(s.yaw_rad - p.heading_rad),
+        ];
+        out[..values.len()].copy_from_slice(&values);
     }
 }
 

@@ -1,7 +1,9 @@
 //! Eight vehicles' physics as structure of arrays, and their integration over one
 //! control period: the part of a step that runs on SIMD lanes.
 
-use carpool_dynamics::dynamic::{Chassis, DynamicState, FialaTire, HeldDynamics, HeldInput, LinearTire, Steer, TireLaw};
+use carpool_dynamics::dynamic::{
+    Chassis, DynamicState, FialaTire, HeldDynamics, HeldInput, LinearTire, Steer, TireLaw,
+};
 use carpool_dynamics::math::SinCos;
 use carpool_dynamics::{F64x8, Integrator, Real, TireModel, VehicleParams};
 

@@ -28,7 +28,7 @@ pub use table::{
 impl RoadPoolSpec {
     /// A pool spec of `count` roads from `road`.
     pub fn new(road: RoadSpec, count: usize) -> Self {
-        Self { count, road }
+        Self { count, road, min_max_curvature_1pm: None }
     }
 }
 

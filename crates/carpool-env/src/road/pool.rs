@@ -23,6 +23,31 @@ pub struct RoadPoolSpec {
     pub count: usize,
     /// The road spec each road is built from.
     pub road: RoadSpec,
+    /// With `Some(κ_min)` (1/m, > 0, at most the spec's `max_curvature_1pm`), generated
+    /// road k of K gets the curvature bound κ_min·(κ_max/κ_min)^(k/(K−1)) and its
+    /// curvature-rate bound in proportion (so bends are entered over the same lengths),
+    /// κ_max being the spec's: a pool from gentle to tight roads. None (default): every
+    /// road has the spec's bounds. Ignored for fixed roads.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_max_curvature_1pm: Option<f64>,
+}
+
+impl RoadPoolSpec {
+    /// The spec of road `k`: the shared one, or with its curvature bounds spread
+    /// ([`RoadPoolSpec::min_max_curvature_1pm`]).
+    fn road_spec(&self, k: usize) -> RoadSpec {
+        let mut road = self.road.clone();
+        if let (Some(k_min), RoadSpec::Generated { max_curvature_1pm, max_curvature_rate_1pm2, .. }) =
+            (self.min_max_curvature_1pm, &mut road)
+        {
+            let k_max = *max_curvature_1pm;
+            let frac = if self.count > 1 { k as f64 / (self.count - 1) as f64 } else { 1.0 };
+            let bound = k_min * (k_max / k_min).powf(frac);
+            *max_curvature_rate_1pm2 *= bound / k_max;
+            *max_curvature_1pm = bound;
+        }
+        road
+    }
 }
 
 /// K roads, shared read-only by all envs (`Arc<Road>`): an env keeps only the index of its
@@ -48,7 +73,7 @@ impl RoadPool {
         }
         let roads = if spec.road.is_random() {
             (0..spec.count)
-                .map(|k| spec.road.build(&mut road_stream(seed, k as u64)).map(Arc::new))
+                .map(|k| spec.road_spec(k).build(&mut road_stream(seed, k as u64)).map(Arc::new))
                 .collect::<Result<Vec<_>, _>>()?
         } else {
             let road = Arc::new(spec.road.build(&mut road_stream(seed, 0))?);

@@ -2,6 +2,9 @@
 #   make demo   build everything and run the main example
 #   make test   cargo tests (release) + Python tests
 #   make train  train PPO (randomized vehicles) and compare it with the baseline controllers
+#   make benchmark    the classical controllers and the zero policy on every split of the hard task
+#   make leaderboard  train PPO on the hard task with and without randomization (~2 x 12 min),
+#                     benchmark everything, write docs/leaderboard.md
 SHELL := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
 .DEFAULT_GOAL := build
@@ -22,7 +25,7 @@ PY_TARGET_DIR := target-py
 # the Rust rayon pool.
 TEST_ENV := OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 
-.PHONY: venv build build-cli build-py test demo train bench fmt lint clean distclean
+.PHONY: venv build build-cli build-py test demo train benchmark leaderboard bench fmt lint clean distclean
 
 venv: $(STAMP)
 .venv: $(STAMP)
@@ -58,6 +61,15 @@ demo: $(STAMP) build
 TRAIN_ARGS ?=
 train: $(STAMP) build-py
 	$(TEST_ENV) $(VPY) python/examples/train_ppo.py $(TRAIN_ARGS)
+
+# Pass options with BENCHMARK_ARGS, e.g. BENCHMARK_ARGS="--tasks carpool/LaneKeeping-v0 --episodes 64".
+BENCHMARK_ARGS ?=
+benchmark: $(STAMP) build-py
+	$(TEST_ENV) $(VPY) -m carpool.benchmark $(BENCHMARK_ARGS)
+
+LEADERBOARD_ARGS ?=
+leaderboard: $(STAMP) build-py
+	$(TEST_ENV) $(VPY) python/examples/leaderboard.py $(LEADERBOARD_ARGS)
 
 bench: build
 	cargo bench --workspace

@@ -9,17 +9,26 @@ actions (N, action_dim)``.
 Figures, per episode then averaged over episodes (each episode counts once):
 
 * ``mean_return`` (and ``std_return``): the sum of rewards of an episode;
-* ``lateral_rms_m``: RMS of e_y over the episode's steps, m;
-* ``heading_rms_rad``: RMS of e_ψ, rad;
 * ``lane_departure_fraction``: fraction of episodes terminated by leaving the lane
   (status bit ``STATUS_OFF_LANE``), apart from ``failure_fraction`` (numerical failure,
   ``STATUS_NUMERICAL_FAILURE``);
-* ``mean_length``: steps per episode.
+* ``mean_length``: steps per episode;
+* the metrics of :mod:`carpool.metrics`: ``lateral_rms_m``, ``sdlp_m`` (standard
+  deviation of lateral position), ``heading_rms_rad``, the ISO 11270 comfort
+  fractions (``lateral_accel_exceed_fraction``, ``lateral_jerk_exceed_fraction``,
+  ``comfort_violation_fraction``) and the axle saturation fractions
+  (``front_saturation_fraction``, ``rear_saturation_fraction``,
+  ``saturation_fraction``).
 
-e_y and e_ψ are taken from the observations after each step, in SI units (undoing the
-task's normalization). Evaluation is deterministic: the env is reset with ``seed`` and
+e_y, e_ψ, the lateral acceleration and the axles' grip use are the engine's
+noise-free diagnostics after each step (:meth:`carpool.VectorEnv.get_diagnostics`);
+an engine without diagnostics (a shared-memory client) gives e_y and e_ψ from the
+observations (with their noise, undoing the task's normalization) and NaN comfort and
+saturation figures. Evaluation is deterministic: the env is reset with ``seed`` and
 env i runs its share of the episodes (episodes are assigned to envs up front, so short
-episodes are not over-represented).
+episodes are not over-represented). ``carpool.benchmark`` fixes the rest of the
+protocol (one episode per env, the split's seed), so that every evaluation of a split
+runs the same episodes.
 """
 
 from __future__ import annotations
@@ -34,8 +43,12 @@ from gymnasium.vector import AutoresetMode
 
 from carpool._core import STATUS_NUMERICAL_FAILURE, STATUS_OFF_LANE
 from carpool.controllers import _engine
+from carpool.errors import InputError, InputTypeError
+from carpool.metrics import METRIC_NAMES, episode_metrics
 
 __all__ = ["EvalResult", "as_policy", "evaluate", "trajectory"]
+
+_PER_EPISODE = ("returns", "lengths", "lateral_rms_per_episode", "heading_rms_per_episode", "departed", "per_episode")
 
 
 @dataclass
@@ -50,16 +63,26 @@ class EvalResult:
     lane_departure_fraction: float
     failure_fraction: float
     mean_length: float
+    sdlp_m: float = math.nan
+    lateral_accel_exceed_fraction: float = math.nan
+    lateral_jerk_exceed_fraction: float = math.nan
+    comfort_violation_fraction: float = math.nan
+    front_saturation_fraction: float = math.nan
+    rear_saturation_fraction: float = math.nan
+    saturation_fraction: float = math.nan
     returns: list[float] = field(default_factory=list, repr=False)
     lengths: list[int] = field(default_factory=list, repr=False)
     lateral_rms_per_episode: list[float] = field(default_factory=list, repr=False)
     heading_rms_per_episode: list[float] = field(default_factory=list, repr=False)
     departed: list[bool] = field(default_factory=list, repr=False)
+    #: Every metric of :data:`carpool.metrics.METRIC_NAMES` per episode, in episode order.
+    per_episode: dict[str, list[float]] = field(default_factory=dict, repr=False)
 
     def to_dict(self, per_episode: bool = False) -> dict[str, Any]:
+        """The figures as a dict (with the per-episode lists when ``per_episode``)."""
         d = asdict(self)
         if not per_episode:
-            for k in ("returns", "lengths", "lateral_rms_per_episode", "heading_rms_per_episode", "departed"):
+            for k in _PER_EPISODE:
                 d.pop(k)
         return d
 
@@ -110,6 +133,27 @@ def _actions(a: Any, n: int, ad: int) -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
+class _EpisodeLog:
+    """Per-env series of the current episode: one row per env, one column per step."""
+
+    def __init__(self, n: int, max_steps: int) -> None:
+        self.cols = max_steps + 1
+        self.series = {k: np.zeros((n, self.cols)) for k in ("e_y", "e_psi", "a_y", "front", "rear")}
+        self.count = np.zeros(n, np.int64)
+
+    def record(self, rows: np.ndarray, values: dict[str, np.ndarray]) -> None:
+        idx = np.flatnonzero(rows & (self.count < self.cols))
+        at = self.count[idx]
+        for k, v in values.items():
+            self.series[k][idx, at] = v[idx]
+        self.count[rows] += 1
+
+    def take(self, i: int) -> dict[str, np.ndarray]:
+        k = min(int(self.count[i]), self.cols)
+        self.count[i] = 0
+        return {name: s[i, :k].copy() for name, s in self.series.items()}
+
+
 def evaluate(
     policy: Any,
     vector_env: Any,
@@ -124,10 +168,13 @@ def evaluate(
 
     ``seed``: the seed of the reset that starts the evaluation (None: continue the
     streams). ``deterministic`` and ``normalize`` apply to SB3 models (see
-    :func:`as_policy`).
+    :func:`as_policy`). In SAME_STEP mode the last step of each episode has no
+    diagnostics (the engine has already reset it), so it is left out of the series.
     """
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)):
+        raise InputTypeError(f"episodes must be an int, got {type(episodes).__name__} {episodes!r}")
     if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+        raise InputError(f"episodes must be >= 1, got {episodes}")
     act = as_policy(policy, normalize, deterministic)
     n = int(vector_env.num_envs)
     mode = getattr(vector_env, "autoreset_mode", AutoresetMode.NEXT_STEP)
@@ -135,17 +182,20 @@ def evaluate(
     od = obs.shape[1]
     ad = int(np.prod(vector_env.single_action_space.shape))
     g = _gains(vector_env, od)
+    dt_s = float(getattr(vector_env, "dt_s", 0.05))
+    diag_names = list(getattr(vector_env, "diagnostic_names", ()))
+    has_diag = "lateral_accel_mps2" in diag_names and hasattr(vector_env, "get_diagnostics")
     quota = np.full(n, episodes // n, np.int64)
     quota[: episodes % n] += 1
     done_count = np.zeros(n, np.int64)
     ret = np.zeros(n)
-    sq_y = np.zeros(n)
-    sq_psi = np.zeros(n)
     steps = np.zeros(n, np.int64)
     pending = np.zeros(n, np.bool_)  # NEXT_STEP: this step only resets these envs
     res = EvalResult(episodes, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    res.per_episode = {k: [] for k in METRIC_NAMES}
     fails = 0
     max_ep = int(getattr(vector_env, "max_episode_steps", 10_000))
+    log = _EpisodeLog(n, max_ep)
     limit = (int(quota.max()) + 1) * (max_ep + 1) + 10
     for _ in range(limit):
         if (done_count >= quota).all():
@@ -166,15 +216,26 @@ def evaluate(
                 status = np.where(done, fi["status"], infos.get("status", 0))
         elif "status" in infos:
             status = infos["status"]
-        e_y = last[:, 0] / g[0]
-        e_psi = last[:, 1] / g[1]
+        if has_diag:
+            d = vector_env.get_diagnostics()
+            values = {
+                "e_y": d["lateral_error_m"],
+                "e_psi": d["heading_error_rad"],
+                "a_y": d["lateral_accel_mps2"],
+                "front": d["front_utilization"],
+                "rear": d["rear_utilization"],
+            }
+            # SAME_STEP: an env that ended is already in its next episode.
+            rows = valid & ~done if mode == AutoresetMode.SAME_STEP else valid
+        else:
+            values = {"e_y": last[:, 0] / g[0], "e_psi": last[:, 1] / g[1]}
+            rows = valid
+        log.record(rows, values)
         ret[valid] += rew[valid]
-        sq_y[valid] += e_y[valid] ** 2
-        sq_psi[valid] += e_psi[valid] ** 2
         steps[valid] += 1
         for i in np.flatnonzero(done):
+            series = log.take(i)
             if done_count[i] < quota[i]:
-                k = max(int(steps[i]), 1)
                 if term[i]:
                     if status is not None:
                         off = bool(status[i] & STATUS_OFF_LANE)
@@ -185,13 +246,23 @@ def evaluate(
                 else:
                     off = failed = False
                 fails += failed
+                m = episode_metrics(
+                    dt_s,
+                    series["e_y"],
+                    series["e_psi"],
+                    series["a_y"] if has_diag else None,
+                    series["front"] if has_diag else None,
+                    series["rear"] if has_diag else None,
+                )
+                for k in METRIC_NAMES:
+                    res.per_episode[k].append(m[k])
                 res.returns.append(float(ret[i]))
                 res.lengths.append(int(steps[i]))
-                res.lateral_rms_per_episode.append(math.sqrt(sq_y[i] / k))
-                res.heading_rms_per_episode.append(math.sqrt(sq_psi[i] / k))
+                res.lateral_rms_per_episode.append(m["lateral_rms_m"])
+                res.heading_rms_per_episode.append(m["heading_rms_rad"])
                 res.departed.append(off)
             done_count[i] += 1
-            ret[i] = sq_y[i] = sq_psi[i] = 0.0
+            ret[i] = 0.0
             steps[i] = 0
         if mode == AutoresetMode.NEXT_STEP:
             pending = done.copy()
@@ -199,15 +270,16 @@ def evaluate(
             obs, _ = vector_env.reset(options={"reset_mask": done})
     m = len(res.returns)
     if m == 0:
-        raise RuntimeError("no episode finished within the step limit")
+        raise InputError("no episode finished within the step limit")
     res.episodes = m
     res.mean_return = float(np.mean(res.returns))
     res.std_return = float(np.std(res.returns))
-    res.lateral_rms_m = float(np.mean(res.lateral_rms_per_episode))
-    res.heading_rms_rad = float(np.mean(res.heading_rms_per_episode))
     res.lane_departure_fraction = float(np.mean(res.departed))
     res.failure_fraction = fails / m
     res.mean_length = float(np.mean(res.lengths))
+    for k in METRIC_NAMES:
+        values_k = np.asarray(res.per_episode[k], np.float64)
+        setattr(res, k, float(np.mean(values_k)) if not np.isnan(values_k).all() else math.nan)
     return res
 
 

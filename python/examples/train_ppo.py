@@ -4,6 +4,12 @@ baseline controllers, and write the model, a results file and a plot.
     python python/examples/train_ppo.py                       # randomized vehicles
     python python/examples/train_ppo.py --no-randomize        # the nominal sedan only
     python python/examples/train_ppo.py --minutes 7 --out out/train/randomized
+    python python/examples/train_ppo.py --task carpool/LaneKeepingHard-v0 --minutes 12   # the hard task
+
+``--task`` picks any registered task; ``--no-randomize`` trains on its ``nominal``
+split instead of its ``train`` split. For tasks other than LaneKeeping-v0 the final
+evaluation is the benchmark's (:func:`carpool.benchmark.evaluate_split`) on each of
+``--final-splits``.
 
 Trains on ``carpool/LaneKeeping-v0`` (domain randomization of mass, yaw inertia and
 cornering stiffnesses around the sedan) or, with ``--no-randomize``,
@@ -43,10 +49,16 @@ NOMINAL_ID = "carpool/LaneKeepingNominal-v0"
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--task", default=RANDOMIZED_ID, help=f"task id (default {RANDOMIZED_ID})")
     p.add_argument("--randomize", dest="randomize", action="store_true", default=True,
-                   help="train with domain randomization (carpool/LaneKeeping-v0; default)")
+                   help="train with the task's domain randomization (its train split; default)")
     p.add_argument("--no-randomize", dest="randomize", action="store_false",
-                   help="train on the nominal sedan only (carpool/LaneKeepingNominal-v0)")
+                   help="train on the task's nominal split (for LaneKeeping-v0: the nominal sedan, "
+                        "as carpool/LaneKeepingNominal-v0)")
+    p.add_argument("--final-splits", default="train,nominal,extreme",
+                   help="splits of the final evaluation for tasks other than LaneKeeping-v0")
+    p.add_argument("--net", default="64,64", help="hidden layer sizes of policy and value nets (default 64,64)")
+    p.add_argument("--ent-coef", type=float, default=0.0, help="PPO entropy coefficient (default 0)")
     p.add_argument("--timesteps", type=int, default=3_000_000, help="training steps (upper bound; default 3e6)")
     p.add_argument("--minutes", type=float, default=7.0, help="wall-clock budget of the training, min (default 7)")
     p.add_argument("--num-envs", type=int, default=32, help="parallel envs (default 32)")
@@ -84,8 +96,11 @@ def train(args: argparse.Namespace, log: Any = print) -> dict[str, Any]:
     from carpool.sb3 import CarpoolVecEnv
 
     torch.set_num_threads(1)
-    env_id = RANDOMIZED_ID if args.randomize else NOMINAL_ID
+    split = None if args.randomize else "nominal"
+    env_id = args.task if args.randomize or args.task != RANDOMIZED_ID else NOMINAL_ID
     kwargs = {k: v for k, v in ENV_IDS[env_id].items()}
+    if env_id != NOMINAL_ID:
+        kwargs["split"] = split
     venv = CarpoolVecEnv(args.num_envs, seed=args.seed, num_threads=args.threads, **kwargs)
     venv = VecNormalize(VecMonitor(venv), norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=0.99)
     model = PPO(
@@ -98,13 +113,14 @@ def train(args: argparse.Namespace, log: Any = print) -> dict[str, Any]:
         gamma=0.99,
         gae_lambda=0.95,
         clip_range=0.2,
-        ent_coef=0.0,
-        policy_kwargs=dict(net_arch=[64, 64], log_std_init=-1.0),
+        ent_coef=args.ent_coef,
+        policy_kwargs=dict(net_arch=[int(h) for h in args.net.split(",")], log_std_init=-1.0),
         seed=args.seed,
         device="cpu",
         verbose=0,
     )
-    ev = eval_env("sedan", min(args.eval_episodes, 16), args.threads)
+    ev = carpool.VectorEnv(min(args.eval_episodes, 16), config=args.task, split="nominal", seed=0,
+                           num_threads=args.threads, info_keys=("status",))
     history: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     budget_s = args.minutes * 60.0
@@ -148,7 +164,7 @@ def train(args: argparse.Namespace, log: Any = print) -> dict[str, Any]:
     log(f"trained {steps} steps in {train_s:.0f} s ({steps / train_s:.0f} steps/s)")
     ev.close()
     return {"model": model, "vecnorm": venv, "history": history, "train_s": train_s, "timesteps": steps,
-            "env_id": env_id}
+            "env_id": env_id if split is None else f"{env_id} (split {split})"}
 
 
 def compare(model: Any, vecnorm: Any, vehicles: list[str], baselines: list[str], episodes: int, seed: int,
@@ -166,6 +182,24 @@ def compare(model: Any, vecnorm: Any, vehicles: list[str], baselines: list[str],
             r = carpool.evaluate(pol, env, episodes, seed=seed, normalize=norm)
             rows.append({"policy": name, "vehicle": veh, **r.to_dict()})
         env.close()
+    return rows
+
+
+def compare_splits(model: Any, vecnorm: Any, task: str, splits: list[str], baselines: list[str], episodes: int,
+                   threads: int = 1, label: str = "ppo") -> list[dict[str, Any]]:
+    """The benchmark's evaluation (fixed seeds, one episode per env) of the agent and each
+    baseline on each split of ``task``; rows keyed like :func:`compare` (``vehicle`` holds
+    the split)."""
+    from carpool.benchmark import evaluate_split
+
+    rows = []
+    for split in splits:
+        r = evaluate_split(model, task, split, episodes, normalize=vecnorm, num_threads=threads)
+        rows.append({"policy": label, "vehicle": split, **r.to_dict()})
+        for b in baselines:
+            r = evaluate_split(None, task, split, episodes, num_threads=threads,
+                               make_policy=lambda env, b=b: carpool.controllers.make(b, env))
+            rows.append({"policy": b, "vehicle": split, **r.to_dict()})
     return rows
 
 
@@ -230,7 +264,8 @@ def trajectories(model: Any, vecnorm: Any, seed: int = 7, baseline: str = "lqr")
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     name = "randomized" if args.randomize else "nominal"
-    out = Path(args.out or f"out/train_ppo/{name}")
+    task_dir = "" if args.task == RANDOMIZED_ID else args.task.split("/")[-1] + "/"
+    out = Path(args.out or f"out/train_ppo/{task_dir}{name}")
     out.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
     tr = train(args)
@@ -238,9 +273,15 @@ def main(argv: list[str] | None = None) -> int:
     tr["vecnorm"].save(str(out / "vecnormalize.pkl"))
     vehicles = [v for v in args.vehicles.split(",") if v]
     baselines = [b for b in args.baselines.split(",") if b]
-    print(f"evaluating on {vehicles} ({args.final_episodes} episodes each, randomization off)...")
-    rows = compare(tr["model"], tr["vecnorm"], vehicles, baselines, args.final_episodes, args.seed + 1000,
-                   args.threads, label=f"ppo ({name})")
+    if args.task == RANDOMIZED_ID:
+        print(f"evaluating on {vehicles} ({args.final_episodes} episodes each, randomization off)...")
+        rows = compare(tr["model"], tr["vecnorm"], vehicles, baselines, args.final_episodes, args.seed + 1000,
+                       args.threads, label=f"ppo ({name})")
+    else:
+        splits = [s for s in args.final_splits.split(",") if s]
+        print(f"evaluating on the splits {splits} of {args.task} ({args.final_episodes} episodes each)...")
+        rows = compare_splits(tr["model"], tr["vecnorm"], args.task, splits, baselines, args.final_episodes,
+                              args.threads, label=f"ppo ({name})")
     md = table(rows)
     print(md)
     results = {
@@ -256,9 +297,11 @@ def main(argv: list[str] | None = None) -> int:
     (out / "results.json").write_text(json.dumps(results, indent=2))
     (out / "results.md").write_text(
         f"# PPO on {tr['env_id']} ({tr['timesteps']} steps, {tr['train_s']:.0f} s)\n\n{md}")
-    if args.plot:
+    if args.plot and args.task == RANDOMIZED_ID:
         plot(out / "plot.png", tr["history"], trajectories(tr["model"], tr["vecnorm"]),
              f"PPO on {tr['env_id']}")
+    elif args.plot:
+        plot(out / "plot.png", tr["history"], {}, f"PPO on {tr['env_id']}")
     print(f"wrote {out}/model.zip, vecnormalize.pkl, results.json, results.md"
           + (", plot.png" if args.plot else "") + f" ({time.perf_counter() - t_all:.0f} s in all)")
     tr["vecnorm"].close()

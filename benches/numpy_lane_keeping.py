@@ -5,7 +5,7 @@ otherwise write, vectorized over envs.
 It implements the same task as the Rust `LaneKeeping` with its default config
 (`configs/tasks/lane_keeping.toml`):
 
-* physics: the nonlinear dynamic bicycle model with linear tires (EQUATIONS.md §3) and
+* physics: the nonlinear dynamic bicycle model with linear tires (`docs/equations.md` §3) and
   the low-speed blend towards the kinematic model, classic RK4, 5 sub-steps of 0.01 s
   per 0.05 s control period, steering held over the period;
 * roads: a pool of 16 random open roads of 1500 m (straights and arcs joined by
@@ -275,7 +275,7 @@ def straight_pool(length_m=ROAD_LENGTH_M):
 
 
 def derivative(x, y, psi, vy, r, vx, delta, lf, lr, cf, cr, m, iz, w, kin_gain, vy_kin, r_kin, inv_vx):
-    """The dynamic bicycle model (EQUATIONS §3) blended to the kinematic one below the
+    """The dynamic bicycle model (`docs/equations.md` §3) blended to the kinematic one below the
     blend speed."""
     theta_f = np.arctan((vy + lf * r) * inv_vx)
     theta_r = np.arctan((vy - lr * r) * inv_vx)

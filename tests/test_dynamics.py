@@ -1,6 +1,6 @@
-"""carpool.dynamics from Python: the physics of EQUATIONS.md, and the error contract.
+"""carpool.dynamics from Python: the physics of docs/equations.md, and the error contract.
 
-Symbols and sections (§) refer to /shared/reference/EQUATIONS.md.
+Symbols and sections (§) refer to docs/equations.md.
 """
 
 from __future__ import annotations

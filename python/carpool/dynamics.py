@@ -1,6 +1,6 @@
 """Vehicle models of carpool: open-loop simulation, linearization, Ackermann geometry, presets.
 
-All quantities are SI: m, s, kg, rad, N, N/rad (see ``EQUATIONS.md``).
+All quantities are SI: m, s, kg, rad, N, N/rad (see ``docs/equations.md``).
 
 Models and their columns:
 

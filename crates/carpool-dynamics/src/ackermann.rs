@@ -1,4 +1,4 @@
-//! Ackermann steering geometry (EQUATIONS §2).
+//! Ackermann steering geometry (`docs/equations.md` §2).
 
 use crate::{DynamicsError, VehicleParams};
 

@@ -1,4 +1,4 @@
-//! The kinematic bicycle model with front and rear steering (EQUATIONS §1).
+//! The kinematic bicycle model with front and rear steering (`docs/equations.md` §1).
 
 use crate::integrate::OdeState;
 use crate::math::{atan, sin_cos, tan};

@@ -1,4 +1,4 @@
-//! Lateral vehicle dynamics: the models of carpool's `EQUATIONS.md`.
+//! Lateral vehicle dynamics: the models of `docs/equations.md`.
 //!
 //! * [`kinematic`]: the kinematic bicycle model with front and rear steering (§1).
 //! * [`ackermann`]: outer/inner wheel angles (§2).

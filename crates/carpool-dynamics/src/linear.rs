@@ -1,4 +1,4 @@
-//! The linearized lateral model ẋ = A·x + B·δ with x = (Vy, r) (EQUATIONS §4).
+//! The linearized lateral model ẋ = A·x + B·δ with x = (Vy, r) (`docs/equations.md` §4).
 
 use crate::dynamic::DynamicState;
 use crate::math::sin_cos;

@@ -1,6 +1,6 @@
 //! The lane-keeping environment: roads, road errors, the task and its randomization.
 //!
-//! * [`road`]: centreline tables, builders, projection to road errors (EQUATIONS §5).
+//! * [`road`]: centreline tables, builders, projection to road errors (`docs/equations.md` §5).
 //! * [`lane_keeping`]: the task — observation, action, reward, termination.
 //! * [`randomization`]: per-env parameter draws at reset.
 //! * [`config`]: the task's TOML configuration.

@@ -1,4 +1,4 @@
-//! LQR on the road-error model (Rajamani ch. 3, from the linear model of EQUATIONS §4).
+//! LQR on the road-error model (Rajamani ch. 3, from the linear model of `docs/equations.md` §4).
 //!
 //! State x = (e_y, ė_y, e_ψ, ė_ψ), input δ; with axle stiffnesses Cf, Cr:
 //!

@@ -6,7 +6,7 @@
 //! * [`PurePursuit`]: geometric pursuit of a point on the road ahead (found from e_y, e_ψ
 //!   and the previewed curvature), about the rear axle, with an understeer correction.
 //! * [`Lqr`]: LQR on the 4-state road-error model (Rajamani, *Vehicle Dynamics and
-//!   Control*, ch. 3) built from the linear model of EQUATIONS §4, discretized at the
+//!   Control*, ch. 3) built from the linear model of `docs/equations.md` §4, discretized at the
 //!   task's control period and solved by Riccati iteration at construction, gain-scheduled
 //!   by speed, with the steady-state curvature feed-forward.
 //!

@@ -8,7 +8,7 @@
 //! ```
 //!
 //! where the second term (u = 1 by default, 0 for the purely geometric law) adds the
-//! understeer of the dynamic vehicle (EQUATIONS §4). Lookahead ℓ = max(ℓ_min, t·V).
+//! understeer of the dynamic vehicle (`docs/equations.md` §4). Lookahead ℓ = max(ℓ_min, t·V).
 
 use super::{Common, ControllerError, Gains, TaskInfo, check_gain, unknown_gain};
 

@@ -2,7 +2,7 @@
 //!
 //! * [`Road`]: an immutable table of samples at uniform arc-length spacing joined by exact
 //!   arcs, shared by all envs as `Arc<Road>`; [`Road::project`] gives the errors of
-//!   EQUATIONS §5 (s, e_y, road heading, curvature) in O(1) per step from a per-env
+//!   `docs/equations.md` §5 (s, e_y, road heading, curvature) in O(1) per step from a per-env
 //!   [`RoadCursor`]; [`Road::curvature_at`] and [`Road::pose_at`] give the preview ahead.
 //! * [`RoadSpec`]: how to build one (segments, a CSV point file, or the random generator),
 //!   from TOML with [`RoadSpec::from_toml_file`].

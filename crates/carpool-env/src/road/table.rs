@@ -138,7 +138,7 @@ impl RoadPose {
     }
 }
 
-/// A vehicle point projected onto the road (EQUATIONS §5).
+/// A vehicle point projected onto the road (`docs/equations.md` §5).
 /// `T = f64` for one vehicle; [`F64x8`] for a lane group, each lane on its own road
 /// ([`project_lanes`](super::project_lanes)).
 #[derive(Debug, Clone, Copy, PartialEq)]

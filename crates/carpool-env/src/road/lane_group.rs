@@ -2,7 +2,9 @@
 
 use carpool_dynamics::{F64x8, LANES, Mask8, Real};
 
-use super::table::{IntervalStart, Projection, Road, RoadCursor, RoadExtent};
+use super::lanewise::{IntervalStart, RoadExtent};
+use super::projection::{Projection, RoadCursor};
+use super::table::Road;
 
 impl IntervalStart<F64x8> {
     fn set_lane(&mut self, i: usize, v: &IntervalStart<f64>) {

@@ -8,22 +8,24 @@
 //!   from TOML with [`RoadSpec::from_toml_file`].
 //! * [`RoadPool`]: the K roads envs draw from on reset.
 
+mod build;
 mod error;
 pub mod generate;
 mod lane_group;
+mod lanewise;
 pub mod points;
 mod pool;
+mod projection;
 mod spec;
 mod table;
 
 pub use error::RoadError;
 pub use lane_group::project_lanes;
+pub use lanewise::{RoadExtent, wrap_angle};
 pub use pool::{RoadPool, RoadPoolSpec, road_stream};
+pub use projection::{FALLBACK_LATERAL_LANES, MAX_WALK_STEPS, ProjectTrace, Projection, RoadCursor};
 pub use spec::{DEFAULT_DS_M, DEFAULT_LANE_WIDTH_M, RoadSpec, Segment, TurnDirection};
-pub use table::{
-    FALLBACK_LATERAL_LANES, Lookahead, MAX_TURN_PER_INTERVAL_RAD, MAX_WALK_STEPS, ProjectTrace, Projection, Road,
-    RoadCursor, RoadExtent, RoadPose, RoadSample, StartPose, wrap_angle,
-};
+pub use table::{Lookahead, MAX_TURN_PER_INTERVAL_RAD, Road, RoadPose, RoadSample, StartPose};
 
 impl RoadPoolSpec {
     /// A pool spec of `count` roads from `road`.

@@ -19,6 +19,9 @@ Two ways to drive it:
   ``iter_samples`` keeps the next batch in flight while the driver consumes the
   current one, so the actors step while the learner works.
 
+The actor is in :mod:`carpool.ray.actor`, the policies in :mod:`carpool.ray.policies`,
+the fault handling in :mod:`carpool.ray.faults`.
+
 Faults: when an actor dies (its process exits, its node goes away, ``ray.kill``), the
 fleet either raises :class:`ActorFailedError` naming the actor and the env index
 range it held (``on_actor_failure="raise"``), or lets Ray restart the actor
@@ -31,8 +34,6 @@ marks the reset envs in ``infos["fault_reset"]`` / :attr:`Rollout.fault_reset`.
 from __future__ import annotations
 
 import os
-import time
-import uuid
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -42,8 +43,10 @@ import ray
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
-from ray.exceptions import ActorDiedError, GetTimeoutError, RayActorError
 
+from carpool.ray.actor import _EnvActor
+from carpool.ray.faults import ActorFailedError, FaultEvent, FaultHandling
+from carpool.ray.policies import ConstantPolicy, LinearPolicy
 from carpool.vector_env import VectorEnv, _autoreset_mode, _entropy_seed
 
 __all__ = [
@@ -56,40 +59,6 @@ __all__ = [
 ]
 
 _FAILURE_MODES = ("restart", "raise")
-
-
-class ActorFailedError(RuntimeError):
-    """An actor of a :class:`RolloutFleet` died (or could not be restarted).
-
-    Attributes: ``actor_index``, ``env_indices`` (range of the fleet's env indices the
-    actor held), ``cause`` (the exception Ray raised, or None).
-    """
-
-    def __init__(self, message: str, actor_index: int, env_indices: range, cause: BaseException | None = None):
-        super().__init__(message)
-        self.actor_index = actor_index
-        self.env_indices = env_indices
-        self.cause = cause
-
-
-@dataclass(frozen=True)
-class FaultEvent:
-    """One actor failure seen by the fleet.
-
-    ``env_indices``: the fleet env indices the actor held (all of them were reset when
-    ``restarted``); ``reset_seed``: the seed those envs were reset with; ``step``: the
-    fleet's step counter (env steps per env) when the fault was seen; ``cause``: what
-    Ray reported; ``old_pid``/``new_pid``: the actor's process before and after.
-    """
-
-    actor_index: int
-    env_indices: range
-    restarted: bool
-    reset_seed: int | None
-    step: int
-    cause: str
-    old_pid: int | None = None
-    new_pid: int | None = None
 
 
 @dataclass
@@ -120,155 +89,6 @@ class Rollout:
     @property
     def num_env_steps(self) -> int:
         return int(self.rewards.size)
-
-
-class ConstantPolicy:
-    """A policy for :meth:`RolloutFleet.sample`: the same action for every env."""
-
-    def __init__(self, action: Sequence[float] | np.ndarray):
-        self.action = np.asarray(action, dtype=np.float32).reshape(-1)
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return np.broadcast_to(self.action, (obs.shape[0], self.action.size)).astype(np.float32)
-
-
-class LinearPolicy:
-    """A policy for :meth:`RolloutFleet.sample`: ``clip(obs @ weight + bias, low, high)``.
-
-    ``weight``: (obs_dim, action_dim); ``bias``: (action_dim,) or None.
-    """
-
-    def __init__(
-        self,
-        weight: np.ndarray,
-        bias: np.ndarray | None = None,
-        low: float = -1.0,
-        high: float = 1.0,
-    ):
-        self.weight = np.asarray(weight, dtype=np.float32)
-        if self.weight.ndim != 2:
-            raise ValueError(f"weight must be (obs_dim, action_dim), got shape {self.weight.shape}")
-        self.bias = (
-            np.zeros(self.weight.shape[1], np.float32) if bias is None else np.asarray(bias, dtype=np.float32)
-        )
-        self.low, self.high = float(low), float(high)
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        a = obs @ self.weight
-        a += self.bias
-        np.clip(a, self.low, self.high, out=a)
-        return a
-
-
-# --------------------------------------------------------------------------- actor
-class _EnvActor:
-    """One ``carpool.VectorEnv`` in a Ray actor (see :class:`RolloutFleet`)."""
-
-    def __init__(
-        self,
-        actor_index: int,
-        num_envs: int,
-        env_index_offset: int,
-        config: Any,
-        seed: int,
-        num_threads: int | None,
-        autoreset_mode: str,
-        info_keys: tuple[str, ...],
-        overrides: Mapping[str, Any],
-    ) -> None:
-        ctx = ray.get_runtime_context()
-        if num_threads is None:
-            cpus = float(ctx.get_assigned_resources().get("CPU", 1.0))
-            num_threads = max(1, int(cpus))
-        self._index = actor_index
-        self._env = VectorEnv(
-            num_envs,
-            config=config,
-            seed=seed,
-            num_threads=num_threads,
-            autoreset_mode=autoreset_mode,
-            copy=False,  # results are serialized before the next call writes the buffers
-            info_keys=info_keys,
-            env_index_offset=env_index_offset,
-            **dict(overrides),
-        )
-        self._obs: np.ndarray | None = None  # last observation (a copy)
-        self._ready = False
-        self._incarnation = uuid.uuid4().hex
-        self._reconstructed = bool(ctx.was_current_actor_reconstructed)
-
-    def describe(self) -> dict[str, Any]:
-        ctx = ray.get_runtime_context()
-        env = self._env
-        return {
-            "actor_index": self._index,
-            "pid": os.getpid(),
-            "node_id": ctx.get_node_id(),
-            "node_ip": ray.util.get_node_ip_address(),
-            "num_threads": env.num_threads,
-            "num_envs": env.num_envs,
-            "incarnation": self._incarnation,
-            "reconstructed": self._reconstructed,
-            "ready": self._ready,
-            "single_observation_space": env.single_observation_space,
-            "single_action_space": env.single_action_space,
-            "obs_names": tuple(env.obs_names),
-            "action_names": tuple(env.action_names),
-            "dt_s": env.dt_s,
-        }
-
-    def reset(self, seed: Any = None, mask: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        options = None if mask is None else {"reset_mask": mask}
-        obs, infos = self._env.reset(seed=seed, options=options)
-        self._obs = obs.copy()
-        self._ready = True
-        return self._obs, infos
-
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, ...] | None:
-        if not self._ready:
-            return None  # a restarted incarnation: the fleet resets it first
-        obs, rew, term, trunc, infos = self._env.step(actions)
-        self._obs = obs.copy()
-        return self._obs, rew, term, trunc, infos
-
-    def sample(self, policy: Callable[[np.ndarray], np.ndarray], num_steps: int) -> dict[str, np.ndarray] | None:
-        if not self._ready:
-            return None
-        env = self._env
-        n, k = env.num_envs, int(num_steps)
-        obs_dim = env.single_observation_space.shape[0]
-        act_dim = env.single_action_space.shape[0]
-        out_obs = np.empty((k, n, obs_dim), np.float32)
-        out_act = np.empty((k, n, act_dim), np.float32)
-        out_rew = np.empty((k, n), np.float32)
-        out_term = np.empty((k, n), np.bool_)
-        out_trunc = np.empty((k, n), np.bool_)
-        assert self._obs is not None
-        obs = self._obs
-        for t in range(k):
-            out_obs[t] = obs
-            a = np.ascontiguousarray(policy(obs), dtype=np.float32).reshape(n, act_dim)
-            out_act[t] = a
-            obs, rew, term, trunc, _ = env.step(out_act[t])
-            out_rew[t] = rew
-            out_term[t] = term
-            out_trunc[t] = trunc
-        self._obs = obs.copy()
-        return {
-            "obs": out_obs,
-            "actions": out_act,
-            "rewards": out_rew,
-            "terminations": out_term,
-            "truncations": out_trunc,
-            "last_obs": self._obs,
-        }
-
-    def crash(self, exit_code: int = 1) -> None:
-        """Ends this actor's process at once (for fault-handling tests)."""
-        os._exit(exit_code)
-
-    def close(self) -> None:
-        self._env.close()
 
 
 # --------------------------------------------------------------------------- infos
@@ -311,7 +131,7 @@ class _StepHandle:
         self.actions = actions
 
 
-class RolloutFleet:
+class RolloutFleet(FaultHandling):
     """``num_actors`` Ray actors, each owning a ``carpool.VectorEnv`` of ``envs_per_actor`` envs.
 
     Call ``ray.init(...)`` first (or let this call it with Ray's defaults).
@@ -443,11 +263,6 @@ class RolloutFleet:
         self._steps = 0
 
     # ------------------------------------------------------------------ info
-    def env_range(self, actor_index: int) -> range:
-        """The fleet env indices actor ``actor_index`` holds."""
-        e = self.envs_per_actor
-        return range(actor_index * e, (actor_index + 1) * e)
-
     def describe(self) -> list[dict[str, Any]]:
         """Per actor: pid, node id and IP, engine threads, env count (asks the actors)."""
         self._check_open("describe")
@@ -732,123 +547,7 @@ class RolloutFleet:
                 except Exception:
                     pass
 
-    # ----------------------------------------------------------------- faults
-    def _error(self, j: int, cause: BaseException | None, what: str) -> ActorFailedError:
-        r = self.env_range(j)
-        info = self._info[j] if hasattr(self, "_info") else {}
-        where = f"pid {info.get('pid')} on node {info.get('node_ip')}" if info else "not started"
-        why = "" if cause is None else f": {type(cause).__name__}: {str(cause).splitlines()[0] if str(cause) else ''}"
-        return ActorFailedError(
-            f"carpool.ray.RolloutFleet: actor {j} ({where}), holding envs {r.start}..{r.stop - 1} "
-            f"of {self.num_envs}, {what}{why}",
-            j,
-            r,
-            cause,
-        )
-
-    def _handle_fault(self, j: int, cause: BaseException | None) -> np.ndarray:
-        """Actor j died (cause) or came back un-reset (None): raise, or wait for Ray's
-        restart, reset its envs and return their observations."""
-        if isinstance(cause, BaseException) and not isinstance(cause, RayActorError):
-            raise cause  # an error inside the actor's method (bad input...): not a fault
-        r = self.env_range(j)
-        old_pid = self._info[j].get("pid")
-        if self.on_actor_failure == "raise":
-            raise self._error(j, cause, "died (on_actor_failure='raise'; 'restart' resets its envs instead)")
-        self._restarts[j] += 1
-        if self._restarts[j] > self.max_restarts:
-            raise self._error(j, cause, f"died and Ray's restarts are used up (max_restarts={self.max_restarts})")
-        self._generation[j] += 1
-        reset_seed = int(
-            np.random.SeedSequence([self.seed, 0xFA17, j, self._restarts[j]]).generate_state(1, np.uint64)[0]
-        )
-        deadline = time.monotonic() + self.timeout_s
-        last: BaseException | None = cause
-        died = 0  # ActorDiedError answers: Ray gave the actor up (or had not yet seen it die)
-        while True:
-            try:
-                info = ray.get(self.actors[j].describe.remote(), timeout=max(1.0, deadline - time.monotonic()))
-                obs, _ = ray.get(
-                    self.actors[j].reset.remote(reset_seed, None), timeout=max(1.0, deadline - time.monotonic())
-                )
-                break
-            except (RayActorError, GetTimeoutError) as e:
-                last = e
-                if isinstance(e, ActorDiedError):
-                    died += 1
-                    if died >= 10:
-                        raise self._error(j, e, "died and Ray did not restart it") from e
-                if time.monotonic() >= deadline:
-                    raise self._error(j, last, f"died and did not come back within {self.timeout_s:g} s") from e
-                time.sleep(0.2)
-        self._info[j] = info
-        self.faults.append(
-            FaultEvent(
-                actor_index=j,
-                env_indices=r,
-                restarted=True,
-                reset_seed=reset_seed,
-                step=self._steps,
-                cause="actor came back un-reset" if cause is None else f"{type(cause).__name__}: {cause}",
-                old_pid=old_pid,
-                new_pid=info.get("pid"),
-            )
-        )
-        self._fresh.pop(j, None)
-        return np.asarray(obs)
-
     # ------------------------------------------------------------------ plumbing
-    def _gather(self, refs: Sequence[Any], what: str) -> list[Any]:
-        """ray.get of each ref (None stays None), with exceptions returned in place."""
-        live = [r for r in refs if r is not None]
-        if live:
-            ready, not_ready = ray.wait(live, num_returns=len(live), timeout=self.timeout_s)
-            if not_ready:
-                late = [j for j, r in enumerate(refs) if r is not None and r in not_ready]
-                raise TimeoutError(
-                    f"carpool.ray.RolloutFleet.{what}: actors {late} did not answer within {self.timeout_s:g} s"
-                )
-        out: list[Any] = []
-        for r in refs:
-            if r is None:
-                out.append(None)
-                continue
-            try:
-                out.append(ray.get(r))
-            except RayActorError as e:
-                out.append(e)
-        return out
-
-    def _get_one(self, j: int, ref: Any, what: str) -> Any:
-        try:
-            return ray.get(ref, timeout=self.timeout_s)
-        except RayActorError as e:
-            return e
-        except GetTimeoutError as e:
-            raise TimeoutError(
-                f"carpool.ray.RolloutFleet.{what}: actor {j} did not answer within {self.timeout_s:g} s"
-            ) from e
-
-    def _get_map(self, refs: Mapping[int, Any], what: str) -> dict[int, Any]:
-        keys = list(refs)
-        vals = self._gather([refs[k] for k in keys], what)
-        out = {}
-        for j, v in zip(keys, vals):
-            if isinstance(v, BaseException):
-                if what == "reset" and self.on_actor_failure == "restart":
-                    v = (self._handle_fault(j, v), {})  # reset with its fault seed
-                else:
-                    raise self._error(j, v, f"died during {what}()")
-            out[j] = v
-        return out
-
-    def _get_all(self, refs: Sequence[Any], what: str) -> list[Any]:
-        vals = self._gather(refs, what)
-        for j, v in enumerate(vals):
-            if isinstance(v, BaseException):
-                raise self._error(j, v, f"died during {what}()")
-        return vals
-
     def _drain_step(self) -> None:
         if self._pending_step is not None:
             self.step_wait()

@@ -4,8 +4,8 @@
 
 use carpool_dynamics::{LANES, preset};
 use carpool_env::controllers::{
-    CONTROLLER_NAMES, Controller, ControllerError, ControllerKind, TaskInfo, discretize, solve_dare,
-    steady_state_steer_rad,
+    CONTROLLER_NAMES, Controller, ControllerError, ControllerKind, GainBound, LqrGains, NamedGains, PurePursuitGains,
+    StanleyGains, TaskInfo, discretize, solve_dare, steady_state_steer_rad,
 };
 use carpool_env::lane_keeping::observation::STATUS_OFF_LANE;
 use carpool_env::rng::env_stream;
@@ -206,4 +206,33 @@ fn errors_name_the_controller_and_gain() {
     let mut act = vec![9.0f32; 2];
     ctl.act(&obs, &mut act).unwrap();
     assert!(act[0] < 0.0 && act[1] == 0.0, "{act:?}");
+}
+
+/// Each controller's gain table: the defaults listed by name round-trip through
+/// `from_pairs`, every gain can be set on its own, a `Positive` gain refuses 0 and a
+/// `NonNegative` one takes it, and NaN is refused everywhere, with an error naming the
+/// controller, the gain and the value.
+#[test]
+fn gain_tables_round_trip_and_check_their_bounds() {
+    fn check<G: NamedGains + PartialEq + std::fmt::Debug>() {
+        let defaults = G::default().to_pairs();
+        assert_eq!(defaults.iter().map(|p| p.0).collect::<Vec<_>>(), G::names());
+        assert_eq!(G::from_pairs(&defaults).unwrap(), G::default());
+        for spec in G::SPECS {
+            let set = G::from_pairs(&[(spec.name, 0.75)]).unwrap().to_pairs();
+            for (name, v) in set {
+                let default = defaults.iter().find(|p| p.0 == name).unwrap().1;
+                assert_eq!(v, if name == spec.name { 0.75 } else { default }, "{}: {name}", G::CONTROLLER);
+            }
+            let zero = G::from_pairs(&[(spec.name, 0.0)]);
+            assert_eq!(zero.is_ok(), spec.bound == GainBound::NonNegative, "{}: {} = 0", G::CONTROLLER, spec.name);
+            let e = G::from_pairs(&[(spec.name, f64::NAN)]).unwrap_err().to_string();
+            assert!(e.contains(G::CONTROLLER) && e.contains(spec.name) && e.contains("NaN"), "{e}");
+        }
+        let e = G::from_pairs(&[("no_such_gain", 1.0)]).unwrap_err();
+        assert!(matches!(e, ControllerError::UnknownGain { .. }), "{e}");
+    }
+    check::<StanleyGains>();
+    check::<PurePursuitGains>();
+    check::<LqrGains>();
 }

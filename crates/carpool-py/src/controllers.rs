@@ -193,30 +193,8 @@ impl PyController {
     /// The gains in use, as a dict.
     fn gains<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
-        match &self.inner {
-            Controller::Stanley(c) => {
-                let g = c.gains();
-                d.set_item("k", g.k)?;
-                d.set_item("k_soft", g.k_soft)?;
-                d.set_item("k_yaw", g.k_yaw)?;
-                d.set_item("slip_feedforward", g.slip_feedforward)?;
-            }
-            Controller::PurePursuit(c) => {
-                let g = c.gains();
-                d.set_item("lookahead_s", g.lookahead_s)?;
-                d.set_item("min_lookahead_m", g.min_lookahead_m)?;
-                d.set_item("understeer", g.understeer)?;
-            }
-            Controller::Lqr(c) => {
-                let g = c.gains();
-                d.set_item("q_e_y", g.q_e_y)?;
-                d.set_item("q_e_y_rate", g.q_e_y_rate)?;
-                d.set_item("q_e_psi", g.q_e_psi)?;
-                d.set_item("q_e_psi_rate", g.q_e_psi_rate)?;
-                d.set_item("r_steer", g.r_steer)?;
-                d.set_item("preview_s", g.preview_s)?;
-                d.set_item("gain_schedule", g.gain_schedule)?;
-            }
+        for (name, value) in self.inner.gains() {
+            d.set_item(name, value)?;
         }
         Ok(d)
     }

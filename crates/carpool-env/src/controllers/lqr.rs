@@ -21,10 +21,8 @@
 
 use carpool_dynamics::VehicleParams;
 
-use super::{
-    Common, ControllerError, Gains, TaskInfo, check_gain, steady_state_heading_error_rad, steady_state_steer_rad,
-    unknown_gain,
-};
+use super::gains::{GainBound, GainSpec, NamedGains};
+use super::{Common, ControllerError, TaskInfo, steady_state_heading_error_rad, steady_state_steer_rad};
 
 type M4 = [[f64; 4]; 4];
 type V4 = [f64; 4];
@@ -64,27 +62,17 @@ impl Default for LqrGains {
     }
 }
 
-const NAMES: [&str; 7] = ["q_e_y", "q_e_y_rate", "q_e_psi", "q_e_psi_rate", "r_steer", "preview_s", "gain_schedule"];
-
-impl LqrGains {
-    /// Defaults with `pairs` applied.
-    pub fn from_pairs(pairs: Gains<'_>) -> Result<Self, ControllerError> {
-        let mut g = Self::default();
-        for &(name, v) in pairs {
-            let c = "lqr";
-            match name {
-                "q_e_y" => g.q_e_y = check_gain(c, name, v, 0.0, false)?,
-                "q_e_y_rate" => g.q_e_y_rate = check_gain(c, name, v, 0.0, true)?,
-                "q_e_psi" => g.q_e_psi = check_gain(c, name, v, 0.0, true)?,
-                "q_e_psi_rate" => g.q_e_psi_rate = check_gain(c, name, v, 0.0, true)?,
-                "r_steer" => g.r_steer = check_gain(c, name, v, 0.0, false)?,
-                "preview_s" => g.preview_s = check_gain(c, name, v, 0.0, true)?,
-                "gain_schedule" => g.gain_schedule = check_gain(c, name, v, 0.0, true)?,
-                _ => return Err(unknown_gain(c, name, &NAMES)),
-            }
-        }
-        Ok(g)
-    }
+impl NamedGains for LqrGains {
+    const CONTROLLER: &'static str = "lqr";
+    const SPECS: &'static [GainSpec<Self>] = &[
+        GainSpec { name: "q_e_y", bound: GainBound::Positive, field: |g| &mut g.q_e_y },
+        GainSpec { name: "q_e_y_rate", bound: GainBound::NonNegative, field: |g| &mut g.q_e_y_rate },
+        GainSpec { name: "q_e_psi", bound: GainBound::NonNegative, field: |g| &mut g.q_e_psi },
+        GainSpec { name: "q_e_psi_rate", bound: GainBound::NonNegative, field: |g| &mut g.q_e_psi_rate },
+        GainSpec { name: "r_steer", bound: GainBound::Positive, field: |g| &mut g.r_steer },
+        GainSpec { name: "preview_s", bound: GainBound::NonNegative, field: |g| &mut g.preview_s },
+        GainSpec { name: "gain_schedule", bound: GainBound::NonNegative, field: |g| &mut g.gain_schedule },
+    ];
 }
 
 /// Continuous-time (A, B) of the road-error model at speed `v` (> 0).

@@ -15,6 +15,7 @@
 //! batch to an N × action_dim batch without allocating. The action is δ / max steer of the
 //! design vehicle, clipped to [−1, 1]; a second (acceleration) component is 0.
 
+mod gains;
 mod lqr;
 mod pure_pursuit;
 mod stanley;
@@ -24,6 +25,7 @@ use carpool_dynamics::VehicleParams;
 use crate::LaneKeeping;
 use crate::lane_keeping::observation::{E_PSI, E_Y, FIRST_PREVIEW, SPEED, STEER, VY, YAW_RATE};
 
+pub use gains::{GainBound, GainSpec, Gains, NamedGains};
 pub use lqr::{Lqr, LqrGains, discretize, solve_dare};
 pub use pure_pursuit::{PurePursuit, PurePursuitGains};
 pub use stanley::{Stanley, StanleyGains};
@@ -271,33 +273,6 @@ impl ObsReader {
     }
 }
 
-/// Named gains: `(name, value)` pairs applied over a controller's defaults.
-pub type Gains<'a> = &'a [(&'a str, f64)];
-
-pub(crate) fn unknown_gain(controller: &'static str, name: &str, available: &[&str]) -> ControllerError {
-    ControllerError::UnknownGain { controller, name: name.to_owned(), available: available.join(", ") }
-}
-
-pub(crate) fn check_gain(
-    controller: &'static str,
-    name: &str,
-    value: f64,
-    min: f64,
-    allow_equal: bool,
-) -> Result<f64, ControllerError> {
-    let ok = value.is_finite() && if allow_equal { value >= min } else { value > min };
-    if ok {
-        Ok(value)
-    } else {
-        Err(ControllerError::InvalidGain {
-            controller,
-            name: name.to_owned(),
-            value,
-            reason: if allow_equal { "must be finite and >= its minimum" } else { "must be finite and > 0" },
-        })
-    }
-}
-
 /// One of the controllers, ready to run on observation batches of its task.
 #[derive(Debug, Clone)]
 pub enum Controller {
@@ -324,6 +299,15 @@ impl Controller {
     /// By name (see [`ControllerKind::from_name`]).
     pub fn by_name(name: &str, info: &TaskInfo, gains: Gains<'_>) -> Result<Self, ControllerError> {
         Self::new(ControllerKind::from_name(name)?, info, gains)
+    }
+
+    /// The gains in use, as `(name, value)` in listing order.
+    pub fn gains(&self) -> Vec<(&'static str, f64)> {
+        match self {
+            Self::Stanley(c) => c.gains().to_pairs(),
+            Self::PurePursuit(c) => c.gains().to_pairs(),
+            Self::Lqr(c) => c.gains().to_pairs(),
+        }
     }
 
     /// Which controller this is.

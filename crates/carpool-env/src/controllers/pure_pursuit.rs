@@ -10,7 +10,8 @@
 //! where the second term (u = 1 by default, 0 for the purely geometric law) adds the
 //! understeer of the dynamic vehicle (`docs/equations.md` §4). Lookahead ℓ = max(ℓ_min, t·V).
 
-use super::{Common, ControllerError, Gains, TaskInfo, check_gain, unknown_gain};
+use super::gains::{GainBound, GainSpec, NamedGains};
+use super::{Common, TaskInfo};
 
 /// Pure-pursuit gains.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -29,23 +30,13 @@ impl Default for PurePursuitGains {
     }
 }
 
-const NAMES: [&str; 3] = ["lookahead_s", "min_lookahead_m", "understeer"];
-
-impl PurePursuitGains {
-    /// Defaults with `pairs` applied.
-    pub fn from_pairs(pairs: Gains<'_>) -> Result<Self, ControllerError> {
-        let mut g = Self::default();
-        for &(name, v) in pairs {
-            let c = "pure_pursuit";
-            match name {
-                "lookahead_s" => g.lookahead_s = check_gain(c, name, v, 0.0, true)?,
-                "min_lookahead_m" => g.min_lookahead_m = check_gain(c, name, v, 0.0, false)?,
-                "understeer" => g.understeer = check_gain(c, name, v, 0.0, true)?,
-                _ => return Err(unknown_gain(c, name, &NAMES)),
-            }
-        }
-        Ok(g)
-    }
+impl NamedGains for PurePursuitGains {
+    const CONTROLLER: &'static str = "pure_pursuit";
+    const SPECS: &'static [GainSpec<Self>] = &[
+        GainSpec { name: "lookahead_s", bound: GainBound::NonNegative, field: |g| &mut g.lookahead_s },
+        GainSpec { name: "min_lookahead_m", bound: GainBound::Positive, field: |g| &mut g.min_lookahead_m },
+        GainSpec { name: "understeer", bound: GainBound::NonNegative, field: |g| &mut g.understeer },
+    ];
 }
 
 /// Pure-pursuit lane keeping (see the module docs).

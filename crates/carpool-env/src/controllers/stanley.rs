@@ -10,7 +10,8 @@
 //! kinematic steady state (δ = L·κ); the dynamic vehicle also needs the front tyres' slip
 //! angle, δ_slip = m·V²·κ·lr / (L·Cf), fed forward.
 
-use super::{Common, ControllerError, Gains, TaskInfo, check_gain, unknown_gain};
+use super::gains::{GainBound, GainSpec, NamedGains};
+use super::{Common, TaskInfo};
 
 /// Stanley gains.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -31,24 +32,14 @@ impl Default for StanleyGains {
     }
 }
 
-const NAMES: [&str; 4] = ["k", "k_soft", "k_yaw", "slip_feedforward"];
-
-impl StanleyGains {
-    /// Defaults with `pairs` applied.
-    pub fn from_pairs(pairs: Gains<'_>) -> Result<Self, ControllerError> {
-        let mut g = Self::default();
-        for &(name, v) in pairs {
-            let c = "stanley";
-            match name {
-                "k" => g.k = check_gain(c, name, v, 0.0, false)?,
-                "k_soft" => g.k_soft = check_gain(c, name, v, 0.0, false)?,
-                "k_yaw" => g.k_yaw = check_gain(c, name, v, 0.0, true)?,
-                "slip_feedforward" => g.slip_feedforward = check_gain(c, name, v, 0.0, true)?,
-                _ => return Err(unknown_gain(c, name, &NAMES)),
-            }
-        }
-        Ok(g)
-    }
+impl NamedGains for StanleyGains {
+    const CONTROLLER: &'static str = "stanley";
+    const SPECS: &'static [GainSpec<Self>] = &[
+        GainSpec { name: "k", bound: GainBound::Positive, field: |g| &mut g.k },
+        GainSpec { name: "k_soft", bound: GainBound::Positive, field: |g| &mut g.k_soft },
+        GainSpec { name: "k_yaw", bound: GainBound::NonNegative, field: |g| &mut g.k_yaw },
+        GainSpec { name: "slip_feedforward", bound: GainBound::NonNegative, field: |g| &mut g.slip_feedforward },
+    ];
 }
 
 /// Stanley lane keeping (see the module docs).

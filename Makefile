@@ -1,6 +1,7 @@
 # carpool: build, test and demo entry points.
 #   make demo   build everything and run the main example
-#   make test   cargo tests (release) + Python tests
+#   make test       cargo tests (release) + every Python test (what CI runs)
+#   make test-fast  the same without the tests marked slow (the Ray/RLlib cluster tests)
 #   make train  train PPO (randomized vehicles) and compare it with the baseline controllers
 SHELL := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
@@ -22,7 +23,7 @@ PY_TARGET_DIR := target-py
 # the Rust rayon pool.
 TEST_ENV := OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 
-.PHONY: venv build build-cli build-py test demo train bench fmt lint clean distclean
+.PHONY: venv build build-cli build-py test test-fast demo train bench fmt lint clean distclean
 
 venv: $(STAMP)
 .venv: $(STAMP)
@@ -49,6 +50,12 @@ build-py: $(STAMP)
 test: $(STAMP) build
 	cargo test --workspace --release
 	$(TEST_ENV) $(VPY) -m pytest -q tests
+
+# For the edit-test loop: skips the tests marked `slow` in pyproject.toml (each takes
+# tens of seconds: Ray clusters, RLlib); `make test` still runs them.
+test-fast: $(STAMP) build
+	cargo test --workspace --release
+	$(TEST_ENV) $(VPY) -m pytest -q -m "not slow" tests
 
 demo: $(STAMP) build
 	$(TEST_ENV) $(VPY) python/examples/demo.py

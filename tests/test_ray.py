@@ -25,7 +25,9 @@ import carpool  # noqa: E402
 from carpool.ray import ActorFailedError, ConstantPolicy, LinearPolicy, RolloutFleet  # noqa: E402
 from carpool.ray.local import local_cluster  # noqa: E402
 
-pytestmark = pytest.mark.timeout(180)
+# Every test here starts or uses a local Ray cluster (tens of seconds): `make test-fast`
+# skips them, `make test` runs them.
+pytestmark = [pytest.mark.timeout(180), pytest.mark.slow]
 
 SHORT = {"max_episode_steps": 25}
 

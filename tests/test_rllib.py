@@ -79,6 +79,7 @@ def test_same_step_is_refused():
         env.close()
 
 
+@pytest.mark.slow  # starts Ray and trains one PPO iteration (about 20 s)
 def test_one_ppo_iteration_with_a_remote_env_runner(ray_local):
     from ray.rllib.algorithms.ppo import PPOConfig
 

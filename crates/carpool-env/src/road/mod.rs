@@ -2,28 +2,30 @@
 //!
 //! * [`Road`]: an immutable table of samples at uniform arc-length spacing joined by exact
 //!   arcs, shared by all envs as `Arc<Road>`; [`Road::project`] gives the errors of
-//!   EQUATIONS §5 (s, e_y, road heading, curvature) in O(1) per step from a per-env
+//!   `docs/equations.md` §5 (s, e_y, road heading, curvature) in O(1) per step from a per-env
 //!   [`RoadCursor`]; [`Road::curvature_at`] and [`Road::pose_at`] give the preview ahead.
 //! * [`RoadSpec`]: how to build one (segments, a CSV point file, or the random generator),
 //!   from TOML with [`RoadSpec::from_toml_file`].
 //! * [`RoadPool`]: the K roads envs draw from on reset.
 
+mod build;
 mod error;
 pub mod generate;
 mod lane_group;
+mod lanewise;
 pub mod points;
 mod pool;
+mod projection;
 mod spec;
 mod table;
 
 pub use error::RoadError;
 pub use lane_group::project_lanes;
+pub use lanewise::{RoadExtent, wrap_angle};
 pub use pool::{RoadPool, RoadPoolSpec, road_stream};
+pub use projection::{FALLBACK_LATERAL_LANES, MAX_WALK_STEPS, ProjectTrace, Projection, RoadCursor};
 pub use spec::{DEFAULT_DS_M, DEFAULT_LANE_WIDTH_M, RoadSpec, Segment, TurnDirection};
-pub use table::{
-    FALLBACK_LATERAL_LANES, Lookahead, MAX_TURN_PER_INTERVAL_RAD, MAX_WALK_STEPS, ProjectTrace, Projection, Road,
-    RoadCursor, RoadExtent, RoadPose, RoadSample, StartPose, wrap_angle,
-};
+pub use table::{Lookahead, MAX_TURN_PER_INTERVAL_RAD, Road, RoadPose, RoadSample, StartPose};
 
 impl RoadPoolSpec {
     /// A pool spec of `count` roads from `road`.

@@ -92,7 +92,7 @@ def simulate(
             ``>= 0`` (``> 0`` for ``linear``, and for ``dynamic`` with the blend off).
         dt_s: period of each input row, s (> 0).
         integrator: ``"rk4"`` (default) or ``"euler"``.
-        substeps: sub-steps per period (>= 1).
+        substeps: sub-steps per period, in [1, 10000].
         blend_speed_mps: dynamic model only: below this speed it blends to the
             kinematic model; 0 disables the blend.
 

@@ -13,12 +13,10 @@ pub const EXIT_FAILURE: u8 = 1;
 /// Why a subcommand failed. The message names the file, key and value where there is one.
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
-    /// The task config did not parse or did not validate (the message names the file).
+    /// The task config did not parse or did not validate, or its task could not be built
+    /// (road, vehicle preset): the message names the file, the key and the value.
     #[error("invalid config: {0}")]
     Config(EnvError),
-    /// The task could not be built from a parsed config (road, vehicle preset).
-    #[error("invalid config `{}`: {source}", path.display())]
-    Task { path: PathBuf, source: EnvError },
     /// An invalid command-line value the parser cannot check.
     #[error("invalid argument `{name}` = {value}: {reason}")]
     Argument { name: &'static str, value: String, reason: &'static str },
@@ -37,7 +35,7 @@ impl CliError {
     /// The process exit status for this error.
     pub fn exit_code(&self) -> u8 {
         match self {
-            CliError::Config(_) | CliError::Task { .. } => EXIT_BAD_CONFIG,
+            CliError::Config(_) => EXIT_BAD_CONFIG,
             _ => EXIT_FAILURE,
         }
     }

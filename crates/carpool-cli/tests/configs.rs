@@ -152,3 +152,57 @@ fn bad_arguments_do_not_panic() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("substeps"));
 }
+
+/// Runs check-config on `text` (written to `name`) and asserts exit 2 with a message naming
+/// the file and every one of `parts`, and no panic or abort.
+#[track_caller]
+fn rejected(name: &str, text: &str, parts: &[&str]) -> String {
+    let p = scratch(name, text);
+    let (code, stdout, stderr) = check_config(&p);
+    assert_eq!(code, Some(2), "stdout: {stdout}\nstderr: {stderr}");
+    assert!(stderr.contains(name), "file not named: {stderr}");
+    for part in parts {
+        assert!(stderr.contains(part), "`{part}` not named: {stderr}");
+    }
+    assert!(!stderr.contains("panicked") && stdout.is_empty(), "{stderr}");
+    stderr
+}
+
+#[test]
+fn check_config_type_error_inside_the_road_spec_names_the_key() {
+    let text = "[road.spec]\nkind = \"generated\"\nlength_m = [1.0, 2.0]\nmax_curvature_1pm = 0.01\nmax_curvature_rate_1pm2 = 0.001\n";
+    rejected(
+        "road_type.toml",
+        text,
+        &["line 3", "`road.spec.length_m` = [1.0, 2.0]", "invalid type: sequence, expected f64"],
+    );
+}
+
+#[test]
+fn check_config_bad_tire_or_friction_names_file_key_and_value() {
+    rejected("tire.toml", "tire = \"slick\"\n", &["`tire` = \"slick\"", "unknown variant `slick`"]);
+    for (i, (v, shown)) in [("0.0", "0"), ("-0.5", "-0.5"), ("nan", "NaN"), ("inf", "inf")].iter().enumerate() {
+        rejected(
+            &format!("friction_{i}.toml"),
+            &format!("tire = \"fiala\"\nfriction = {v}\n"),
+            &[&format!("`friction` = {shown}")],
+        );
+    }
+}
+
+#[test]
+fn check_config_huge_sizes_are_errors_not_aborts() {
+    rejected("pool.toml", "[road]\npool_size = 9223372036854775807\n", &["`road.pool_size` = 9223372036854775807"]);
+    rejected("substeps.toml", "substeps = 4000000000\n", &["`substeps` = 4000000000"]);
+    rejected(
+        "ds.toml",
+        "[road.spec]\nkind = \"generated\"\nlength_m = 1500.0\nmax_curvature_1pm = 0.01\nmax_curvature_rate_1pm2 = 0.001\nds_m = 1e-6\n",
+        &["`road.spec.ds_m` = 1e-6"],
+    );
+    rejected(
+        "zero.toml",
+        "[road.spec]\nkind = \"csv\"\npath = \"/dev/zero\"\n",
+        &["`road.spec.path`", "/dev/zero", "not a regular file"],
+    );
+    rejected("speed.toml", "speed_mps = 1e39\n", &["`speed_mps` = 1e39"]);
+}

@@ -2,6 +2,10 @@
 
 use crate::{DynamicsError, Real};
 
+/// Most sub-steps of one period (a task's `substeps`, `simulate`'s): the work of a step
+/// grows with them, and 10,000 is far beyond any use (1 µs sub-steps at 0.01 s).
+pub const MAX_SUBSTEPS: u32 = 10_000;
+
 /// A model state that an integrator can advance: a vector space over `T`.
 pub trait OdeState<T: Real>: Copy {
     /// `self + h·d`, field by field.

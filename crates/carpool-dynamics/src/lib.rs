@@ -8,6 +8,7 @@
 //! * [`linear`]: the linearized lateral model, its A/B matrices and the understeer
 //!   gradient (§4).
 //! * [`integrate`]: forward Euler and classic RK4 with sub-steps.
+//! * [`textfile`]: reading config files with a size cap.
 //!
 //! Every model is written once, generic over [`Real`], so the same code runs one
 //! vehicle at a time (`f64`) and eight vehicles per SIMD lane group ([`F64x8`]),
@@ -27,10 +28,11 @@ pub mod preset;
 pub mod real;
 pub mod simd;
 pub mod simulate;
+pub mod textfile;
 pub mod tire;
 
-pub use error::{DynamicsError, SimulateError};
-pub use integrate::Integrator;
+pub use error::{DynamicsError, Num, SimulateError};
+pub use integrate::{Integrator, MAX_SUBSTEPS};
 pub use lanes::{F64x8, LANES, Mask8};
 pub use params::VehicleParams;
 pub use real::Real;

@@ -5,7 +5,8 @@ use crate::DynamicsError;
 /// Physical parameters of one vehicle (single-track model).
 ///
 /// Build it with [`VehicleParams::new`] (or deserialize it and call
-/// [`VehicleParams::validate`]): every field must be finite and positive.
+/// [`VehicleParams::validate`]): every field must be finite, positive and within its
+/// [`VEHICLE_RANGES`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
@@ -40,6 +41,26 @@ pub const VEHICLE_FIELDS: [&str; 8] = [
     "max_steer_rad",
 ];
 
+/// The physical range `(min, max, unit)` of each field, in [`VEHICLE_FIELDS`] order
+/// (`max_steer_rad` must also be below π/2). Far beyond any road vehicle, from a 100 g
+/// model car to a 1000 t mining truck, so that only an absurd value (a typo, a unit
+/// slip) is rejected; within them every derived quantity of the models stays finite.
+pub const VEHICLE_RANGES: [(f64, f64, &str); 8] = [
+    (0.1, 1e6, " kg"),
+    (1e-4, 1e8, " kg·m²"),
+    (0.01, 50.0, " m"),
+    (0.01, 50.0, " m"),
+    (1.0, 1e8, " N/rad"),
+    (1.0, 1e8, " N/rad"),
+    (0.01, 20.0, " m"),
+    (1e-4, core::f64::consts::FRAC_PI_2, " rad"),
+];
+
+/// The range `(min, max)` of the field `name` of [`VEHICLE_FIELDS`].
+pub fn vehicle_range(name: &str) -> Option<(f64, f64)> {
+    VEHICLE_FIELDS.iter().position(|f| *f == name).map(|i| (VEHICLE_RANGES[i].0, VEHICLE_RANGES[i].1))
+}
+
 impl VehicleParams {
     /// Validated parameters.
     pub fn new(
@@ -68,9 +89,12 @@ impl VehicleParams {
 
     /// Checks every field; the error names the first bad field and its value.
     pub fn validate(&self) -> Result<(), DynamicsError> {
-        for (field, value) in self.fields() {
+        for ((field, value), (min, max, unit)) in self.fields().into_iter().zip(VEHICLE_RANGES) {
             if !(value.is_finite() && value > 0.0) {
                 return Err(DynamicsError::NotPositive { field, value });
+            }
+            if !(min..=max).contains(&value) {
+                return Err(DynamicsError::Range { field, value, min, max, unit });
             }
         }
         if self.max_steer_rad >= core::f64::consts::FRAC_PI_2 {

@@ -51,15 +51,14 @@ pub fn load(name_or_path: &str) -> Result<VehicleParams, PresetError> {
     load_file(Path::new(name_or_path))
 }
 
-/// A preset from a TOML file.
+/// A preset from a TOML file (a regular file of at most
+/// [`MAX_TOML_BYTES`](crate::textfile::MAX_TOML_BYTES)).
 pub fn load_file(path: &Path) -> Result<VehicleParams, PresetError> {
-    match std::fs::read_to_string(path) {
+    match crate::textfile::read_text_capped(path, crate::textfile::MAX_TOML_BYTES) {
         Ok(text) => parse(&path.display().to_string(), &text),
-        Err(e) => Err(PresetError::Unknown {
-            name: path.display().to_string(),
-            available: names().join(", "),
-            reason: e.to_string(),
-        }),
+        Err(e) => {
+            Err(PresetError::Unknown { name: path.display().to_string(), available: names().join(", "), reason: e })
+        }
     }
 }
 

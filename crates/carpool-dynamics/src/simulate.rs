@@ -1,6 +1,8 @@
 //! Open-loop trajectories of any model: each input row is held for one period `dt_s`.
 
-use crate::dynamic::{Chassis, DynamicState, FialaTire, HeldDynamics, HeldInput, LinearTire, LowSpeedBlend, Steer, TireLaw};
+use crate::dynamic::{
+    Chassis, DynamicState, FialaTire, HeldDynamics, HeldInput, LinearTire, LowSpeedBlend, Steer, TireLaw,
+};
 use crate::integrate::Integrator;
 use crate::kinematic::{self, KinematicInput, KinematicState};
 use crate::linear::LinearModel;
@@ -57,7 +59,7 @@ pub struct SimulateOptions {
     pub dt_s: f64,
     /// Scheme used over each sub-step.
     pub integrator: Integrator,
-    /// Sub-steps per period (≥ 1).
+    /// Sub-steps per period, in [1, [`crate::MAX_SUBSTEPS`]].
     pub substeps: u32,
     /// Low-speed blend of the dynamic model.
     pub blend: LowSpeedBlend,
@@ -65,8 +67,8 @@ pub struct SimulateOptions {
     /// only `Linear` is accepted for them).
     pub tire: TireModel,
     /// Tire–road friction coefficient μ of the saturating tire; a factor on both
-    /// cornering stiffnesses for the linear tire (its meaning in the tasks). > 0,
-    /// default 1.
+    /// cornering stiffnesses for the linear tire (its meaning in the tasks). In
+    /// [[`crate::tire::MIN_FRICTION`], [`crate::tire::MAX_FRICTION`]], default 1.
     pub friction: f64,
 }
 
@@ -115,6 +117,16 @@ pub fn simulate(
     if opts.substeps == 0 {
         return Err(DynamicsError::NotPositive { field: "substeps", value: 0.0 }.into());
     }
+    if opts.substeps > crate::MAX_SUBSTEPS {
+        return Err(DynamicsError::Range {
+            field: "substeps",
+            value: f64::from(opts.substeps),
+            min: 1.0,
+            max: f64::from(crate::MAX_SUBSTEPS),
+            unit: "",
+        }
+        .into());
+    }
     validate_friction(opts.friction)?;
     if opts.tire != TireModel::Linear && model != Model::Dynamic {
         return Err(DynamicsError::Incompatible {
@@ -138,8 +150,10 @@ pub fn simulate(
         Model::Dynamic => !opts.blend.enabled(),
         Model::Linear => true,
     };
+    // Every model drives forwards: the kinematic one too (its speed is a magnitude
+    // along the heading, as documented; reversing is outside the models).
     for (row, u) in inputs.chunks_exact(ni).enumerate() {
-        let bad = if speed_must_be_positive { u[0] <= 0.0 } else { model != Model::Kinematic && u[0] < 0.0 };
+        let bad = if speed_must_be_positive { u[0] <= 0.0 } else { u[0] < 0.0 };
         if bad {
             let reason = if speed_must_be_positive {
                 "must be > 0 for this model (the dynamic model without the low-speed blend, or the linear model)"

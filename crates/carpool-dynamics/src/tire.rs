@@ -63,10 +63,26 @@ impl TireModel {
     }
 }
 
-/// Checks a friction coefficient μ (or, for the linear tire, the stiffness factor).
+/// Smallest friction accepted (μ, or the linear tire's stiffness factor): 0.01, below
+/// polished ice (≈ 0.05). Far smaller values make μ·Fz underflow and the Fiala force NaN.
+pub const MIN_FRICTION: f64 = 0.01;
+/// Largest friction accepted: 10, far above racing slicks (≈ 1.7).
+pub const MAX_FRICTION: f64 = 10.0;
+
+/// Checks a friction coefficient μ (or, for the linear tire, the stiffness factor): finite
+/// and in [[`MIN_FRICTION`], [`MAX_FRICTION`]].
 pub fn validate_friction(friction: f64) -> Result<(), DynamicsError> {
     if !(friction.is_finite() && friction > 0.0) {
         return Err(DynamicsError::NotPositive { field: "friction", value: friction });
+    }
+    if !(MIN_FRICTION..=MAX_FRICTION).contains(&friction) {
+        return Err(DynamicsError::Range {
+            field: "friction",
+            value: friction,
+            min: MIN_FRICTION,
+            max: MAX_FRICTION,
+            unit: "",
+        });
     }
     Ok(())
 }

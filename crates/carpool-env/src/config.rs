@@ -5,8 +5,8 @@
 
 use std::path::Path;
 
-use carpool_dynamics::{Integrator, TireModel};
 use carpool_dynamics::dynamic::LowSpeedBlend;
+use carpool_dynamics::{Integrator, TireModel};
 use serde::{Deserialize, Serialize};
 
 use crate::EnvError;
@@ -90,8 +90,7 @@ impl Default for ActionConfig {
     }
 }
 
-/// Most curvature previews an observation can hold.
-pub const MAX_PREVIEW_DISTANCES: usize = 16;
+pub use crate::limits::MAX_PREVIEW_DISTANCES;
 
 /// What the agent sees.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -195,6 +194,13 @@ impl Default for TaskConfig {
     }
 }
 
+/// The text of a config file, capped at [`MAX_TOML_BYTES`](crate::limits::MAX_TOML_BYTES);
+/// the error names the file.
+pub fn read_config_file(path: &Path) -> Result<String, EnvError> {
+    crate::limits::read_text_capped(path, crate::limits::MAX_TOML_BYTES)
+        .map_err(|message| EnvError::Config { origin: path.display().to_string(), message })
+}
+
 /// Sets `path` (dotted) in a TOML table to `value`, creating intermediate tables.
 pub fn set_path(root: &mut toml::Table, path: &str, value: toml::Value) -> Result<(), EnvError> {
     let mut parts = path.split('.').peekable();
@@ -219,32 +225,32 @@ pub fn set_path(root: &mut toml::Table, path: &str, value: toml::Value) -> Resul
 }
 
 impl TaskConfig {
-    /// Parses TOML text; `origin` names it in errors.
+    /// Parses TOML text; `origin` names it in errors, which also name the line, the key
+    /// path (`road.spec.length_m`) and the value.
     pub fn from_toml_str(origin: &str, text: &str) -> Result<Self, EnvError> {
-        // Straight from the text (not via a table): the parser's error then quotes the
-        // offending line, naming key and value.
-        let cfg: TaskConfig = toml::from_str(text).map_err(|e| EnvError::Config {
-            origin: origin.to_owned(),
-            message: e.to_string().trim_end().to_owned(),
+        // Straight from the text (not via a table), so the error knows its line.
+        let de = toml::Deserializer::parse(text).map_err(|e| crate::error::syntax_error(origin, e))?;
+        let cfg: TaskConfig = serde_path_to_error::deserialize(de).map_err(|e| {
+            let table = toml::from_str::<toml::Table>(text).ok();
+            crate::error::de_error(origin, Some(text), table.as_ref(), e)
         })?;
         cfg.validate(origin)?;
         Ok(cfg)
     }
 
-    /// From a parsed table (after overrides), validated.
+    /// From a parsed table (after overrides), validated; errors name the key path and value.
     pub fn from_table(origin: &str, table: toml::Table) -> Result<Self, EnvError> {
-        let cfg: TaskConfig = table
-            .try_into()
-            .map_err(|e: toml::de::Error| EnvError::Config { origin: origin.to_owned(), message: e.to_string() })?;
+        let cfg: TaskConfig = serde_path_to_error::deserialize(toml::Value::Table(table.clone()))
+            .map_err(|e| crate::error::de_error(origin, None, Some(&table), e))?;
         cfg.validate(origin)?;
         Ok(cfg)
     }
 
-    /// Reads a TOML file.
+    /// Reads a TOML file (a regular file of at most
+    /// [`MAX_TOML_BYTES`](crate::limits::MAX_TOML_BYTES)).
     pub fn from_file(path: &Path) -> Result<Self, EnvError> {
         let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| EnvError::Config { origin: origin.clone(), message: e.to_string() })?;
+        let text = read_config_file(path)?;
         Self::from_toml_str(&origin, &text)
     }
 
@@ -258,79 +264,10 @@ impl TaskConfig {
         toml::to_string_pretty(self).expect("a TaskConfig always serializes")
     }
 
-    /// Checks every value the types do not.
+    /// Checks every value the types do not: sizes and physical ranges
+    /// ([`crate::limits`]), randomized draws within the range of their fixed values. The
+    /// vehicle presets' own draws are checked when the task is built.
     pub fn validate(&self, origin: &str) -> Result<(), EnvError> {
-        let positive = [
-            ("dt_s", self.dt_s),
-            ("friction", self.friction),
-            ("action.max_accel_mps2", self.action.max_accel_mps2),
-            ("action.max_speed_mps", self.action.max_speed_mps),
-        ];
-        for (key, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(EnvError::invalid(origin, key, v, "must be a finite number > 0"));
-            }
-        }
-        let non_negative = [
-            ("speed_mps", self.speed_mps),
-            ("init.lateral_offset_m", self.init.lateral_offset_m),
-            ("init.heading_offset_rad", self.init.heading_offset_rad),
-            ("action.steer_rate_limit_radps", self.action.steer_rate_limit_radps),
-            ("action.actuator_lag_s", self.action.actuator_lag_s),
-            ("reward.off_lane_penalty", self.reward.off_lane_penalty),
-        ];
-        for (key, v) in non_negative {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(EnvError::invalid(origin, key, v, "must be a finite number >= 0"));
-            }
-        }
-        for (key, v) in [
-            ("reward.lateral", self.reward.lateral),
-            ("reward.heading", self.reward.heading),
-            ("reward.steer_rate", self.reward.steer_rate),
-            ("reward.progress", self.reward.progress),
-        ] {
-            if !v.is_finite() {
-                return Err(EnvError::invalid(origin, key, v, "must be finite"));
-            }
-        }
-        if self.substeps == 0 {
-            return Err(EnvError::invalid(origin, "substeps", 0, "must be >= 1"));
-        }
-        if self.max_episode_steps == 0 {
-            return Err(EnvError::invalid(origin, "max_episode_steps", 0, "must be >= 1"));
-        }
-        if self.road.pool_size == 0 {
-            return Err(EnvError::invalid(origin, "road.pool_size", 0, "must be >= 1"));
-        }
-        if self.speed_mps <= 0.0 && !self.low_speed_blend.enabled() {
-            return Err(EnvError::invalid(
-                origin,
-                "speed_mps",
-                self.speed_mps,
-                "must be > 0 when the low-speed blend is disabled",
-            ));
-        }
-        self.low_speed_blend.validate().map_err(|e| EnvError::invalid(origin, "low_speed_blend", &e, "invalid"))?;
-        let n_preview = self.observation.preview_distances_m.len();
-        if n_preview > MAX_PREVIEW_DISTANCES {
-            return Err(EnvError::invalid(
-                origin,
-                "observation.preview_distances_m",
-                format!("{n_preview} distances"),
-                "at most 16 are supported",
-            ));
-        }
-        for (i, d) in self.observation.preview_distances_m.iter().enumerate() {
-            if !(d.is_finite() && *d >= 0.0) {
-                return Err(EnvError::invalid(
-                    origin,
-                    &format!("observation.preview_distances_m[{i}]"),
-                    d,
-                    "must be a finite distance >= 0",
-                ));
-            }
-        }
-        self.randomization.validate(origin)
+        self.check(origin)
     }
 }

@@ -4,6 +4,7 @@
 //! * [`lane_keeping`]: the task — observation, action, reward, termination.
 //! * [`randomization`]: per-env parameter draws at reset.
 //! * [`config`]: the task's TOML configuration.
+//! * [`limits`]: the sizes and physical ranges a config must stay within.
 //! * [`block_task`]: what the batch engine needs of a task.
 //! * [`controllers`]: classical lateral controllers (Stanley, pure pursuit, LQR) on observation batches.
 //! * [`render`]: top-down pictures of one env (tiny-skia).
@@ -13,11 +14,13 @@ pub mod config;
 pub mod controllers;
 pub mod error;
 pub mod lane_keeping;
+pub mod limits;
 pub mod randomization;
 pub mod render;
 pub mod rng;
 pub mod road;
 pub mod spec;
+mod validate;
 
 pub use block_task::{BlockOut, BlockTask};
 pub use config::TaskConfig;

@@ -1,6 +1,6 @@
 //! Domain randomization: each env draws its physics from its own stream at every reset.
 
-use carpool_dynamics::VehicleParams;
+use carpool_dynamics::{Num, VehicleParams};
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -57,12 +57,12 @@ impl ParamDist {
             return Err(EnvError::invalid(
                 origin,
                 &format!("{key}.low/high"),
-                format!("[{}, {}]", self.low, self.high),
+                format!("[{}, {}]", Num(self.low), Num(self.high)),
                 "need finite low <= high",
             ));
         }
         if self.dist == DistKind::LogUniform && self.low <= 0.0 {
-            return Err(EnvError::invalid(origin, &format!("{key}.low"), self.low, "log_uniform needs low > 0"));
+            return Err(EnvError::invalid(origin, &format!("{key}.low"), Num(self.low), "log_uniform needs low > 0"));
         }
         if self.dist == DistKind::Normal {
             match self.std {
@@ -77,7 +77,7 @@ impl ParamDist {
                 }
             }
             if let Some(m) = self.mean.filter(|m| !m.is_finite()) {
-                return Err(EnvError::invalid(origin, &format!("{key}.mean"), m, "must be finite"));
+                return Err(EnvError::invalid(origin, &format!("{key}.mean"), Num(m), "must be finite"));
             }
         }
         Ok(())
@@ -234,7 +234,7 @@ impl RandomizationConfig {
                     return Err(EnvError::invalid(
                         origin,
                         &format!("randomization.{key}.low"),
-                        d.low,
+                        Num(d.low),
                         "must be > 0 (the quantity must stay positive)",
                     ));
                 }
@@ -245,7 +245,7 @@ impl RandomizationConfig {
                 return Err(EnvError::invalid(
                     origin,
                     &format!("randomization.presets[{}].weight", p.name),
-                    p.weight,
+                    Num(p.weight),
                     "must be > 0",
                 ));
             }

@@ -243,8 +243,11 @@ pub fn simulate<'py>(
         None => 1,
         Some(s) => {
             let n = integer(s, "substeps")?;
-            u32::try_from(n).ok().filter(|&n| n >= 1).ok_or_else(|| {
-                CoreError::Config(format!("invalid value `substeps` = {n}: must be an integer in [1, {}]", u32::MAX))
+            u32::try_from(n).ok().filter(|&n| (1..=carpool_dynamics::MAX_SUBSTEPS).contains(&n)).ok_or_else(|| {
+                CoreError::Config(format!(
+                    "invalid value `substeps` = {n}: must be an integer in [1, {}]",
+                    carpool_dynamics::MAX_SUBSTEPS
+                ))
             })?
         }
     };
@@ -392,7 +395,10 @@ pub fn tire_force<'py>(
     let one = 1.0f64.into_pyobject(py)?.into_any();
     let friction = friction.cloned().unwrap_or(one);
     let broadcast = np.call_method1("broadcast_arrays", (alpha, c_alpha, normal_load, &friction)).map_err(|e| {
-        CoreError::Input(format!("`alpha`, `c_alpha`, `normal_load` and `friction` must broadcast together: {}", e.value(py)))
+        CoreError::Input(format!(
+            "`alpha`, `c_alpha`, `normal_load` and `friction` must broadcast together: {}",
+            e.value(py)
+        ))
     })?;
     let names = ["alpha", "c_alpha", "normal_load", "friction"];
     let mut columns = Vec::with_capacity(4);

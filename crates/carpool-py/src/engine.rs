@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex, TryLockError};
 
 use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds, StepBuffers};
-use carpool_env::config::set_path;
+use carpool_env::config::{read_config_file, set_path};
 use carpool_env::{BlockTask, EnvError, EnvSpec, LaneKeeping, TaskConfig};
 use numpy::{
     Element, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArray,
@@ -135,9 +135,8 @@ fn resolve_config(
                 }
             } else if let Ok(p) = c.extract::<PathBuf>() {
                 let origin = p.display().to_string();
-                let text = std::fs::read_to_string(&p).map_err(|e| {
-                    CoreError::from(EnvError::Config { origin: origin.clone(), message: e.to_string() })
-                })?;
+                // Capped: `/dev/zero` or a huge file is an error, not an abort.
+                let text = read_config_file(&p).map_err(CoreError::from)?;
                 let t: toml::Table = toml::from_str(&text).map_err(|e| {
                     CoreError::from(EnvError::Config { origin: origin.clone(), message: e.to_string() })
                 })?;
@@ -151,10 +150,15 @@ fn resolve_config(
             }
         }
     };
+    let mut origin = origin;
     if let Some(o) = overrides.filter(|o| !o.is_none()) {
         let d = o.cast::<PyDict>().map_err(|_| {
             CoreError::InputType(format!("`overrides` must be a dict of config keys, got {}", describe(o)))
         })?;
+        if !d.is_empty() {
+            // A bad key may come from either: the errors say both.
+            origin = format!("{origin} (with overrides)");
+        }
         for (k, v) in d.iter() {
             let k = k
                 .cast::<PyString>()
@@ -393,7 +397,7 @@ impl BatchEngine {
         let (engine, config_toml) = call_detached(py, move || -> Result<_, CoreError> {
             let cfg = TaskConfig::from_table(&origin, table)?;
             let config_toml = cfg.to_toml_string();
-            let task = Arc::new(LaneKeeping::new(cfg)?);
+            let task = Arc::new(LaneKeeping::with_origin(&origin, cfg)?);
             let mut ec = EngineConfig::new(n);
             ec.num_threads = num_threads;
             ec.autoreset = mode;

@@ -179,13 +179,20 @@ impl From<std::convert::Infallible> for CoreError {
 /// Fields that name a configuration or option (→ `ConfigError`); any other field
 /// of a `DynamicsError` is a call argument or model input (→ `InputError`).
 fn is_config_field(field: &str) -> bool {
-    VEHICLE_FIELDS.contains(&field) || matches!(field, "dt_s" | "substeps" | "blend_speed_mps" | "relaxation_s" | "friction" | "tire")
+    VEHICLE_FIELDS.contains(&field)
+        || matches!(field, "dt_s" | "substeps" | "blend_speed_mps" | "relaxation_s" | "friction" | "tire")
 }
 
 fn dynamics_kind(e: &DynamicsError) -> ErrorKind {
     match e {
-        DynamicsError::NotPositive { field, .. } | DynamicsError::OutOfRange { field, .. } => {
-            if is_config_field(field) { ErrorKind::Config } else { ErrorKind::Input }
+        DynamicsError::NotPositive { field, .. }
+        | DynamicsError::OutOfRange { field, .. }
+        | DynamicsError::Range { field, .. } => {
+            if is_config_field(field) {
+                ErrorKind::Config
+            } else {
+                ErrorKind::Input
+            }
         }
         DynamicsError::NotFinite { .. } => ErrorKind::Input,
         DynamicsError::UnknownName { .. } | DynamicsError::Incompatible { .. } => ErrorKind::Config,

@@ -108,7 +108,9 @@ impl TaskInfo {
     /// From a task: its layout, control period, nominal speed and nominal vehicle.
     pub fn from_task(task: &LaneKeeping) -> Result<Self, crate::EnvError> {
         let layout = task.layout();
-        let vehicle = carpool_dynamics::preset::load(&task.config().vehicle)?;
+        let name = &task.config().vehicle;
+        let vehicle =
+            carpool_dynamics::preset::load(name).map_err(|e| crate::EnvError::preset("task", "vehicle", name, e))?;
         Ok(Self {
             obs_gain: layout.out_gain.clone(),
             preview_m: layout.preview_m.clone(),

@@ -81,20 +81,28 @@ pub struct LaneKeeping {
     nominal_step_m: f64,
 }
 
-fn load_vehicle(name: &str) -> Result<VehicleParams, EnvError> {
-    Ok(preset::load(name)?)
+/// The preset `name` of the config key `key`; the error names both.
+fn load_vehicle(origin: &str, key: &str, name: &str) -> Result<VehicleParams, EnvError> {
+    preset::load(name).map_err(|e| EnvError::preset(origin, key, name, e))
 }
 
 impl LaneKeeping {
-    /// Builds the task: loads vehicles, builds the road pool, derives the spec.
+    /// Builds the task: loads vehicles, builds the road pool, derives the spec. Errors name
+    /// the origin `config`; [`LaneKeeping::with_origin`] names the file.
     pub fn new(config: TaskConfig) -> Result<Self, EnvError> {
-        config.validate("config")?;
-        let vehicle = load_vehicle(&config.vehicle)?;
+        Self::with_origin("config", config)
+    }
+
+    /// [`LaneKeeping::new`] for a config read from `origin` (a file path), which every
+    /// error names with the key and the value.
+    pub fn with_origin(origin: &str, config: TaskConfig) -> Result<Self, EnvError> {
+        config.validate(origin)?;
+        let vehicle = load_vehicle(origin, "vehicle", &config.vehicle)?;
         let mut presets = Vec::new();
         let mut cum = 0.0;
-        for p in &config.randomization.presets {
+        for (i, p) in config.randomization.presets.iter().enumerate() {
             cum += p.weight;
-            presets.push((load_vehicle(&p.name)?, cum));
+            presets.push((load_vehicle(origin, &format!("randomization.presets[{i}].name"), &p.name)?, cum));
         }
         if presets.is_empty() {
             presets.push((vehicle, 1.0));
@@ -107,10 +115,14 @@ impl LaneKeeping {
             friction: config.friction,
             friction_is_grip: config.tire.saturates(),
         };
+        if config.randomization.enabled {
+            config.randomization.check_vehicles(origin, &nominal)?;
+        }
 
         let road_spec = &config.road.spec;
         let pool =
-            RoadPool::build(&RoadPoolSpec { count: config.road.pool_size, road: road_spec.clone() }, config.road.seed)?;
+            RoadPool::build(&RoadPoolSpec { count: config.road.pool_size, road: road_spec.clone() }, config.road.seed)
+                .map_err(|e| EnvError::road(origin, e))?;
         let roads = pool.roads().to_vec();
 
         let max_steer = nominal.presets.iter().map(|p| p.0.max_steer_rad).fold(vehicle.max_steer_rad, f64::max);

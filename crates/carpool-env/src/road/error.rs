@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+use carpool_dynamics::Num;
+
 /// Why a road (or a road pool, or a road file) was rejected.
 ///
 /// Every variant names the offending field or file and the value, so a config error can be
@@ -9,13 +11,13 @@ use std::path::PathBuf;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RoadError {
     /// A quantity that must be a finite number > 0 was not.
-    #[error("invalid road value `{field}` = {value}: must be a finite number > 0")]
+    #[error("invalid road value `{field}` = {}: must be a finite number > 0", Num(*.value))]
     NotPositive { field: String, value: f64 },
     /// A value was outside the range it must lie in.
-    #[error("invalid road value `{field}` = {value}: {reason}")]
+    #[error("invalid road value `{field}` = {}: {reason}", Num(*.value))]
     OutOfRange { field: String, value: f64, reason: String },
     /// A segment's curvature exceeds what the table can represent at its spacing.
-    #[error("invalid road value `{field}` = {value} 1/m: {reason}")]
+    #[error("invalid road value `{field}` = {} 1/m: {reason}", Num(*.value))]
     Curvature { field: String, value: f64, reason: String },
     /// A segment list declared `closed` does not end where it starts.
     #[error(
@@ -44,6 +46,33 @@ pub enum RoadError {
 impl RoadError {
     pub(crate) fn not_positive(field: impl Into<String>, value: f64) -> Self {
         Self::NotPositive { field: field.into(), value }
+    }
+
+    pub(crate) fn out_of_range(field: impl Into<String>, value: f64, reason: impl Into<String>) -> Self {
+        Self::OutOfRange { field: field.into(), value, reason: reason.into() }
+    }
+
+    /// The same error with its field named under `prefix` (`road.spec.` + `ds_m`), for
+    /// a road that is part of a larger config.
+    pub fn under(self, prefix: &str) -> Self {
+        let p = |field: String| format!("{prefix}{field}");
+        match self {
+            Self::NotPositive { field, value } => Self::NotPositive { field: p(field), value },
+            Self::OutOfRange { field, value, reason } => Self::OutOfRange { field: p(field), value, reason },
+            Self::Curvature { field, value, reason } => Self::Curvature { field: p(field), value, reason },
+            Self::Empty { field, reason } => Self::Empty { field: p(field), reason },
+            other => other,
+        }
+    }
+}
+
+/// `Ok(v)` if `v` is finite and in [min, max], else an error naming `field`, the value and
+/// the range (with `unit`).
+pub(crate) fn in_range(field: &str, v: f64, (min, max): (f64, f64), unit: &str) -> Result<f64, RoadError> {
+    if v.is_finite() && v >= min && v <= max {
+        Ok(v)
+    } else {
+        Err(RoadError::out_of_range(field, v, format!("must be a finite number in [{}, {}]{unit}", Num(min), Num(max))))
     }
 }
 

@@ -11,8 +11,11 @@
 
 use rand::{Rng, RngExt};
 
-use super::error::{RoadError, positive};
+use super::error::{RoadError, in_range, positive};
 use super::table::{MAX_TURN_PER_INTERVAL_RAD, Piece};
+use crate::limits::{
+    MAX_CURVATURE_1PM, MAX_CURVATURE_RATE_1PM2, MAX_ROAD_LENGTH_M, MAX_ROAD_PIECES, MAX_TABLE_SAMPLES,
+};
 
 pub(crate) fn default_min_segment_length_m() -> f64 {
     20.0
@@ -36,12 +39,43 @@ pub(crate) struct Generator {
 }
 
 impl Generator {
+    /// Checks the parameters, and the size of the road they make, before anything is
+    /// drawn or allocated.
     pub(crate) fn validate(&self, ds_m: f64) -> Result<(), RoadError> {
-        positive("length_m", self.length_m)?;
+        let length = positive("length_m", self.length_m)?;
+        in_range("length_m", length, (0.0, MAX_ROAD_LENGTH_M), " m")?;
         let kmax = positive("max_curvature_1pm", self.max_curvature_1pm)?;
-        positive("max_curvature_rate_1pm2", self.max_curvature_rate_1pm2)?;
+        in_range("max_curvature_1pm", kmax, (0.0, MAX_CURVATURE_1PM), " 1/m")?;
+        let rate = positive("max_curvature_rate_1pm2", self.max_curvature_rate_1pm2)?;
+        in_range("max_curvature_rate_1pm2", rate, (0.0, MAX_CURVATURE_RATE_1PM2), " 1/m²")?;
         let lo = positive("min_segment_length_m", self.min_segment_length_m)?;
         let hi = positive("max_segment_length_m", self.max_segment_length_m)?;
+        in_range("max_segment_length_m", hi, (0.0, MAX_ROAD_LENGTH_M), " m")?;
+        let samples = super::table::table_intervals(length, ds_m, false) + 1.0;
+        if samples > MAX_TABLE_SAMPLES as f64 {
+            return Err(RoadError::out_of_range(
+                "length_m",
+                length,
+                format!(
+                    "length_m / ds_m = {length} / {ds_m} = {samples} table samples; a road table holds at most \
+                     {MAX_TABLE_SAMPLES}"
+                ),
+            ));
+        }
+        // Each straight or arc is at least `lo` long and is followed by at most one
+        // transition: the piece list is at most 2·(length/lo + 1) long.
+        let holds = (length / lo).ceil() + 1.0;
+        if 2.0 * holds > MAX_ROAD_PIECES as f64 {
+            return Err(RoadError::out_of_range(
+                "min_segment_length_m",
+                lo,
+                format!(
+                    "length_m / min_segment_length_m = {} stretches; a road is built from at most \
+                     {MAX_ROAD_PIECES} pieces (half of them stretches)",
+                    carpool_dynamics::Num(length / lo)
+                ),
+            ));
+        }
         if hi < lo {
             return Err(RoadError::OutOfRange {
                 field: "max_segment_length_m".into(),

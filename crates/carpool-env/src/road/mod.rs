@@ -14,6 +14,7 @@ mod lane_group;
 pub mod points;
 mod pool;
 mod spec;
+mod spec_de;
 mod table;
 
 pub use error::RoadError;

@@ -14,10 +14,12 @@
 
 use std::path::Path;
 
+use carpool_dynamics::Num;
 use carpool_dynamics::math::atan2;
 
 use super::error::RoadError;
 use super::table::{Piece, StartPose};
+use crate::limits::{MAX_COORDINATE_M, MAX_CSV_BYTES, MAX_ROAD_PIECES};
 
 /// A point read from a file, with its line number (1-based) for errors.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,15 +29,17 @@ pub(crate) struct Point {
     pub line: u64,
 }
 
-/// Reads the points of a CSV file.
+/// Reads the points of a CSV file: a regular file of at most [`MAX_CSV_BYTES`] holding at
+/// most [`MAX_ROAD_PIECES`] points, each within ±[`MAX_COORDINATE_M`].
 pub(crate) fn read_points(path: &Path) -> Result<Vec<Point>, RoadError> {
+    let bytes = crate::limits::read_bytes_capped(path, MAX_CSV_BYTES)
+        .map_err(|message| RoadError::Io { path: path.to_path_buf(), message })?;
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
         .trim(csv::Trim::All)
         .comment(Some(b'#'))
-        .from_path(path)
-        .map_err(|e| RoadError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        .from_reader(bytes.as_slice());
     let mut points = Vec::new();
     let mut first = true;
     for rec in reader.records() {
@@ -62,9 +66,15 @@ pub(crate) fn read_points(path: &Path) -> Result<Vec<Point>, RoadError> {
             let text = &rec[col];
             let v: f64 = text.parse().map_err(|_| bad(format!("`{name}` = `{text}` is not a number")))?;
             if !v.is_finite() {
-                return Err(bad(format!("`{name}` = {v} is not finite")));
+                return Err(bad(format!("`{name}` = {} is not finite", Num(v))));
+            }
+            if v.abs() > MAX_COORDINATE_M {
+                return Err(bad(format!("`{name}` = {}: |coordinate| must be <= {} m", Num(v), Num(MAX_COORDINATE_M))));
             }
             xy[col] = v;
+        }
+        if points.len() == MAX_ROAD_PIECES {
+            return Err(bad(format!("more than {MAX_ROAD_PIECES} points; a point file holds at most that many")));
         }
         points.push(Point { x_m: xy[0], y_m: xy[1], line });
     }

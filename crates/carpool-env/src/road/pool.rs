@@ -8,6 +8,7 @@ use rand_pcg::Pcg64Mcg;
 use super::error::RoadError;
 use super::spec::RoadSpec;
 use super::table::Road;
+use crate::limits::{MAX_POOL_SIZE, MAX_TABLE_SAMPLES};
 
 fn default_count() -> usize {
     1
@@ -42,9 +43,33 @@ impl RoadPool {
     /// Builds the K roads of `spec`. Generated road k is drawn from [`road_stream`]`(seed, k)`
     /// so the pool is the same bits for the same seed, whatever order roads are used in; a
     /// fixed road is built once and shared.
+    ///
+    /// At most [`MAX_POOL_SIZE`] roads of at most [`MAX_TABLE_SAMPLES`] table samples in
+    /// all (checked before any road is built).
     pub fn build(spec: &RoadPoolSpec, seed: u64) -> Result<Self, RoadError> {
         if spec.count == 0 {
             return Err(RoadError::not_positive("count", 0.0));
+        }
+        if spec.count > MAX_POOL_SIZE {
+            return Err(RoadError::out_of_range(
+                "count",
+                spec.count as f64,
+                format!("a pool holds at most {MAX_POOL_SIZE} roads"),
+            ));
+        }
+        if let Some(per_road) = spec.road.samples_per_road() {
+            let total = per_road * spec.count as f64;
+            if total > MAX_TABLE_SAMPLES as f64 {
+                return Err(RoadError::out_of_range(
+                    "count",
+                    spec.count as f64,
+                    format!(
+                        "{} roads × {per_road} table samples = {total}; a pool's roads hold at most \
+                         {MAX_TABLE_SAMPLES} samples in all",
+                        spec.count
+                    ),
+                ));
+            }
         }
         let roads = if spec.road.is_random() {
             (0..spec.count)

@@ -4,21 +4,15 @@ use std::path::{Path, PathBuf};
 
 use rand::Rng;
 
-use super::error::{RoadError, finite, positive};
+use super::error::{RoadError, finite, in_range, positive};
 use super::generate::Generator;
 use super::table::{Closure, Piece, Road, StartPose};
+use crate::limits::{DS_M, LANE_WIDTH_M, MAX_ROAD_PIECES};
 
 /// Default lane width, m.
 pub const DEFAULT_LANE_WIDTH_M: f64 = 3.5;
 /// Default table spacing, m.
 pub const DEFAULT_DS_M: f64 = 0.5;
-
-fn default_lane_width_m() -> f64 {
-    DEFAULT_LANE_WIDTH_M
-}
-fn default_ds_m() -> f64 {
-    DEFAULT_DS_M
-}
 
 /// Which way an arc turns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -30,9 +24,10 @@ pub enum TurnDirection {
     Right,
 }
 
-/// One piece of a segment-list road.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+/// One piece of a segment-list road. TOML: a table with `kind = "straight" | "arc" |
+/// "clothoid"` (read by `super::spec_de`, so that an error names its key).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Segment {
     /// A straight line.
     Straight {
@@ -44,13 +39,13 @@ pub enum Segment {
         /// Radius, m (> 0).
         radius_m: f64,
         /// Angle turned, rad (> 0).
-        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[serde(skip_serializing_if = "Option::is_none")]
         angle_rad: Option<f64>,
         /// Angle turned, degrees (> 0).
-        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[serde(skip_serializing_if = "Option::is_none")]
         angle_deg: Option<f64>,
         /// Arc length, m (> 0).
-        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[serde(skip_serializing_if = "Option::is_none")]
         length_m: Option<f64>,
         /// Which way it turns.
         direction: TurnDirection,
@@ -106,12 +101,19 @@ impl Segment {
     }
 }
 
-/// How to build a road. TOML: a table with `kind = "segments" | "csv" | "generated"`.
+/// How to build a road. TOML: a table with `kind = "segments" | "csv" | "generated"` (read
+/// by `super::spec_de`, so that an error names its key; unknown keys are errors).
 ///
-/// Every kind carries `lane_width_m` (default 3.5) and `ds_m`, the table spacing (default
-/// 0.5; the table uses the largest spacing ≤ it that divides the length).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+/// Every kind carries `lane_width_m` (default 3.5, in [`LANE_WIDTH_M`](crate::limits::LANE_WIDTH_M))
+/// and `ds_m`, the table spacing (default 0.5, in [`DS_M`](crate::limits::DS_M); the table
+/// uses the largest spacing ≤ it that divides the length). A road is at most
+/// [`MAX_ROAD_LENGTH_M`](crate::limits::MAX_ROAD_LENGTH_M) long, of at most
+/// [`MAX_TABLE_SAMPLES`](crate::limits::MAX_TABLE_SAMPLES) samples and
+/// [`MAX_ROAD_PIECES`](crate::limits::MAX_ROAD_PIECES) pieces, with |curvature| ≤
+/// [`MAX_CURVATURE_1PM`](crate::limits::MAX_CURVATURE_1PM): checked before the table is
+/// allocated.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
 pub enum RoadSpec {
     /// A list of straights, arcs and clothoids, joined end to end.
     Segments {
@@ -120,16 +122,13 @@ pub enum RoadSpec {
         /// Whether the road is a closed circuit. A closed list must end at its start (within
         /// 1e-6 × length in position and 1e-9 rad of heading mod 2π), else
         /// [`RoadError::NotClosed`].
-        #[serde(default)]
         closed: bool,
         /// Pose of the start; default the origin, heading +x.
-        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[serde(skip_serializing_if = "Option::is_none")]
         start: Option<StartPose>,
         /// Lane width, m.
-        #[serde(default = "default_lane_width_m")]
         lane_width_m: f64,
         /// Requested table spacing, m.
-        #[serde(default = "default_ds_m")]
         ds_m: f64,
     },
     /// A centreline given as points in a CSV file (see [`super::points`]).
@@ -137,13 +136,10 @@ pub enum RoadSpec {
         /// The file; relative paths in a TOML file are relative to that file's folder.
         path: PathBuf,
         /// Whether the last point joins back to the first.
-        #[serde(default)]
         closed: bool,
         /// Lane width, m.
-        #[serde(default = "default_lane_width_m")]
         lane_width_m: f64,
         /// Requested table spacing, m.
-        #[serde(default = "default_ds_m")]
         ds_m: f64,
     },
     /// A random open road: a sequence of straights and arcs joined by clothoids, drawn from
@@ -157,19 +153,14 @@ pub enum RoadSpec {
         /// gentler.
         max_curvature_rate_1pm2: f64,
         /// Shortest straight or arc between transitions, m (> 0).
-        #[serde(default = "super::generate::default_min_segment_length_m")]
         min_segment_length_m: f64,
         /// Longest straight or arc between transitions, m (≥ the shortest).
-        #[serde(default = "super::generate::default_max_segment_length_m")]
         max_segment_length_m: f64,
         /// Probability that a constant-curvature stretch is a straight, in [0, 1].
-        #[serde(default = "super::generate::default_straight_probability")]
         straight_probability: f64,
         /// Lane width, m.
-        #[serde(default = "default_lane_width_m")]
         lane_width_m: f64,
         /// Requested table spacing, m.
-        #[serde(default = "default_ds_m")]
         ds_m: f64,
     },
 }
@@ -192,13 +183,22 @@ impl Default for RoadSpec {
     }
 }
 
+/// The lane width and requested spacing of every kind, in their ranges.
+fn check_lane_and_spacing(lane_width_m: f64, ds_m: f64) -> Result<(), RoadError> {
+    positive("lane_width_m", lane_width_m)?;
+    positive("ds_m", ds_m)?;
+    in_range("lane_width_m", lane_width_m, LANE_WIDTH_M, " m")?;
+    in_range("ds_m", ds_m, DS_M, " m")?;
+    Ok(())
+}
+
 impl RoadSpec {
     /// Reads a road spec from a TOML file. Errors name the file and, from the parser, the key
     /// and value. A relative CSV `path` is resolved against the TOML file's folder.
     pub fn from_toml_file(path: impl AsRef<Path>) -> Result<Self, RoadError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| RoadError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        let text = crate::limits::read_text_capped(path, crate::limits::MAX_TOML_BYTES)
+            .map_err(|message| RoadError::Io { path: path.to_path_buf(), message })?;
         let mut spec = Self::from_toml_str(&text).map_err(|e| match e {
             RoadError::Toml { message, .. } => RoadError::Toml { path: path.to_path_buf(), message },
             other => other,
@@ -210,9 +210,57 @@ impl RoadSpec {
         Ok(spec)
     }
 
-    /// Parses a road spec from TOML text (a CSV `path` is kept as written).
+    /// Parses a road spec from TOML text (a CSV `path` is kept as written). The error names
+    /// the key path, the value and the line.
     pub fn from_toml_str(text: &str) -> Result<Self, RoadError> {
-        toml::from_str(text).map_err(|e| RoadError::Toml { path: PathBuf::from("<string>"), message: e.to_string() })
+        let err = |message: String| RoadError::Toml { path: PathBuf::from("<string>"), message };
+        let de = toml::Deserializer::parse(text).map_err(|e| err(e.to_string().trim_end().to_owned()))?;
+        serde_path_to_error::deserialize(de).map_err(|e| {
+            let table = toml::from_str::<toml::Table>(text).ok();
+            err(crate::error::de_message(Some(text), table.as_ref(), e))
+        })
+    }
+
+    /// Checks the values that size a road, before anything is read, drawn or allocated: the
+    /// lane width and spacing of every kind, and a generated road's length and pieces.
+    pub fn check_sizes(&self) -> Result<(), RoadError> {
+        match self {
+            RoadSpec::Segments { lane_width_m, ds_m, .. } | RoadSpec::Csv { lane_width_m, ds_m, .. } => {
+                check_lane_and_spacing(*lane_width_m, *ds_m)
+            }
+            RoadSpec::Generated {
+                length_m,
+                max_curvature_1pm,
+                max_curvature_rate_1pm2,
+                min_segment_length_m,
+                max_segment_length_m,
+                straight_probability,
+                lane_width_m,
+                ds_m,
+            } => {
+                check_lane_and_spacing(*lane_width_m, *ds_m)?;
+                Generator {
+                    length_m: *length_m,
+                    max_curvature_1pm: *max_curvature_1pm,
+                    max_curvature_rate_1pm2: *max_curvature_rate_1pm2,
+                    min_segment_length_m: *min_segment_length_m,
+                    max_segment_length_m: *max_segment_length_m,
+                    straight_probability: *straight_probability,
+                }
+                .validate(*ds_m)
+            }
+        }
+    }
+
+    /// Table samples of each road of this spec when it is known before building (a
+    /// generated road: length / spacing), for the size check of a pool.
+    pub fn samples_per_road(&self) -> Option<f64> {
+        match self {
+            RoadSpec::Generated { length_m, ds_m, .. } => {
+                Some(super::table::table_intervals(*length_m, *ds_m, false) + 1.0)
+            }
+            _ => None,
+        }
     }
 
     /// Whether building draws from the random stream (generated roads). Fixed roads build the
@@ -234,8 +282,14 @@ impl RoadSpec {
     pub fn build<R: Rng + ?Sized>(&self, rng: &mut R) -> Result<Road, RoadError> {
         match self {
             RoadSpec::Segments { segments, closed, start, lane_width_m, ds_m } => {
-                positive("lane_width_m", *lane_width_m)?;
-                positive("ds_m", *ds_m)?;
+                check_lane_and_spacing(*lane_width_m, *ds_m)?;
+                if segments.len() > MAX_ROAD_PIECES {
+                    return Err(RoadError::out_of_range(
+                        "segments",
+                        segments.len() as f64,
+                        format!("a road has at most {MAX_ROAD_PIECES} segments"),
+                    ));
+                }
                 let pieces = segments
                     .iter()
                     .enumerate()
@@ -245,8 +299,7 @@ impl RoadSpec {
                 Road::from_pieces(start.unwrap_or_default(), &pieces, *ds_m, *lane_width_m, closure, "segments")
             }
             RoadSpec::Csv { path, closed, lane_width_m, ds_m } => {
-                positive("lane_width_m", *lane_width_m)?;
-                positive("ds_m", *ds_m)?;
+                check_lane_and_spacing(*lane_width_m, *ds_m)?;
                 let points = super::points::read_points(path)?;
                 let (start, pieces) = super::points::pieces_from_points(path, &points, *closed)?;
                 let closure = if *closed { Closure::Spread } else { Closure::Open };
@@ -262,8 +315,7 @@ impl RoadSpec {
                 lane_width_m,
                 ds_m,
             } => {
-                positive("lane_width_m", *lane_width_m)?;
-                positive("ds_m", *ds_m)?;
+                check_lane_and_spacing(*lane_width_m, *ds_m)?;
                 let generator = Generator {
                     length_m: *length_m,
                     max_curvature_1pm: *max_curvature_1pm,

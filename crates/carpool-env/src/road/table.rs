@@ -9,6 +9,9 @@ use carpool_dynamics::math::{atan2, sin_cos};
 use rand::{Rng, RngExt};
 
 use super::error::{RoadError, positive};
+use crate::limits::{
+    MAX_COORDINATE_M, MAX_CURVATURE_1PM, MAX_ROAD_LENGTH_M, MAX_ROAD_PIECES, MAX_START_HEADING_RAD, MAX_TABLE_SAMPLES,
+};
 
 /// Most interval steps the per-step walk takes before it gives up and falls back to the
 /// global search. A vehicle at 40 m/s with a 0.1 s period moves 4 m = 8 intervals at the
@@ -310,6 +313,12 @@ pub(crate) fn exact_end(start: StartPose, pieces: &[Piece]) -> (f64, f64, f64) {
     (x, y, th)
 }
 
+/// Intervals of the table of a road `length_m` long at requested spacing `ds_m`: the
+/// fewest that keep the spacing ≤ `ds_m` (at least 3 on a closed road, 1 on an open one).
+pub(crate) fn table_intervals(length_m: f64, ds_m: f64, closed: bool) -> f64 {
+    (length_m / ds_m - 1e-9).ceil().max(if closed { 3.0 } else { 1.0 })
+}
+
 impl Road {
     /// Builds the table of a curvature profile. `pieces` have been validated (positive
     /// finite lengths, finite curvatures); `label` names them in errors (`segments`).
@@ -325,13 +334,27 @@ impl Road {
         positive("lane_width_m", lane_width_m)?;
         for (field, v) in [("start.x_m", start.x_m), ("start.y_m", start.y_m)] {
             super::error::finite(field, v)?;
+            super::error::in_range(field, v, (-MAX_COORDINATE_M, MAX_COORDINATE_M), " m")?;
         }
         super::error::finite("start.heading_rad", start.heading_rad)?;
+        super::error::in_range(
+            "start.heading_rad",
+            start.heading_rad,
+            (-MAX_START_HEADING_RAD, MAX_START_HEADING_RAD),
+            " rad",
+        )?;
         if pieces.is_empty() {
             return Err(RoadError::Empty {
                 field: "segments".into(),
                 reason: "a road needs at least one segment".into(),
             });
+        }
+        if pieces.len() > MAX_ROAD_PIECES {
+            return Err(RoadError::out_of_range(
+                label,
+                pieces.len() as f64,
+                format!("a road is built from at most {MAX_ROAD_PIECES} pieces"),
+            ));
         }
         let kmax = MAX_TURN_PER_INTERVAL_RAD / ds_m;
         for (j, p) in pieces.iter().enumerate() {
@@ -347,7 +370,36 @@ impl Road {
                         ),
                     });
                 }
+                if k.abs() > MAX_CURVATURE_1PM {
+                    return Err(RoadError::Curvature {
+                        field: format!("{label}[{j}] curvature at its {end}"),
+                        value: k,
+                        reason: format!("|curvature| must be <= {MAX_CURVATURE_1PM} (radius >= 0.1 m)"),
+                    });
+                }
             }
+        }
+        // The length, and with it the table's size, before anything is allocated.
+        let total_m: f64 = pieces.iter().map(|p| p.length_m).sum();
+        if !(total_m <= MAX_ROAD_LENGTH_M) {
+            return Err(RoadError::out_of_range(
+                format!("{label} total length_m"),
+                total_m,
+                format!("a road is at most {MAX_ROAD_LENGTH_M} m long"),
+            ));
+        }
+        let closed = closure != Closure::Open;
+        let n_f = table_intervals(total_m, ds_m, closed);
+        if n_f + 1.0 > MAX_TABLE_SAMPLES as f64 {
+            return Err(RoadError::out_of_range(
+                "ds_m",
+                ds_m,
+                format!(
+                    "length {total_m} m / ds_m = {} table samples; a road table holds at most \
+                     {MAX_TABLE_SAMPLES}",
+                    n_f + 1.0
+                ),
+            ));
         }
         // Piece start arc lengths and headings, exact.
         let mut starts = Vec::with_capacity(pieces.len() + 1);
@@ -359,7 +411,6 @@ impl Road {
         }
         let length_m = s_acc;
         let heading_end = th_acc;
-        let closed = closure != Closure::Open;
 
         // Closure of the road as specified.
         let total_turn = heading_end - start.heading_rad;
@@ -381,15 +432,7 @@ impl Road {
 
         // Uniform spacing: the largest ds ≤ the requested one that divides the length, so
         // every interval is the same length and a closed road wraps onto sample 0 exactly.
-        let n_f = (length_m / ds_m - 1e-9).ceil().max(if closed { 3.0 } else { 1.0 });
-        if n_f >= (u32::MAX - 1) as f64 {
-            return Err(RoadError::OutOfRange {
-                field: "length_m / ds_m".into(),
-                value: n_f,
-                reason: format!("more than {} table intervals", u32::MAX - 2),
-            });
-        }
-        let n = n_f as usize;
+        let n = table_intervals(length_m, ds_m, closed) as usize;
         let ds = length_m / n as f64;
 
         // Exact headings at the samples.

@@ -121,6 +121,7 @@ STRINGS = ["", "nan", "inf", "-inf", "1e300", "linear", "fiala", "rk4", "euler",
 OTHERS = [True, False, [], [1.0], [1.0, "a"], [0.0, 10.0, 1e300], {}, {"a": 1},
           {"kind": "bogus"}, {"dist": "uniform", "low": 0.5, "high": 2.0}, [{"name": "suv"}]]
 
+NEAR = [0, 0.01, 0.1, 0.5, 0.9, 1, 1.1, 2, 3, 10, 100, 1000, -1, 1e-3]
 values = st.one_of(
     st.sampled_from(MAGNITUDES),
     st.sampled_from(STRINGS),
@@ -142,15 +143,22 @@ def mutations(draw) -> dict[str, Any]:
     """1 to 3 keys set to odd values, sometimes a near-miss of the default, sometimes an
     unknown key or a table where a value goes."""
     keys = all_keys()
+    defaults = dict(_leaves(default_config()))
     out: dict[str, Any] = {}
-    for _ in range(draw(st.integers(1, 3))):
+    for _ in range(draw(st.sampled_from([1, 1, 1, 2, 3]))):
         key = draw(st.sampled_from(keys))
-        kind = draw(st.integers(0, 9))
+        kind = draw(st.integers(0, 11))
+        default = defaults.get(key)
         if kind == 0:
             key = key.rsplit(".", 1)[0] + ".zz_unknown" if "." in key else "zz_unknown"
             value = draw(values)
-        elif kind == 1:
+        elif kind == 1 or (kind < 8 and key not in defaults):
             value = draw(dists)
+        elif kind < 8 and isinstance(default, (int, float)) and not isinstance(default, bool):
+            # A near miss of the default: most are legal, some just past a bound.
+            value = type(default)(default * draw(st.sampled_from(NEAR))) if default else draw(st.sampled_from(NEAR))
+        elif kind < 8 and isinstance(default, list):
+            value = [x * draw(st.sampled_from(NEAR)) for x in default][: draw(st.integers(0, 20))]
         else:
             value = draw(values)
         out[key] = value
@@ -173,7 +181,8 @@ def _names(key: str) -> list[str]:
 def check_config(overrides: dict[str, Any], steps: int = 4) -> str:
     """Builds and steps one config; returns "rejected" or "accepted"."""
     try:
-        env = carpool.VectorEnv(2, **overrides)
+        # On the resolved default, so that a key inside `road.spec` keeps its `kind`.
+        env = carpool.VectorEnv(2, config=default_config(), **overrides)
     except carpool.ConfigError as e:
         msg = str(e)
         assert any(n in msg for k in overrides for n in _names(k)), (
@@ -270,7 +279,7 @@ def _risky_cases(tmp: Path) -> list[tuple[str, dict[str, Any]]]:
 
 def _check_risky(key: str, overrides: dict[str, Any]) -> str:
     try:
-        carpool.VectorEnv(2, **overrides).close()
+        carpool.VectorEnv(2, config=default_config(), **overrides).close()
     except carpool.ConfigError as e:
         assert key in str(e), str(e)
         return "rejected"
@@ -328,11 +337,12 @@ huge = st.sampled_from([2**31, 2**32, 4_000_000_000, 2**62, 1e9, 1e12, 1e300, 1e
 @settings(max_examples=3, deadline=None, database=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.tuples(st.sampled_from(SIZE_KEYS), huge), min_size=6, max_size=6))
 def test_random_huge_sizes_in_a_child_process(tmp_path, picks):
-    # Each pick alone, and all of them at once: the child must survive them all.
-    extra = [[k.rsplit(".", 1)[-1], {k: v}] for k, v in picks]
+    # Each pick alone, then all of them at once: the child must survive them all, and
+    # reject each (a tiny road length is the one legal value here).
+    extra = [[k.rsplit(".", 1)[-1], {k: v}] for k, v in picks] + [["", dict(picks)]]
     lines = _run_child(tmp_path, extra)
-    for line in lines:
-        key, outcome = json.loads(line)
-        # Some values are small for their key (1e-6 as a length): only survival matters
-        # then; a value that is huge for its key must be rejected.
-        assert outcome in ("rejected", "accepted"), line
+    outcomes = [json.loads(line)[1] for line in lines[len(_risky_cases(tmp_path)):]]
+    assert len(outcomes) == len(extra), lines
+    for (k, v), outcome in zip(picks, outcomes):
+        legal = k == "road.spec.length_m" and v < 1
+        assert outcome == "rejected" or legal, (k, v, outcome)

@@ -202,9 +202,21 @@ impl TaskConfig {
             }
         }
         if let Some(d) = &rnd.speed {
-            let min = if self.low_speed_blend.enabled() { 0.0 } else { f64::MIN_POSITIVE };
-            let what = if min > 0.0 { "the speed (> 0 with the low-speed blend off)" } else { "the speed (speed_mps)" };
-            draws_within(origin, "randomization.speed", d, self.speed_mps, (min, MAX_SPEED_MPS), " m/s", what)?;
+            let range = (0.0, MAX_SPEED_MPS);
+            draws_within(origin, "randomization.speed", d, self.speed_mps, range, " m/s", "the speed (speed_mps)")?;
+            let (lo, _) = drawn(d, self.speed_mps);
+            if lo <= 0.0 && !self.low_speed_blend.enabled() {
+                return Err(EnvError::invalid(
+                    origin,
+                    "randomization.speed",
+                    format!("[{}, {}]", Num(d.low), Num(d.high)),
+                    &format!(
+                        "draws speeds down to {} m/s; with the low-speed blend off \
+                         (low_speed_blend.blend_speed_mps = 0) the speed must stay above 0",
+                        Num(lo)
+                    ),
+                ));
+            }
         }
         if let Some(d) = &rnd.friction {
             let range = (MIN_FRICTION, MAX_FRICTION);

@@ -96,7 +96,13 @@ fn long_roads_and_fine_spacings_are_rejected_before_allocation() {
     );
     // A segment road: an arc of 1e300 rad, and a fine spacing of a long fixed road.
     let arc = "[road.spec]\nkind = \"segments\"\n[[road.spec.segments]]\nkind = \"arc\"\nradius_m = 100.0\nangle_rad = 1e300\ndirection = \"left\"\n";
-    rejects(arc, &["road.spec.segments total length_m", "10000000 m"]);
+    rejects(arc, &["`road.spec.segments[0].angle_rad` = 1e300", "makes an arc 1e302 m long"]);
+    // Segments each within the bound, too long together.
+    let two = "[[road.spec.segments]]\nkind = \"straight\"\nlength_m = 6e6\n".repeat(2);
+    rejects(
+        &format!("[road.spec]\nkind = \"segments\"\nds_m = 1000.0\n{two}"),
+        &["road.spec.segments total length_m", "= 12000000"],
+    );
     let long = "[road]\npool_size = 1\n[road.spec]\nkind = \"segments\"\nds_m = 0.001\n[[road.spec.segments]]\nkind = \"straight\"\nlength_m = 100000.0\n";
     rejects(long, &["`road.spec.ds_m` = 0.001", "table samples"]);
 }

@@ -7,7 +7,9 @@ use rand::Rng;
 use super::error::{RoadError, finite, in_range, positive};
 use super::generate::Generator;
 use super::table::{Closure, Piece, Road, StartPose};
-use crate::limits::{DS_M, LANE_WIDTH_M, MAX_ROAD_PIECES};
+use carpool_dynamics::Num;
+
+use crate::limits::{DS_M, LANE_WIDTH_M, MAX_ROAD_LENGTH_M, MAX_ROAD_PIECES};
 
 /// Default lane width, m.
 pub const DEFAULT_LANE_WIDTH_M: f64 = 3.5;
@@ -68,14 +70,15 @@ impl Segment {
         Ok(match *self {
             Segment::Straight { length_m } => {
                 let l = positive(&f("length_m"), length_m)?;
+                in_range(&f("length_m"), l, (0.0, MAX_ROAD_LENGTH_M), " m")?;
                 Piece { length_m: l, kappa_start_1pm: 0.0, kappa_end_1pm: 0.0 }
             }
             Segment::Arc { radius_m, angle_rad, angle_deg, length_m, direction } => {
                 let r = positive(&f("radius_m"), radius_m)?;
-                let l = match (angle_rad, angle_deg, length_m) {
-                    (Some(a), None, None) => r * positive(&f("angle_rad"), a)?,
-                    (None, Some(a), None) => r * positive(&f("angle_deg"), a)?.to_radians(),
-                    (None, None, Some(l)) => positive(&f("length_m"), l)?,
+                let (given, v, l) = match (angle_rad, angle_deg, length_m) {
+                    (Some(a), None, None) => ("angle_rad", a, r * positive(&f("angle_rad"), a)?),
+                    (None, Some(a), None) => ("angle_deg", a, r * positive(&f("angle_deg"), a)?.to_radians()),
+                    (None, None, Some(l)) => ("length_m", l, positive(&f("length_m"), l)?),
                     _ => {
                         return Err(RoadError::OutOfRange {
                             field: at.to_string(),
@@ -86,6 +89,17 @@ impl Segment {
                         });
                     }
                 };
+                if !(l <= MAX_ROAD_LENGTH_M) {
+                    return Err(RoadError::out_of_range(
+                        f(given),
+                        v,
+                        format!(
+                            "makes an arc {} m long (radius_m × angle); a road is at most {} m long",
+                            Num(l),
+                            Num(MAX_ROAD_LENGTH_M)
+                        ),
+                    ));
+                }
                 let k = match direction {
                     TurnDirection::Left => 1.0 / r,
                     TurnDirection::Right => -1.0 / r,
@@ -93,7 +107,12 @@ impl Segment {
                 Piece { length_m: l, kappa_start_1pm: k, kappa_end_1pm: k }
             }
             Segment::Clothoid { length_m, curvature_start_1pm, curvature_end_1pm } => Piece {
-                length_m: positive(&f("length_m"), length_m)?,
+                length_m: in_range(
+                    &f("length_m"),
+                    positive(&f("length_m"), length_m)?,
+                    (0.0, MAX_ROAD_LENGTH_M),
+                    " m",
+                )?,
                 kappa_start_1pm: finite(&f("curvature_start_1pm"), curvature_start_1pm)?,
                 kappa_end_1pm: finite(&f("curvature_end_1pm"), curvature_end_1pm)?,
             },

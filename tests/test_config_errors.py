@@ -148,6 +148,8 @@ def test_kinematic_simulate_rejects_negative_speeds():
         dynamics.simulate("kinematic", "sedan", np.zeros(3), u, 0.1)
     out = dynamics.simulate("kinematic", "sedan", np.zeros(3), np.zeros((2, 3)), 0.1)
     assert np.all(out == 0.0)
+    with pytest.raises(carpool.InputError, match=r"`input`\[0, 0\] = -1: must be >= 0"):
+        dynamics.derivative("kinematic", "sedan", np.zeros(3), [-1.0, 0.0, 0.0])
 
 
 def test_simulate_bounds_substeps_and_friction():

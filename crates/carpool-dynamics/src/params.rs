@@ -93,16 +93,12 @@ impl VehicleParams {
             if !(value.is_finite() && value > 0.0) {
                 return Err(DynamicsError::NotPositive { field, value });
             }
+            if field == "max_steer_rad" && value >= core::f64::consts::FRAC_PI_2 {
+                return Err(DynamicsError::OutOfRange { field, value, reason: "must be below π/2" });
+            }
             if !(min..=max).contains(&value) {
                 return Err(DynamicsError::Range { field, value, min, max, unit });
             }
-        }
-        if self.max_steer_rad >= core::f64::consts::FRAC_PI_2 {
-            return Err(DynamicsError::OutOfRange {
-                field: "max_steer_rad",
-                value: self.max_steer_rad,
-                reason: "must be below π/2",
-            });
         }
         Ok(())
     }

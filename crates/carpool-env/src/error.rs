@@ -21,7 +21,7 @@ pub enum EnvError {
     /// A vehicle preset named by a config key (`vehicle`, `randomization.presets[0].name`)
     /// could not be loaded; the preset error names the preset file.
     #[error("{origin}: invalid `{key}` = {value:?}: {source}")]
-    Preset { origin: String, key: String, value: String, source: PresetError },
+    Preset { origin: String, key: String, value: String, source: Box<PresetError> },
     /// Invalid vehicle parameters.
     #[error(transparent)]
     Vehicle(#[from] DynamicsError),
@@ -59,7 +59,7 @@ impl EnvError {
 
     /// A preset error of the config key `key` = `value`.
     pub(crate) fn preset(origin: &str, key: &str, value: &str, e: PresetError) -> Self {
-        Self::Preset { origin: origin.to_owned(), key: key.to_owned(), value: value.to_owned(), source: e }
+        Self::Preset { origin: origin.to_owned(), key: key.to_owned(), value: value.to_owned(), source: Box::new(e) }
     }
 }
 

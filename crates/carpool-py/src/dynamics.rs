@@ -334,14 +334,13 @@ pub fn derivative<'py>(
         };
         check("state", &x)?;
         check("input", &u)?;
-        let positive = match model {
-            Model::Kinematic => None,
-            Model::Dynamic if blend.enabled() => Some(false),
-            Model::Dynamic | Model::Linear => Some(true),
+        // Every model drives forwards (the kinematic one too, as `simulate` checks).
+        let strict = match model {
+            Model::Kinematic => false,
+            Model::Dynamic => !blend.enabled(),
+            Model::Linear => true,
         };
-        if let Some(strict) = positive
-            && ((strict && u[0] <= 0.0) || u[0] < 0.0)
-        {
+        if (strict && u[0] <= 0.0) || u[0] < 0.0 {
             let reason = if strict { "must be > 0 for this model" } else { "must be >= 0" };
             return Err(SimulateError::BadElement { what: "input", row: 0, col: 0, value: u[0], reason }.into());
         }

@@ -89,7 +89,7 @@ impl Segment {
                         });
                     }
                 };
-                if !(l <= MAX_ROAD_LENGTH_M) {
+                if !l.is_finite() || l > MAX_ROAD_LENGTH_M {
                     return Err(RoadError::out_of_range(
                         f(given),
                         v,

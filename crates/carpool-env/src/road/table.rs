@@ -381,7 +381,7 @@ impl Road {
         }
         // The length, and with it the table's size, before anything is allocated.
         let total_m: f64 = pieces.iter().map(|p| p.length_m).sum();
-        if !(total_m <= MAX_ROAD_LENGTH_M) {
+        if !total_m.is_finite() || total_m > MAX_ROAD_LENGTH_M {
             return Err(RoadError::out_of_range(
                 format!("{label} total length_m"),
                 total_m,

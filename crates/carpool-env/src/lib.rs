@@ -4,6 +4,7 @@
 //! * [`lane_keeping`]: the task — observation, action, reward, termination.
 //! * [`randomization`]: per-env parameter draws at reset.
 //! * [`config`]: the task's TOML configuration.
+//! * [`limits`]: the sizes and physical ranges a config must stay within.
 //! * [`splits`]: a task's evaluation splits (train, nominal, extreme).
 //! * [`tasks`]: the built-in tasks (their TOML compiled in).
 //! * [`block_task`]: what the batch engine needs of a task.
@@ -15,6 +16,7 @@ pub mod config;
 pub mod controllers;
 pub mod error;
 pub mod lane_keeping;
+pub mod limits;
 pub mod randomization;
 pub mod render;
 pub mod rng;
@@ -22,6 +24,7 @@ pub mod road;
 pub mod spec;
 pub mod splits;
 pub mod tasks;
+mod validate;
 
 pub use block_task::{BlockOut, BlockTask};
 pub use config::TaskConfig;

@@ -185,8 +185,14 @@ fn is_config_field(field: &str) -> bool {
 
 fn dynamics_kind(e: &DynamicsError) -> ErrorKind {
     match e {
-        DynamicsError::NotPositive { field, .. } | DynamicsError::OutOfRange { field, .. } => {
-            if is_config_field(field) { ErrorKind::Config } else { ErrorKind::Input }
+        DynamicsError::NotPositive { field, .. }
+        | DynamicsError::OutOfRange { field, .. }
+        | DynamicsError::Range { field, .. } => {
+            if is_config_field(field) {
+                ErrorKind::Config
+            } else {
+                ErrorKind::Input
+            }
         }
         DynamicsError::NotFinite { .. } => ErrorKind::Input,
         DynamicsError::UnknownName { .. } | DynamicsError::Incompatible { .. } => ErrorKind::Config,

@@ -17,6 +17,7 @@ pub mod points;
 mod pool;
 mod projection;
 mod spec;
+mod spec_de;
 mod table;
 
 pub use error::RoadError;

@@ -6,13 +6,10 @@ kills its subprocesses in a `finally`. Nothing binds to the network.
 
 from __future__ import annotations
 
-import itertools
 import json
-import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -26,17 +23,12 @@ from carpool import _shm_layout as L
 
 shm = pytest.importorskip("carpool.shm")
 
-ROOT = Path(__file__).resolve().parents[1]
-CARPOOL = Path(os.environ.get("CARPOOL_BIN", ROOT / "target" / "release" / "carpool"))
+from shm_helpers import CARPOOL, RawClient, Server, unique  # noqa: E402
+
 if not CARPOOL.exists():
     pytest.skip(f"{CARPOOL} not built (make build-cli)", allow_module_level=True)
 
-_counter = itertools.count()
 ALL_INFO = ("reward_terms", "params", "status")
-
-
-def unique(tag: str) -> str:
-    return f"carpool-pytest/{tag}/{os.getpid()}-{next(_counter)}"
 
 
 @pytest.fixture
@@ -44,50 +36,6 @@ def short_config(tmp_path: Path) -> Path:
     p = tmp_path / "short.toml"
     p.write_text("max_episode_steps = 30\n")
     return p
-
-
-class Server:
-    """A `carpool serve` process; killed on exit."""
-
-    def __init__(self, service: str, n: int, *extra: str, timeout_s: float = 20.0) -> None:
-        self.service = service
-        self.proc = subprocess.Popen(
-            [str(CARPOOL), "serve", "--service", service, "--num-envs", str(n), "--threads", "2", *extra],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        ready = threading.Event()
-        self.lines: list[str] = []
-
-        def read() -> None:
-            assert self.proc.stdout is not None
-            for line in self.proc.stdout:
-                self.lines.append(line)
-                if "ready" in line:
-                    ready.set()
-
-        threading.Thread(target=read, daemon=True).start()
-        if not ready.wait(timeout_s):
-            self.kill()
-            err = self.proc.stderr.read() if self.proc.stderr else ""
-            raise RuntimeError(f"server on {service} not ready within {timeout_s} s: {err}")
-
-    def kill(self, sig: int = signal.SIGKILL) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            self.proc.wait(5)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(5)
-
-    def __enter__(self) -> Server:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.kill()
 
 
 def print_layout(n: int, autoreset: str) -> dict:

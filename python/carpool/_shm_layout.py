@@ -2,7 +2,8 @@
 ``crates/carpool-shm/src/protocol.rs``, which is the definition).
 
 ``tests/test_shm.py`` checks every size and offset here against the Rust side
-(``carpool serve --print-layout`` and the get-spec reply).
+(``carpool serve --print-layout`` and the get-spec reply). ``docs/shm-protocol.md``
+describes the protocol for client writers.
 """
 
 from __future__ import annotations
@@ -10,13 +11,14 @@ from __future__ import annotations
 import ctypes
 from dataclasses import dataclass
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAGIC = int.from_bytes(b"CPL1", "little")
 ALIGN = 64
 
 FLAG_SEED = 1
 FLAG_PER_ENV_SEEDS = 2
 FLAG_MASK = 4
+RESET_FLAGS = FLAG_SEED | FLAG_PER_ENV_SEEDS | FLAG_MASK
 FLAG_FINAL_OBS = 1
 
 EVENT_MESSAGE = 1
@@ -34,7 +36,20 @@ STATUS_VERSION_MISMATCH = 1
 STATUS_BAD_REQUEST = 2
 STATUS_INVALID_INPUT = 3
 STATUS_INTERNAL = 4
-STATUS_NAMES = {0: "ok", 1: "version-mismatch", 2: "bad-request", 3: "invalid-input", 4: "internal"}
+STATUS_SESSION_MISMATCH = 5
+STATUS_NAMES = {
+    0: "ok",
+    1: "version-mismatch",
+    2: "bad-request",
+    3: "invalid-input",
+    4: "internal",
+    5: "session-mismatch",
+}
+
+# Limits the server creates its services with (Rust ``protocol::limits``).
+BUFFER = 2
+MAX_IN_FLIGHT = BUFFER
+BORROWED = 2
 
 
 class Block64(ctypes.Structure):
@@ -58,7 +73,8 @@ class RequestHeader(ctypes.Structure):
         ("num_envs", ctypes.c_uint64),
         ("seed", ctypes.c_uint64),
         ("n_values", ctypes.c_uint64),
-        ("reserved", ctypes.c_uint64 * 2),
+        ("session", ctypes.c_uint64),
+        ("reserved", ctypes.c_uint64),
     ]
 
     @staticmethod
@@ -79,7 +95,8 @@ class ResponseHeader(ctypes.Structure):
         ("obs_dim", ctypes.c_uint32),
         ("action_dim", ctypes.c_uint32),
         ("n_terms", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint64 * 2),
+        ("session", ctypes.c_uint64),
+        ("reserved", ctypes.c_uint64),
     ]
 
     @staticmethod

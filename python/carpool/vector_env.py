@@ -410,7 +410,9 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         if mask.dtype != np.bool_:
             raise TypeError(f"`options['reset_mask']` must have `dtype=np.bool_`, got {mask.dtype}")
         if not np.any(mask):
-            raise ValueError(
+            # InputError (a ValueError, as Gymnasium raises): the class the shared-memory
+            # server's rejection of an all-zero mask maps to.
+            raise InputError(
                 "`options['reset_mask']` must contain a boolean array with at least one True value, "
                 f"got reset_mask={mask}"
             )

@@ -2,7 +2,8 @@
 //! a service name, one client at a time, until SIGINT/SIGTERM.
 //!
 //! Prints one line starting with `carpool serve: ready` on stdout when clients can
-//! connect. A second server on a name in use fails at once (exit 1) saying so.
+//! connect. A second server on a name in use fails at once (exit 1) saying so. The
+//! protocol: `docs/shm-protocol.md`.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -97,8 +98,8 @@ pub fn run(args: Args) -> Result<(), CliError> {
     drop(server);
     if !args.quiet {
         eprintln!(
-            "carpool serve: stopped `{service}` after {} requests ({} errors); services removed",
-            stats.requests, stats.errors
+            "carpool serve: stopped `{service}` after {} requests ({} errors, {} undelivered replies) in {} sessions; services removed",
+            stats.requests, stats.errors, stats.undelivered, stats.sessions
         );
     }
     Ok(())

@@ -1,5 +1,10 @@
 //! The Rust client: opens a server's services (it never creates them), one request at
 //! a time, replies read in place from the received sample.
+//!
+//! Each connect picks a fresh random session id; a reply is taken only if it carries
+//! this session and the seq of the request waited for. Any other (a reply to a client
+//! that left with requests queued, or to an abandoned request of this one) is dropped and
+//! counted ([`Client::dropped_replies`]).
 
 use std::time::{Duration, Instant};
 
@@ -15,6 +20,7 @@ use iceoryx2::sample::Sample;
 use crate::error::{ShmError, ipc};
 use crate::info::ServerInfo;
 use crate::protocol::*;
+use crate::reply::{Verdict, new_session_id, verdict};
 
 type Ipc = ipc::Service;
 
@@ -74,7 +80,9 @@ pub struct Client {
     info: ServerInfo,
     layout: StepLayout,
     server_node: u128,
+    session: u64,
     seq: u64,
+    dropped: u64,
     last: Option<Sample<Ipc, [Block64], ResponseHeader>>,
     opts: ConnectOptions,
     closed: bool,
@@ -159,6 +167,8 @@ impl Client {
             .initial_max_slice_len(step_blocks)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .max_loaned_samples(limits::LOANED)
+            // A full server queue refuses the request at once (send reports 0 receivers).
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
             .map_err(|e| match e {
                 PublisherCreateError::ExceedsMaxSupportedPublishers => busy(),
@@ -178,6 +188,7 @@ impl Client {
             iceoryx2::port::listener::ListenerCreateError::ExceedsMaxSupportedListeners => busy(),
             e => ShmError::Ipc(format!("create listener on `{}`: {e:?}", names.to_client)),
         })?;
+        let session = new_session_id(node.id().value());
         let mut client = Self {
             service: service.to_owned(),
             node,
@@ -185,23 +196,35 @@ impl Client {
             responses,
             notifier,
             listener,
-            info: placeholder_info(),
+            info: ServerInfo::placeholder(),
             layout: StepLayout::new(0, 0, 0, false),
             server_node: 0,
+            session,
             seq: 0,
+            dropped: 0,
             last: None,
             opts,
             closed: false,
         };
         let hdr = client.header(Command::GetSpec, 0);
-        let (rh, bytes) = client.roundtrip_owned(hdr, 1, |_| {})?;
-        let info: ServerInfo = serde_json::from_slice(&bytes[..rh.payload_bytes as usize])
+        let (rh, bytes) = match client.roundtrip_owned(hdr, 1, |_| {}) {
+            Ok(r) => r,
+            Err(e) => {
+                // No session was opened: leave without a close.
+                client.closed = true;
+                return Err(e);
+            }
+        };
+        let json = &bytes[..(rh.payload_bytes as usize).min(bytes.len())];
+        let info: ServerInfo = serde_json::from_slice(json)
             .map_err(|e| ShmError::Protocol(format!("get-spec reply is not valid JSON: {e}")))?;
         if info.protocol_version != PROTOCOL_VERSION {
-            return Err(ShmError::Protocol(format!(
-                "server speaks protocol {}, this client {PROTOCOL_VERSION}",
-                info.protocol_version
-            )));
+            return Err(ShmError::VersionMismatch {
+                service: service.to_owned(),
+                server_version: info.protocol_version,
+                client_version: PROTOCOL_VERSION,
+                message: String::new(),
+            });
         }
         client.layout = info.step_layout();
         client.server_node = info.node_id().unwrap_or(0);
@@ -229,7 +252,19 @@ impl Client {
         &self.node
     }
 
-    /// A request header for `command` (the caller may alter it, e.g. in tests).
+    /// This client's session id (nonzero, fresh per connect).
+    pub fn session(&self) -> u64 {
+        self.session
+    }
+
+    /// Replies received and dropped because they were not for this session or not for the
+    /// request waited for.
+    pub fn dropped_replies(&self) -> u64 {
+        self.dropped
+    }
+
+    /// A request header for `command` with the next seq (the caller may alter it, e.g. in
+    /// tests).
     pub fn header(&mut self, command: Command, flags: u32) -> RequestHeader {
         self.seq += 1;
         RequestHeader {
@@ -241,7 +276,8 @@ impl Client {
             num_envs: self.info.num_envs as u64,
             seed: 0,
             n_values: 0,
-            reserved: [0; 2],
+            session: self.session,
+            reserved: 0,
         }
     }
 
@@ -249,12 +285,19 @@ impl Client {
         Command::from_u32(hdr.command).map_or("an unknown command", Command::name)
     }
 
-    /// Sends `hdr` with a payload of `blocks` written by `fill`; waits for the reply and
-    /// keeps its sample as the client's current one.
-    fn roundtrip(&mut self, hdr: RequestHeader, blocks: usize, fill: impl FnOnce(&mut [u8])) -> Result<(), ShmError> {
+    /// Sends `hdr` with a payload of `blocks` written by `fill` (the previous reply is
+    /// released first). Fails with [`ShmError::NotDelivered`] when iceoryx2 did not
+    /// deliver it.
+    fn send_request(
+        &mut self,
+        hdr: RequestHeader,
+        blocks: usize,
+        fill: impl FnOnce(&mut [u8]),
+    ) -> Result<(), ShmError> {
         if self.closed {
             return Err(ShmError::Closed { service: self.service.clone() });
         }
+        self.last = None;
         let command = Self::command_name(&hdr);
         let mut sample = self.requests.loan_slice_uninit(blocks).map_err(ipc(format!("loan a {command} request")))?;
         *sample.user_header_mut() = hdr;
@@ -264,19 +307,58 @@ impl Client {
         fill(bytes);
         // SAFETY: the server reads only what the header says was written.
         let sample = unsafe { sample.assume_init() };
-        sample.send().map_err(ipc(format!("send {command}")))?;
+        let receivers = sample.send().map_err(ipc(format!("send {command}")))?;
+        if receivers == 0 {
+            if self.server_node != 0 && !node_alive(self.server_node) {
+                return Err(ShmError::ServerDied { service: self.service.clone(), command });
+            }
+            return Err(ShmError::NotDelivered { service: self.service.clone(), command });
+        }
         self.notifier.notify().map_err(ipc(format!("notify the server of {command}")))?;
+        Ok(())
+    }
+
+    /// Sends `hdr` with a payload of `blocks` written by `fill`; waits for the reply and
+    /// keeps its sample as the client's current one.
+    fn roundtrip(&mut self, hdr: RequestHeader, blocks: usize, fill: impl FnOnce(&mut [u8])) -> Result<(), ShmError> {
+        self.send_request(hdr, blocks, fill)?;
+        self.wait_reply(&hdr)
+    }
+
+    /// Waits for the reply of `hdr` (its session and seq), dropping any other.
+    fn wait_reply(&mut self, hdr: &RequestHeader) -> Result<(), ShmError> {
+        let command = Self::command_name(hdr);
         let t0 = Instant::now();
         loop {
             while let Some(s) = self.responses.receive().map_err(ipc("receive a reply"))? {
-                if s.user_header().seq != hdr.seq {
-                    continue; // a stale reply of an earlier, abandoned request
-                }
                 let rh = *s.user_header();
+                match verdict(&rh, hdr.session, hdr.seq) {
+                    Verdict::Foreign => {
+                        self.dropped += 1;
+                        continue;
+                    }
+                    Verdict::OtherVersion => {
+                        // `payload_bytes` keeps its offset in every version.
+                        let message = if rh.status != 0 { error_text(&rh, &s) } else { String::new() };
+                        return Err(ShmError::VersionMismatch {
+                            service: self.service.clone(),
+                            server_version: rh.version,
+                            client_version: PROTOCOL_VERSION,
+                            message,
+                        });
+                    }
+                    Verdict::Mine => {}
+                }
                 if rh.status != Status::Ok as u32 {
-                    let n = (rh.payload_bytes as usize).min(s.payload().len() * ALIGN);
-                    let message = String::from_utf8_lossy(&as_bytes(s.payload())[..n]).into_owned();
-                    return Err(ShmError::Remote { command, status: Status::from_u32(rh.status), message });
+                    let message = error_text(&rh, &s);
+                    drop(s);
+                    return Err(match Status::from_u32(rh.status) {
+                        Some(status) => ShmError::Remote { command, status, message },
+                        None => ShmError::Protocol(format!(
+                            "the reply to {command} has status {}, unknown to protocol {PROTOCOL_VERSION}: {message}",
+                            rh.status
+                        )),
+                    });
                 }
                 self.last = Some(s);
                 return Ok(());
@@ -323,9 +405,30 @@ impl Client {
     }
 
     /// Sends a raw request (any header, any payload bytes, padded to whole blocks) and
-    /// returns the reply: for tests of the protocol's checks.
+    /// returns its reply (the one with `hdr`'s session and seq): for tests of the
+    /// protocol's checks.
     pub fn raw_request(&mut self, hdr: RequestHeader, payload: &[u8]) -> Result<(ResponseHeader, Vec<u8>), ShmError> {
         self.roundtrip_owned(hdr, blocks_for(payload.len()), |b| b[..payload.len()].copy_from_slice(payload))
+    }
+
+    /// Sends a raw request without waiting for its reply (for tests of queued requests);
+    /// read the replies with [`Client::raw_receive`].
+    pub fn raw_send(&mut self, hdr: RequestHeader, payload: &[u8]) -> Result<(), ShmError> {
+        self.send_request(hdr, blocks_for(payload.len()), |b| b[..payload.len()].copy_from_slice(payload))
+    }
+
+    /// The next reply of any session, waiting at most `timeout` (`None`: none came).
+    pub fn raw_receive(&mut self, timeout: Duration) -> Result<Option<(ResponseHeader, Vec<u8>)>, ShmError> {
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = self.responses.receive().map_err(ipc("receive a reply"))? {
+                return Ok(Some((*s.user_header(), as_bytes(s.payload()).to_vec())));
+            }
+            if t0.elapsed() >= timeout {
+                return Ok(None);
+            }
+            let _ = self.listener.timed_wait(|_| {}, self.opts.poll_slice.min(timeout));
+        }
     }
 
     /// Resets the envs of `mask` (all when `None`). Returns the observations, `N × obs_dim`;
@@ -430,6 +533,13 @@ impl Client {
         Ok(unsafe { view::<f64>(as_bytes(s.payload()), 0, count) }.to_vec())
     }
 
+    /// Leaves without a close, as a killed client would (replies to requests still queued
+    /// go to nobody): for tests of the next client's session.
+    pub fn leave(mut self) {
+        self.closed = true;
+        self.last = None;
+    }
+
     /// Ends the session; the server goes on serving the next client.
     pub fn close(&mut self) -> Result<(), ShmError> {
         if self.closed {
@@ -452,29 +562,8 @@ impl Drop for Client {
     }
 }
 
-fn placeholder_info() -> ServerInfo {
-    ServerInfo {
-        protocol_version: PROTOCOL_VERSION,
-        service: String::new(),
-        server_node_id: String::new(),
-        server_pid: 0,
-        num_envs: 0,
-        num_threads: 0,
-        autoreset: String::new(),
-        id: String::new(),
-        obs_names: vec![],
-        obs_low: vec![],
-        obs_high: vec![],
-        action_names: vec![],
-        action_low: vec![],
-        action_high: vec![],
-        reward_terms: vec![],
-        max_episode_steps: 0,
-        dt_s: 0.0,
-        param_names: vec![],
-        layout: serde_json::Value::Null,
-        reset_layout: serde_json::Value::Null,
-        headers: serde_json::Value::Null,
-        config_toml: String::new(),
-    }
+/// The message of an error reply (at most `payload_bytes`, as UTF-8).
+fn error_text(rh: &ResponseHeader, s: &Sample<Ipc, [Block64], ResponseHeader>) -> String {
+    let n = (rh.payload_bytes as usize).min(s.payload().len() * ALIGN);
+    String::from_utf8_lossy(&as_bytes(s.payload())[..n]).into_owned()
 }

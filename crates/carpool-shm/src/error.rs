@@ -62,6 +62,34 @@ pub enum ShmError {
         /// The server's message.
         message: String,
     },
+    /// The server speaks another protocol version (from its reply, or its get-spec).
+    #[error(
+        "the carpool server on `{service}` speaks protocol version {server_version}, this client version {client_version}; use a client and a server of the same carpool release{}",
+        if message.is_empty() { String::new() } else { format!(" (server: {message})") }
+    )]
+    VersionMismatch {
+        /// The name.
+        service: String,
+        /// The server's version.
+        server_version: u32,
+        /// This client's version.
+        client_version: u32,
+        /// The server's message, if it sent one.
+        message: String,
+    },
+    /// iceoryx2 did not deliver a request: the server's queue was full (more than
+    /// [`MAX_IN_FLIGHT`](crate::protocol::limits::MAX_IN_FLIGHT) requests in flight) or
+    /// the server is gone. The server never saw it.
+    #[error(
+        "the {command} request was not delivered to the carpool server on `{service}`: its request queue is full (at most {} requests may be in flight) or it went away",
+        crate::protocol::limits::MAX_IN_FLIGHT
+    )]
+    NotDelivered {
+        /// The name.
+        service: String,
+        /// The command.
+        command: &'static str,
+    },
     /// A reply that does not follow the protocol, or a caller's wrong argument.
     #[error("protocol: {0}")]
     Protocol(String),

@@ -97,6 +97,34 @@ impl ServerInfo {
         }
     }
 
+    /// An empty info (a client's before its get-spec).
+    pub(crate) fn placeholder() -> Self {
+        Self {
+            protocol_version: PROTOCOL_VERSION,
+            service: String::new(),
+            server_node_id: String::new(),
+            server_pid: 0,
+            num_envs: 0,
+            num_threads: 0,
+            autoreset: String::new(),
+            id: String::new(),
+            obs_names: vec![],
+            obs_low: vec![],
+            obs_high: vec![],
+            action_names: vec![],
+            action_low: vec![],
+            action_high: vec![],
+            reward_terms: vec![],
+            max_episode_steps: 0,
+            dt_s: 0.0,
+            param_names: vec![],
+            layout: serde_json::Value::Null,
+            reset_layout: serde_json::Value::Null,
+            headers: serde_json::Value::Null,
+            config_toml: String::new(),
+        }
+    }
+
     /// Observation length.
     pub fn obs_dim(&self) -> usize {
         self.obs_names.len()

@@ -5,19 +5,26 @@
 //!   codes, service names, and THE layout of every message ([`StepLayout::new`]).
 //! * [`server`]: [`Server`]: binds a name (refusing one that is in use), answers reset,
 //!   step, get-params, get-spec and close; the engine writes into the loaned sample.
-//! * [`client`]: [`Client`]: connects, sends one request at a time and reads its reply in
-//!   place; a dead server is reported as [`ShmError::ServerDied`] within the poll slice.
+//! * [`client`]: [`Client`]: connects under a fresh session id, sends one request at a
+//!   time and reads its reply in place, dropping replies of other sessions or requests; a
+//!   dead server is reported as [`ShmError::ServerDied`] within the poll slice.
 //! * [`info`]: [`ServerInfo`], the get-spec reply (spaces and names as data).
+//! * `check`: the checks every request passes before it runs; `reply`: which reply a
+//!   client takes (its session, its seq) and session ids.
+//!
+//! The protocol for client writers in any language: `docs/shm-protocol.md`.
 //!
 //! Shared-memory segments are created mode 0600: server and clients must run as the same
 //! user. Several servers run side by side under different service names.
 //!
 //! [`StepLayout::new`]: protocol::StepLayout::new
 
+mod check;
 pub mod client;
 pub mod error;
 pub mod info;
 pub mod protocol;
+mod reply;
 pub mod server;
 
 pub use client::{Client, ConnectOptions, StepView};

@@ -14,11 +14,21 @@
 //! that [`StepLayout`] places at a multiple of 64 bytes is 64-byte aligned in the shared
 //! memory. The Python client (`python/carpool/_shm_layout.py`) mirrors these types; its
 //! test checks it against [`StepLayout::to_json`] and [`header_layout_json`].
+//!
+//! `docs/shm-protocol.md` describes the protocol for client writers (every field, the
+//! session sequence, the status codes, the limits); keep it in step with this file.
+//!
+//! Versioning: the first 24 bytes of both headers (magic, version, command, flags or
+//! status, seq) and `payload_bytes` of the response keep their offsets in every version,
+//! so a client and a server of different versions can still tell each other so.
 
 use iceoryx2::prelude::*;
 
 /// Version of this protocol; a request of another version gets [`Status::VersionMismatch`].
-pub const PROTOCOL_VERSION: u32 = 1;
+///
+/// 2: session ids (`session` in both headers), strict fields (flags and fields a command
+/// does not use must be 0), [`Status::SessionMismatch`], no silent overflow.
+pub const PROTOCOL_VERSION: u32 = 2;
 /// First field of every header: `"CPL1"` little-endian.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"CPL1");
 /// Alignment (and size) of one payload element, bytes.
@@ -30,6 +40,8 @@ pub const FLAG_SEED: u32 = 1;
 pub const FLAG_PER_ENV_SEEDS: u32 = 2;
 /// Request flag: the payload carries a reset mask (N bytes, 0/1) at [`ResetLayout::mask`].
 pub const FLAG_MASK: u32 = 4;
+/// The request flags a reset may carry; every other command carries none.
+pub const RESET_FLAGS: u32 = FLAG_SEED | FLAG_PER_ENV_SEEDS | FLAG_MASK;
 /// Response flag: the step payload holds final observations (SAME_STEP mode).
 pub const FLAG_FINAL_OBS: u32 = 1;
 
@@ -61,16 +73,20 @@ pub struct RequestHeader {
     pub command: u32,
     /// `FLAG_*` bits.
     pub flags: u32,
-    /// Sequence number; the response echoes it.
+    /// Sequence number (the client counts 1, 2, ... within a session); the response
+    /// echoes it.
     pub seq: u64,
-    /// N the client expects the server to have (0 for get-spec: any).
+    /// N the client expects the server to have (get-spec: 0 for any).
     pub num_envs: u64,
-    /// Base seed of a reset with [`FLAG_SEED`].
+    /// Base seed of a reset with [`FLAG_SEED`]; 0 otherwise.
     pub seed: u64,
-    /// Step: number of action values (`N × action_dim`).
+    /// Step: number of action values (`N × action_dim`); 0 otherwise.
     pub n_values: u64,
+    /// The client's session id: nonzero, chosen at random by the client before its
+    /// get-spec and sent in every request; the response echoes it.
+    pub session: u64,
     /// Zero; room for later versions.
-    pub reserved: [u64; 2],
+    pub reserved: u64,
 }
 
 /// The header of every response (server → client). 72 bytes.
@@ -100,8 +116,10 @@ pub struct ResponseHeader {
     pub action_dim: u32,
     /// Reward terms.
     pub n_terms: u32,
+    /// The request's session id.
+    pub session: u64,
     /// Zero; room for later versions.
-    pub reserved: [u64; 2],
+    pub reserved: u64,
 }
 
 /// What a request asks for.
@@ -158,18 +176,23 @@ pub enum Status {
     InvalidInput = 3,
     /// A bug: the engine panicked (the server stays up but refuses further steps).
     Internal = 4,
+    /// The request's session is not the server's current one (none is open, or a later
+    /// get-spec opened another); nothing was done. A session begins with get-spec.
+    SessionMismatch = 5,
 }
 
 impl Status {
-    /// The status of a wire value (unknown values read as `Internal`).
-    pub fn from_u32(v: u32) -> Self {
-        match v {
+    /// The status of a wire value (`None` for a value this version does not know).
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Some(match v {
             0 => Self::Ok,
             1 => Self::VersionMismatch,
             2 => Self::BadRequest,
             3 => Self::InvalidInput,
-            _ => Self::Internal,
-        }
+            4 => Self::Internal,
+            5 => Self::SessionMismatch,
+            _ => return None,
+        })
     }
     /// Lower-case name.
     pub fn name(self) -> &'static str {
@@ -179,6 +202,7 @@ impl Status {
             Self::BadRequest => "bad-request",
             Self::InvalidInput => "invalid-input",
             Self::Internal => "internal",
+            Self::SessionMismatch => "session-mismatch",
         }
     }
 }
@@ -325,6 +349,7 @@ pub fn header_layout_json() -> serde_json::Value {
                 "num_envs": offset_of!(RequestHeader, num_envs),
                 "seed": offset_of!(RequestHeader, seed),
                 "n_values": offset_of!(RequestHeader, n_values),
+                "session": offset_of!(RequestHeader, session),
                 "reserved": offset_of!(RequestHeader, reserved),
             }
         },
@@ -342,10 +367,27 @@ pub fn header_layout_json() -> serde_json::Value {
                 "obs_dim": offset_of!(ResponseHeader, obs_dim),
                 "action_dim": offset_of!(ResponseHeader, action_dim),
                 "n_terms": offset_of!(ResponseHeader, n_terms),
+                "session": offset_of!(ResponseHeader, session),
                 "reserved": offset_of!(ResponseHeader, reserved),
             }
         },
     })
+}
+
+/// The names of the `FLAG_*` request bits set in `flags` (unknown bits in hex), for messages.
+pub fn flag_names(flags: u32) -> String {
+    let mut names = Vec::new();
+    for (bit, name) in [(FLAG_SEED, "FLAG_SEED"), (FLAG_PER_ENV_SEEDS, "FLAG_PER_ENV_SEEDS"), (FLAG_MASK, "FLAG_MASK")]
+    {
+        if flags & bit != 0 {
+            names.push(name.to_owned());
+        }
+    }
+    let unknown = flags & !RESET_FLAGS;
+    if unknown != 0 {
+        names.push(format!("unknown bits {unknown:#x}"));
+    }
+    names.join(" | ")
 }
 
 /// The names of the services of server `name`.
@@ -378,8 +420,13 @@ pub mod limits {
     /// Publishers and subscribers per publish-subscribe service, listeners and notifiers
     /// per event service.
     pub const PORTS: usize = 1;
-    /// Samples a subscriber may hold queued.
+    /// Samples a subscriber may hold queued. Neither service overwrites on overflow: a
+    /// sample sent to a full queue is not delivered and the sender's `send` says so
+    /// (0 receivers), it never replaces an unread one.
     pub const BUFFER: usize = 2;
+    /// Requests a client may have in flight (sent, reply not yet received) with every
+    /// one delivered and every reply kept: the server answers them in order.
+    pub const MAX_IN_FLIGHT: usize = BUFFER;
     /// Samples a subscriber may hold borrowed (the client keeps the last response alive
     /// while receiving the next).
     pub const BORROWED: usize = 2;

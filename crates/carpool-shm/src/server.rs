@@ -4,10 +4,16 @@
 //! * Waits on the `to-server` event with a timeout slice (optionally after a short spin);
 //!   between slices it checks for SIGINT/SIGTERM and cleans up dead nodes, so a client
 //!   killed mid-step frees its place for the next one.
-//! * Every command is validated before it reaches the engine; a rejected command gets an
-//!   error reply and changes nothing. A panic in the engine is caught: it is logged, the
-//!   reply is [`Status::Internal`], and the server refuses further reset/step/get-params
-//!   (the engine's state is unknown) until it is restarted; get-spec and close still work.
+//! * Every request it reads gets exactly one reply, in order, echoing the request's
+//!   `session` and `seq`: the result, or an error reply. Requests are checked before they
+//!   reach the engine ([`crate::check`]); a rejected one changes nothing. Requests of a
+//!   session other than the open one (a client that left with requests queued) get
+//!   [`Status::SessionMismatch`] and change nothing.
+//! * A panic in the engine is caught: it is logged, the reply is [`Status::Internal`], and
+//!   the server refuses further reset/step/get-params (the engine's state is unknown) until
+//!   it is restarted; get-spec and close still work.
+//! * It never blocks on a client: replies to a client whose queue is full are not
+//!   delivered (counted in [`ServeStats::undelivered`] and logged), never waited for.
 
 use std::mem::MaybeUninit;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -23,7 +29,9 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut::SampleMut;
 
+use crate::check::{Expect, Reject, check, reset_request};
 use crate::error::{ShmError, ipc};
 use crate::info::ServerInfo;
 use crate::protocol::*;
@@ -64,8 +72,12 @@ pub struct ServeStats {
     pub requests: u64,
     /// Error replies.
     pub errors: u64,
-    /// Close commands received.
+    /// Sessions closed with a close command.
     pub closes: u64,
+    /// Sessions opened (a get-spec with a session id other than the open one's).
+    pub sessions: u64,
+    /// Replies iceoryx2 could not deliver (the client's queue was full or it was gone).
+    pub undelivered: u64,
 }
 
 type Ipc = ipc::Service;
@@ -83,6 +95,7 @@ pub struct Server<T: BlockTask> {
     listener: Listener<Ipc>,
     notifier: Notifier<Ipc>,
     poisoned: Option<String>,
+    session: Option<u64>,
     stop: Arc<AtomicBool>,
     stats: ServeStats,
 }
@@ -106,13 +119,6 @@ pub(crate) fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
     } else {
         "non-string panic payload".to_owned()
     }
-}
-
-/// A failed command: status and message.
-struct Reject(Status, String);
-
-fn bad(msg: impl Into<String>) -> Reject {
-    Reject(Status::BadRequest, msg.into())
 }
 
 impl<T: BlockTask> Server<T> {
@@ -177,7 +183,9 @@ impl<T: BlockTask> Server<T> {
             .history_size(0)
             .subscriber_max_buffer_size(limits::BUFFER)
             .subscriber_max_borrowed_samples(limits::BORROWED)
-            .enable_safe_overflow(true)
+            // A full queue refuses a sample (the sender sees 0 receivers); it never
+            // overwrites an unread request.
+            .enable_safe_overflow(false)
             .open_or_create()
             .map_err(ipc(format!("open or create service `{}`", names.request)))?;
         let response_service = node
@@ -190,7 +198,8 @@ impl<T: BlockTask> Server<T> {
             .history_size(0)
             .subscriber_max_buffer_size(limits::BUFFER)
             .subscriber_max_borrowed_samples(limits::BORROWED)
-            .enable_safe_overflow(true)
+            // Nor an unread reply: a reply to a full queue is counted as undelivered.
+            .enable_safe_overflow(false)
             .open_or_create()
             .map_err(ipc(format!("open or create service `{}`", names.response)))?;
 
@@ -221,6 +230,8 @@ impl<T: BlockTask> Server<T> {
             // get-params (f64 per parameter) may need more than a step; grow then.
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .max_loaned_samples(limits::LOANED)
+            // Never wait for a client that does not read its replies.
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
             .map_err(ipc(format!("create publisher on `{}`", names.response)))?;
 
@@ -236,6 +247,7 @@ impl<T: BlockTask> Server<T> {
             listener,
             notifier,
             poisoned: None,
+            session: None,
             stop: Arc::new(AtomicBool::new(false)),
             stats: ServeStats::default(),
         })
@@ -353,7 +365,26 @@ impl<T: BlockTask> Server<T> {
             obs_dim: spec.obs_dim() as u32,
             action_dim: spec.action_dim() as u32,
             n_terms: spec.n_terms() as u32,
-            reserved: [0; 2],
+            session: req.session,
+            reserved: 0,
+        }
+    }
+
+    /// Sends a filled reply; counts (and logs) one iceoryx2 could not deliver.
+    fn send(&mut self, req: &RequestHeader, sample: SampleMut<Ipc, [Block64], ResponseHeader>) -> Result<(), Reject> {
+        match sample.send() {
+            Ok(0) => {
+                self.stats.undelivered += 1;
+                self.log(&format!(
+                    "reply to seq {} of session {:#x} not delivered: the client's queue is full (more than {} requests in flight) or it is gone",
+                    req.seq,
+                    req.session,
+                    limits::MAX_IN_FLIGHT
+                ));
+                Ok(())
+            }
+            Ok(_) => Ok(()),
+            Err(e) => Err(Reject(Status::Internal, format!("send failed: {e:?}"))),
         }
     }
 
@@ -369,52 +400,48 @@ impl<T: BlockTask> Server<T> {
                 bytes[..text.len()].copy_from_slice(text);
                 // SAFETY: the error reader reads only `payload_bytes` bytes, all written.
                 let s = unsafe { s.assume_init() };
-                if let Err(e) = s.send() {
-                    self.log(&format!("sending an error reply failed: {e:?}"));
+                if let Err(Reject(_, e)) = self.send(req, s) {
+                    self.log(&format!("sending an error reply failed: {e}"));
                 }
             }
             Err(e) => self.log(&format!("loan for an error reply failed: {e:?}")),
         }
-        let _ = self.notifier.notify();
     }
 
+    /// Answers one request: exactly one reply (the result or an error), then a wake-up.
     fn handle(&mut self, sample: Sample<Ipc, [Block64], RequestHeader>) {
         self.stats.requests += 1;
         let req = *sample.user_header();
         let payload = as_bytes(sample.payload());
-        let result = self.dispatch(&req, payload);
+        let expect = Expect {
+            num_envs: self.engine.num_envs(),
+            action_dim: self.engine.spec().action_dim(),
+            session: self.session,
+        };
+        let result = check(&req, payload, &expect).and_then(|command| self.dispatch(command, &req, payload));
         drop(sample);
-        match result {
-            Ok(()) => {
-                let _ = self.notifier.notify();
-            }
-            Err(Reject(status, msg)) => self.send_error(&req, status, &msg),
+        if let Err(Reject(status, msg)) = result {
+            self.send_error(&req, status, &msg);
         }
+        let _ = self.notifier.notify();
     }
 
-    fn dispatch(&mut self, req: &RequestHeader, payload: &[u8]) -> Result<(), Reject> {
-        if req.magic != MAGIC || req.version != PROTOCOL_VERSION {
-            return Err(Reject(
-                Status::VersionMismatch,
-                format!(
-                    "protocol version {} (magic {:#x}) is not this server's version {} (magic {:#x})",
-                    req.version, req.magic, PROTOCOL_VERSION, MAGIC
-                ),
-            ));
-        }
-        let Some(command) = Command::from_u32(req.command) else {
-            return Err(bad(format!("unknown command {}", req.command)));
-        };
+    /// Runs a checked request and sends its reply.
+    fn dispatch(&mut self, command: Command, req: &RequestHeader, payload: &[u8]) -> Result<(), Reject> {
         let n = self.engine.num_envs();
-        if command != Command::GetSpec && req.num_envs != n as u64 {
-            return Err(bad(format!("request is for num_envs = {}, but this server has num_envs = {n}", req.num_envs)));
-        }
         if let (Some(why), Command::Reset | Command::Step | Command::GetParams) = (&self.poisoned, command) {
             return Err(Reject(Status::Internal, format!("the engine panicked earlier ({why}); restart the server")));
         }
         match command {
             Command::GetSpec => {
-                expect_blocks(command, payload, 1)?;
+                if self.session != Some(req.session) {
+                    match self.session {
+                        Some(old) => self.log(&format!("session {:#x} opened; it ends session {old:#x}", req.session)),
+                        None => self.log(&format!("session {:#x} opened", req.session)),
+                    }
+                    self.session = Some(req.session);
+                    self.stats.sessions += 1;
+                }
                 let json = std::mem::take(&mut self.info_json);
                 let r = self.reply(req, blocks_for(json.len()), |bytes| {
                     bytes[..json.len()].copy_from_slice(&json);
@@ -424,15 +451,14 @@ impl<T: BlockTask> Server<T> {
                 r
             }
             Command::Close => {
-                expect_blocks(command, payload, 1)?;
                 self.stats.closes += 1;
-                self.log("client closed its session");
+                self.session = None;
+                self.log(&format!("session {:#x} closed", req.session));
                 self.reply(req, 1, |_| Ok(0))
             }
             Command::Step => self.step(req, payload),
             Command::Reset => self.reset(req, payload),
             Command::GetParams => {
-                expect_blocks(command, payload, 1)?;
                 let np = self.engine.task().param_names().len();
                 let count = n * np;
                 let mut params = vec![0.0f64; count];
@@ -481,22 +507,14 @@ impl<T: BlockTask> Server<T> {
         *sample.user_header_mut() = hdr;
         // SAFETY: the client reads only what `fill` wrote (see the layouts).
         let sample = unsafe { sample.assume_init() };
-        sample.send().map_err(|e| Reject(Status::Internal, format!("send failed: {e:?}")))?;
-        Ok(())
+        self.send(req, sample)
     }
 
     fn step(&mut self, req: &RequestHeader, payload: &[u8]) -> Result<(), Reject> {
         let n = self.engine.num_envs();
         let ad = self.engine.spec().action_dim();
-        if req.n_values != (n * ad) as u64 {
-            return Err(bad(format!(
-                "step carries {} action values; this server needs num_envs × action_dim = {n} × {ad} = {}",
-                req.n_values,
-                n * ad
-            )));
-        }
-        expect_blocks(Command::Step, payload, step_request_bytes(n, ad) / ALIGN)?;
-        // SAFETY: offset 0 of a 64-byte aligned payload holds n·ad f32 (checked above).
+        // SAFETY: offset 0 of a 64-byte aligned payload holds n·ad f32 (checked: n_values
+        // and the payload size).
         let actions = unsafe { view::<f32>(payload, 0, n * ad) };
         let l = self.layout;
         let (od, nt) = (l.obs_dim, l.n_terms);
@@ -529,35 +547,18 @@ impl<T: BlockTask> Server<T> {
         // SAFETY: the engine wrote obs, reward, flags, terms, status of every env; final_obs
         // rows are read only for envs that ended (which the engine wrote).
         let sample = unsafe { sample.assume_init() };
-        sample.send().map_err(|e| Reject(Status::Internal, format!("send failed: {e:?}")))?;
-        Ok(())
+        self.send(req, sample)
     }
 
     fn reset(&mut self, req: &RequestHeader, payload: &[u8]) -> Result<(), Reject> {
         let n = self.engine.num_envs();
         let rl = ResetLayout::new(n);
-        let with_seeds = req.flags & FLAG_PER_ENV_SEEDS != 0;
-        let with_mask = req.flags & FLAG_MASK != 0;
-        if req.flags & !(FLAG_SEED | FLAG_PER_ENV_SEEDS | FLAG_MASK) != 0 {
-            return Err(bad(format!("unknown reset flags {:#x}", req.flags)));
-        }
-        if with_seeds && req.flags & FLAG_SEED != 0 {
-            return Err(bad("reset carries both a base seed and per-env seeds"));
-        }
-        let blocks = if with_seeds || with_mask { rl.total_bytes / ALIGN } else { 1 };
-        expect_blocks(Command::Reset, payload, blocks)?;
-        let mask: Option<Vec<bool>> = if with_mask {
-            let raw = &payload[rl.mask..rl.mask + n];
-            if let Some(i) = raw.iter().position(|&b| b > 1) {
-                return Err(bad(format!("reset mask entry {i} is {}, not 0 or 1", raw[i])));
-            }
-            Some(raw.iter().map(|&b| b == 1).collect())
-        } else {
-            None
-        };
-        // SAFETY: offset 0, 64-byte aligned, n u64 (payload size checked above).
-        let per_env: Option<&[u64]> = with_seeds.then(|| unsafe { view::<u64>(payload, 0, n) });
-        let seeds = match (per_env, req.flags & FLAG_SEED != 0) {
+        // Checked: flags, payload size, mask bytes 0/1 with at least one 1.
+        let r = reset_request(req);
+        let mask: Option<Vec<bool>> = r.mask.then(|| payload[rl.mask..rl.mask + n].iter().map(|&b| b == 1).collect());
+        // SAFETY: offset 0, 64-byte aligned, n u64 (payload size checked).
+        let per_env: Option<&[u64]> = r.per_env_seeds.then(|| unsafe { view::<u64>(payload, rl.seeds, n) });
+        let seeds = match (per_env, r.base_seed) {
             (Some(s), _) => Seeds::PerEnv(s),
             (None, true) => Seeds::Base(req.seed),
             (None, false) => Seeds::Continue,
@@ -576,22 +577,8 @@ impl<T: BlockTask> Server<T> {
         *sample.user_header_mut() = hdr;
         // SAFETY: rows of reset envs were written; the client keeps its own rows of others.
         let sample = unsafe { sample.assume_init() };
-        sample.send().map_err(|e| Reject(Status::Internal, format!("send failed: {e:?}")))?;
-        Ok(())
+        self.send(req, sample)
     }
-}
-
-fn expect_blocks(command: Command, payload: &[u8], blocks: usize) -> Result<(), Reject> {
-    let got = payload.len() / ALIGN;
-    if got != blocks {
-        let what = if got > blocks { "oversized" } else { "undersized" };
-        return Err(bad(format!(
-            "{what} {} request: payload of {got} blocks ({} bytes), expected {blocks} blocks",
-            command.name(),
-            payload.len()
-        )));
-    }
-    Ok(())
 }
 
 /// The bytes of a loaned, uninitialized payload.

@@ -1,0 +1,295 @@
+//! Checks of a request before anything runs: header, session, flags, unused fields,
+//! payload size and (for a reset) the mask. A request that fails gets an error reply and
+//! changes nothing; one that passes is run (the engine may still reject its values).
+//!
+//! The order of the checks is part of the protocol (`docs/shm-protocol.md`): version,
+//! command, session id, session, flags, unused fields, N, payload.
+
+use crate::protocol::*;
+
+/// A failed request: the status and the message of its error reply.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) struct Reject(pub Status, pub String);
+
+pub(crate) fn bad(msg: impl Into<String>) -> Reject {
+    Reject(Status::BadRequest, msg.into())
+}
+
+/// What the server is, for the checks.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Expect {
+    /// N.
+    pub num_envs: usize,
+    /// Action length.
+    pub action_dim: usize,
+    /// The open session (`None` before the first get-spec and after a close).
+    pub session: Option<u64>,
+}
+
+/// What a valid reset asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct ResetRequest {
+    /// FLAG_SEED: reset with `seed`.
+    pub base_seed: bool,
+    /// FLAG_PER_ENV_SEEDS: N seeds at [`ResetLayout::seeds`].
+    pub per_env_seeds: bool,
+    /// FLAG_MASK: N mask bytes at [`ResetLayout::mask`], each 0 or 1, at least one 1.
+    pub mask: bool,
+}
+
+/// Checks `req` with its payload bytes; the command to run.
+pub(crate) fn check(req: &RequestHeader, payload: &[u8], e: &Expect) -> Result<Command, Reject> {
+    if req.magic != MAGIC || req.version != PROTOCOL_VERSION {
+        return Err(Reject(
+            Status::VersionMismatch,
+            format!(
+                "protocol version {} (magic {:#x}) is not this server's version {} (magic {:#x})",
+                req.version, req.magic, PROTOCOL_VERSION, MAGIC
+            ),
+        ));
+    }
+    let Some(command) = Command::from_u32(req.command) else {
+        return Err(bad(format!("unknown command {}", req.command)));
+    };
+    let name = command.name();
+    if req.session == 0 {
+        return Err(bad(format!(
+            "{name} carries session id 0; a client picks a nonzero random session id and sends it in every request"
+        )));
+    }
+    if command != Command::GetSpec && e.session != Some(req.session) {
+        let current = e.session.map_or_else(|| "none is open".to_owned(), |s| format!("the current one is {s:#x}"));
+        return Err(Reject(
+            Status::SessionMismatch,
+            format!("{name} of session {:#x}, but {current}; a session begins with get-spec", req.session),
+        ));
+    }
+    let allowed = if command == Command::Reset { RESET_FLAGS } else { 0 };
+    if req.flags & !allowed != 0 {
+        let stray = req.flags & !allowed;
+        return Err(bad(if allowed == 0 {
+            format!("{name} takes no flags, got flags {:#x} ({})", req.flags, flag_names(stray))
+        } else {
+            format!("{name} does not take flags {stray:#x} ({})", flag_names(stray))
+        }));
+    }
+    if req.flags & FLAG_SEED != 0 && req.flags & FLAG_PER_ENV_SEEDS != 0 {
+        return Err(bad("reset carries both FLAG_SEED (one base seed) and FLAG_PER_ENV_SEEDS; give one"));
+    }
+    if req.seed != 0 && !(command == Command::Reset && req.flags & FLAG_SEED != 0) {
+        return Err(bad(format!(
+            "{name} carries seed = {} without FLAG_SEED; only a reset with FLAG_SEED takes a seed (else 0)",
+            req.seed
+        )));
+    }
+    if req.n_values != 0 && command != Command::Step {
+        return Err(bad(format!("{name} carries n_values = {}; only a step does (else 0)", req.n_values)));
+    }
+    if req.reserved != 0 {
+        return Err(bad(format!(
+            "{name} carries reserved = {:#x}; it must be 0 in protocol {PROTOCOL_VERSION}",
+            req.reserved
+        )));
+    }
+    let n = e.num_envs;
+    let n_ok = req.num_envs == n as u64 || (command == Command::GetSpec && req.num_envs == 0);
+    if !n_ok {
+        return Err(bad(format!("{name} is for num_envs = {}, but this server has num_envs = {n}", req.num_envs)));
+    }
+    match command {
+        Command::GetSpec | Command::Close | Command::GetParams => expect_blocks(command, payload, 1)?,
+        Command::Step => {
+            let ad = e.action_dim;
+            if req.n_values != (n * ad) as u64 {
+                return Err(bad(format!(
+                    "step carries {} action values; this server needs num_envs × action_dim = {n} × {ad} = {}",
+                    req.n_values,
+                    n * ad
+                )));
+            }
+            expect_blocks(command, payload, step_request_bytes(n, ad) / ALIGN)?;
+        }
+        Command::Reset => {
+            let r = reset_request(req);
+            let rl = ResetLayout::new(n);
+            let blocks = if r.per_env_seeds || r.mask { rl.total_bytes / ALIGN } else { 1 };
+            expect_blocks(command, payload, blocks)?;
+            if r.mask {
+                let raw = &payload[rl.mask..rl.mask + n];
+                if let Some(i) = raw.iter().position(|&b| b > 1) {
+                    return Err(bad(format!("reset mask entry {i} is {}, not 0 or 1", raw[i])));
+                }
+                if !raw.contains(&1) {
+                    // As the in-process env: a masked reset must reset something.
+                    return Err(Reject(
+                        Status::InvalidInput,
+                        format!("the reset mask must contain at least one true (1) entry, got all {n} entries 0"),
+                    ));
+                }
+            }
+        }
+    }
+    Ok(command)
+}
+
+/// The reset options of a checked reset request.
+pub(crate) fn reset_request(req: &RequestHeader) -> ResetRequest {
+    ResetRequest {
+        base_seed: req.flags & FLAG_SEED != 0,
+        per_env_seeds: req.flags & FLAG_PER_ENV_SEEDS != 0,
+        mask: req.flags & FLAG_MASK != 0,
+    }
+}
+
+fn expect_blocks(command: Command, payload: &[u8], blocks: usize) -> Result<(), Reject> {
+    let got = payload.len() / ALIGN;
+    if got != blocks {
+        let what = if got > blocks { "oversized" } else { "undersized" };
+        return Err(bad(format!(
+            "{what} {} request: payload of {got} blocks ({} bytes), expected {blocks} blocks",
+            command.name(),
+            payload.len()
+        )));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const N: usize = 5;
+    const S: u64 = 0xabc;
+
+    fn expect() -> Expect {
+        Expect { num_envs: N, action_dim: 1, session: Some(S) }
+    }
+
+    fn hdr(command: Command, flags: u32) -> RequestHeader {
+        RequestHeader {
+            magic: MAGIC,
+            version: PROTOCOL_VERSION,
+            command: command as u32,
+            flags,
+            seq: 1,
+            num_envs: N as u64,
+            seed: 0,
+            n_values: 0,
+            session: S,
+            reserved: 0,
+        }
+    }
+
+    fn reject(r: Result<Command, Reject>) -> (Status, String) {
+        match r {
+            Err(Reject(s, m)) => (s, m),
+            Ok(c) => panic!("accepted as {c:?}"),
+        }
+    }
+
+    fn one_block() -> Vec<u8> {
+        vec![0; ALIGN]
+    }
+
+    fn reset_payload(mask: &[u8]) -> Vec<u8> {
+        let rl = ResetLayout::new(N);
+        let mut p = vec![0u8; rl.total_bytes];
+        p[rl.mask..rl.mask + N].copy_from_slice(mask);
+        p
+    }
+
+    #[test]
+    fn well_formed_requests_pass() {
+        let e = expect();
+        for c in [Command::GetSpec, Command::GetParams, Command::Close] {
+            assert_eq!(check(&hdr(c, 0), &one_block(), &e), Ok(c));
+        }
+        let mut h = hdr(Command::Step, 0);
+        h.n_values = N as u64;
+        assert_eq!(check(&h, &vec![0; step_request_bytes(N, 1)], &e), Ok(Command::Step));
+        let mut h = hdr(Command::Reset, FLAG_SEED);
+        h.seed = 9;
+        assert_eq!(check(&h, &one_block(), &e), Ok(Command::Reset));
+        let h = hdr(Command::Reset, FLAG_MASK | FLAG_PER_ENV_SEEDS);
+        assert_eq!(check(&h, &reset_payload(&[0, 1, 0, 0, 1]), &e), Ok(Command::Reset));
+        // get-spec opens a session: any nonzero id, and num_envs 0 means any N.
+        let mut h = hdr(Command::GetSpec, 0);
+        h.session = 77;
+        h.num_envs = 0;
+        assert_eq!(check(&h, &one_block(), &Expect { session: None, ..e }), Ok(Command::GetSpec));
+    }
+
+    #[test]
+    fn flags_on_commands_without_flags_are_named() {
+        let e = expect();
+        let (s, m) = reject(check(&hdr(Command::GetParams, FLAG_MASK), &one_block(), &e));
+        assert_eq!(s, Status::BadRequest);
+        assert!(m.contains("get-params takes no flags") && m.contains("FLAG_MASK"), "{m}");
+        let mut h = hdr(Command::Step, FLAG_SEED | 0x40);
+        h.n_values = N as u64;
+        let (_, m) = reject(check(&h, &vec![0; step_request_bytes(N, 1)], &e));
+        assert!(m.contains("FLAG_SEED") && m.contains("unknown bits 0x40"), "{m}");
+        let (_, m) = reject(check(&hdr(Command::Reset, 0x100), &one_block(), &e));
+        assert!(m.contains("reset does not take flags 0x100"), "{m}");
+        let (_, m) = reject(check(&hdr(Command::Reset, FLAG_SEED | FLAG_PER_ENV_SEEDS), &reset_payload(&[1; N]), &e));
+        assert!(m.contains("both"), "{m}");
+    }
+
+    #[test]
+    fn unused_fields_must_be_zero() {
+        let e = expect();
+        let mut h = hdr(Command::Reset, 0);
+        h.seed = 3;
+        assert!(reject(check(&h, &one_block(), &e)).1.contains("seed = 3 without FLAG_SEED"));
+        let mut h = hdr(Command::GetSpec, 0);
+        h.n_values = 4;
+        assert!(reject(check(&h, &one_block(), &e)).1.contains("n_values = 4"));
+        let mut h = hdr(Command::Close, 0);
+        h.reserved = 1;
+        assert!(reject(check(&h, &one_block(), &e)).1.contains("reserved = 0x1"));
+    }
+
+    #[test]
+    fn all_zero_mask_is_invalid_input_like_in_process() {
+        let (s, m) = reject(check(&hdr(Command::Reset, FLAG_MASK), &reset_payload(&[0; N]), &expect()));
+        assert_eq!(s, Status::InvalidInput);
+        assert!(m.contains("at least one true"), "{m}");
+        let (s, m) = reject(check(&hdr(Command::Reset, FLAG_MASK), &reset_payload(&[0, 0, 2, 0, 0]), &expect()));
+        assert_eq!(s, Status::BadRequest);
+        assert!(m.contains("entry 2 is 2"), "{m}");
+    }
+
+    #[test]
+    fn sessions_are_checked_before_the_rest() {
+        let e = expect();
+        let mut h = hdr(Command::Step, FLAG_MASK);
+        h.session = S + 1;
+        let (s, m) = reject(check(&h, &[], &e));
+        assert_eq!(s, Status::SessionMismatch);
+        assert!(m.contains("session 0xabd") && m.contains("current one is 0xabc"), "{m}");
+        let (s, m) = reject(check(&hdr(Command::Close, 0), &one_block(), &Expect { session: None, ..e }));
+        assert_eq!(s, Status::SessionMismatch);
+        assert!(m.contains("none is open"), "{m}");
+        let mut h = hdr(Command::GetSpec, 0);
+        h.session = 0;
+        let (s, m) = reject(check(&h, &one_block(), &e));
+        assert_eq!(s, Status::BadRequest);
+        assert!(m.contains("session id 0"), "{m}");
+    }
+
+    #[test]
+    fn version_first_then_command_then_sizes() {
+        let e = expect();
+        let mut h = hdr(Command::Step, 0);
+        h.version = 1;
+        assert_eq!(reject(check(&h, &[], &e)).0, Status::VersionMismatch);
+        let h = RequestHeader { command: 99, ..hdr(Command::Step, 0) };
+        assert!(reject(check(&h, &[], &e)).1.contains("unknown command 99"));
+        let (_, m) = reject(check(&hdr(Command::GetSpec, 0), &[], &e));
+        assert!(m.contains("undersized get-spec request: payload of 0 blocks"), "{m}");
+        let mut h = hdr(Command::Step, 0);
+        h.n_values = N as u64;
+        h.num_envs = 4;
+        assert!(reject(check(&h, &one_block(), &e)).1.contains("num_envs = 4"));
+    }
+}

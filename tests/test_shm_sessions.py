@@ -1,0 +1,321 @@
+"""Shared-memory protocol 2: sessions, kept exceptions, strict fields, queued requests,
+the status-to-exception map, and a server of another version.
+
+Every test uses its own service name, bounds every wait, and shuts its server down in
+a `with`/`finally`. Nothing binds to the network.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import re
+import threading
+
+import carpool
+import iceoryx2 as iox2
+import numpy as np
+import pytest
+from carpool import _shm_layout as L
+
+shm = pytest.importorskip("carpool.shm")
+
+from shm_helpers import CARPOOL, RawClient, Server, unique
+
+if not CARPOOL.exists():
+    pytest.skip(f"{CARPOOL} not built (make build-cli)", allow_module_level=True)
+
+
+def step_fields(session: int, seq: int, n: int, **kw: int) -> dict[str, int]:
+    return RawClient.header(L.CMD_STEP, session, seq, num_envs=n, n_values=n, **kw)
+
+
+# ------------------------------------------------------------------ sessions
+def test_client_leaving_with_slow_steps_queued_never_disturbs_the_next_connect() -> None:
+    # Large N: a step takes long enough that the next client subscribes while the
+    # leaver's steps are still being answered. Protocol 1 matched replies by seq alone
+    # and every client counted from 1, so the leaver's step 1 could answer the next
+    # client's get-spec (2 of 4 trials failed).
+    n = 65536
+    local = carpool.VectorEnv(n, num_threads=1)
+    want, _ = local.reset(seed=5)
+    local.close()
+    with Server(unique("leaver"), n) as srv:
+        acts = np.zeros(n, np.float32).tobytes()
+        for trial in range(6):
+            raw = RawClient(srv.service)
+            session = 1000 + trial
+            assert raw.send(RawClient.header(L.CMD_GET_SPEC, session, 1)) == 1
+            r = raw.receive(20)
+            assert r is not None and r.header.status == L.STATUS_OK, r
+            for seq in (1, 2):
+                assert raw.send(step_fields(session, seq, n), acts) == 1
+            raw.close()  # leaves without reading the replies
+            env = shm.connect(srv.service, timeout_s=10, reply_timeout_s=30)
+            try:
+                assert env.num_envs == n, f"trial {trial}"
+                assert env.core.session not in (0, session)
+                obs, _ = env.reset(seed=5)
+                np.testing.assert_array_equal(obs.view(np.uint32), want.view(np.uint32))
+                env.step(np.zeros((n, 1), np.float32))
+            finally:
+                env.close()
+        assert srv.proc.poll() is None
+
+
+def test_requests_of_another_session_are_refused_and_change_nothing() -> None:
+    n = 8
+    with Server(unique("session"), n) as srv:
+        env = shm.connect(srv.service, timeout_s=10)
+        ref = carpool.VectorEnv(n, num_threads=1)
+        try:
+            env.reset(seed=1)
+            ref.reset(seed=1)
+            core = env.core
+            acts = np.zeros(n, np.float32).tobytes()
+            other = core.session ^ 0xFFFF
+            with pytest.raises(shm.SessionError, match=f"{other:#x}.*current one is {core.session:#x}"):
+                core.raw_request(L.CMD_STEP, acts, n_values=n, session=other)
+            # Another session's get-spec takes over; this client is refused until it
+            # sends its own get-spec again.
+            core.raw_request(L.CMD_GET_SPEC, session=other)
+            with pytest.raises(shm.SessionError, match="session-mismatch"):
+                env.step(np.zeros((n, 1), np.float32))
+            core.raw_request(L.CMD_GET_SPEC)
+            rng = np.random.default_rng(2)
+            for _ in range(3):
+                a = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
+                np.testing.assert_array_equal(env.step(a)[0], ref.step(a)[0])
+        finally:
+            env.close()
+            ref.close()
+
+
+# --------------------------------------------------------- kept exceptions
+def test_kept_exceptions_never_wedge_the_client() -> None:
+    n = 8
+    with Server(unique("kept"), n) as srv:
+        env = shm.connect(srv.service, timeout_s=10)
+        ref = carpool.VectorEnv(n, num_threads=1)
+        try:
+            env.reset(seed=3)
+            ref.reset(seed=3)
+            bad = np.zeros((n, 1), np.float32)
+            bad[1, 0] = np.nan
+            kept: list[BaseException] = []
+            for _ in range(3 * L.BORROWED + 1):
+                with pytest.raises(carpool.InputError, match="env 1") as e:
+                    env.step(bad)
+                kept.append(e.value)
+                try:
+                    env.core.raw_request(L.CMD_GET_PARAMS, flags=L.FLAG_MASK)
+                except shm.ShmProtocolError as err:
+                    kept.append(err)
+            assert len(kept) == 2 * (3 * L.BORROWED + 1)
+            assert all(e.__traceback__ is not None for e in kept)
+            # More kept errors than the subscriber may borrow samples: calls still work.
+            rng = np.random.default_rng(4)
+            for _ in range(5):
+                a = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
+                np.testing.assert_array_equal(env.step(a)[0], ref.step(a)[0])
+            env.reset(seed=9)
+            assert env.get_params().keys() == ref.get_params().keys()
+        finally:
+            env.close()
+            ref.close()
+
+
+# ------------------------------------------------------- same as in process
+def test_zero_mask_and_stray_flags_are_rejected_like_in_process() -> None:
+    n = 8
+    with Server(unique("strict"), n) as srv:
+        env = shm.connect(srv.service, timeout_s=10)
+        ref = carpool.VectorEnv(n, num_threads=1)
+        try:
+            env.reset(seed=6)
+            ref.reset(seed=6)
+            zeros = np.zeros(n, np.bool_)
+            with pytest.raises(carpool.InputError, match="at least one True") as local_err:
+                ref.reset(options={"reset_mask": zeros})
+            with pytest.raises(carpool.InputError, match="at least one True") as env_err:
+                env.reset(options={"reset_mask": zeros})
+            assert type(env_err.value) is type(local_err.value)
+            # The server itself (a client that skips VectorEnv's check): the same class.
+            obs = np.zeros((n, len(env.obs_names)), np.float32)
+            with pytest.raises(carpool.InputError, match="at least one true") as core_err:
+                env.core.reset(obs, mask=zeros)
+            assert type(core_err.value) is type(local_err.value)
+            acts = np.zeros(n, np.float32).tobytes()
+            with pytest.raises(shm.ShmProtocolError, match=r"step takes no flags, got flags 0x4 \(FLAG_MASK\)"):
+                env.core.raw_request(L.CMD_STEP, acts, flags=L.FLAG_MASK, n_values=n)
+            with pytest.raises(shm.ShmProtocolError, match="get-spec takes no flags.*unknown bits 0x80"):
+                env.core.raw_request(L.CMD_GET_SPEC, flags=0x80)
+            with pytest.raises(shm.ShmProtocolError, match="seed = 5 without FLAG_SEED"):
+                env.core.raw_request(L.CMD_GET_PARAMS, seed=5)
+            with pytest.raises(shm.ShmProtocolError, match="reserved"):
+                env.core.raw_request(L.CMD_GET_PARAMS, reserved=3)
+            rng = np.random.default_rng(7)
+            for _ in range(3):
+                a = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
+                np.testing.assert_array_equal(env.step(a)[0], ref.step(a)[0])
+        finally:
+            env.close()
+            ref.close()
+
+
+def test_every_status_maps_to_a_carpool_error() -> None:
+    n = 4
+    with Server(unique("status"), n) as srv:
+        env = shm.connect(srv.service, timeout_s=10)
+        try:
+            core = env.core
+            cases = [
+                ({"version": 1}, shm.ShmVersionError, "protocol version 1"),
+                ({"num_envs": 3}, shm.ShmProtocolError, "bad-request"),
+                ({"session": core.session + 1, "num_envs": n}, shm.SessionError, "session-mismatch"),
+            ]
+            for fields, cls, text in cases:
+                with pytest.raises(cls, match=text) as e:
+                    core.raw_request(L.CMD_GET_PARAMS, **fields)
+                assert isinstance(e.value, carpool.CarpoolError)
+            env.reset(seed=0)
+            bad = np.full((n, 1), np.inf, np.float32)
+            with pytest.raises(carpool.InputError):
+                env.step(bad)
+            from carpool._shm_errors import remote_error
+
+            for status in range(7):
+                err = remote_error(status, "step", "msg")
+                assert isinstance(err, carpool.CarpoolError), status
+            assert isinstance(remote_error(L.STATUS_INTERNAL, "step", "m"), carpool.InternalError)
+            assert "unknown to protocol" in str(remote_error(99, "step", "m"))
+        finally:
+            env.close()
+
+
+# ---------------------------------------------------------- queued requests
+def test_queued_requests_are_answered_in_order() -> None:
+    n = 16
+    with Server(unique("queued"), n) as srv:
+        raw = RawClient(srv.service)
+        try:
+            s = 42
+            assert raw.send(RawClient.header(L.CMD_GET_SPEC, s, 1)) == 1
+            assert raw.receive(10).header.status == L.STATUS_OK
+            acts = np.zeros(n, np.float32).tobytes()
+            seq = 1
+            for _ in range(10):
+                sent = [step_fields(s, seq + 1, n), RawClient.header(L.CMD_GET_PARAMS, s, seq + 2, num_envs=n)]
+                seq += 2
+                assert raw.send(sent[0], acts) == 1
+                assert raw.send(sent[1]) == 1
+                got = [raw.receive(10), raw.receive(10)]
+                assert all(r is not None for r in got)
+                assert [(r.header.session, r.header.seq, r.header.command, r.header.status) for r in got] == [
+                    (s, h["seq"], h["command"], L.STATUS_OK) for h in sent
+                ]
+        finally:
+            raw.close()
+
+
+def test_requests_beyond_the_limit_are_refused_or_counted_never_lost_silently() -> None:
+    n = 4096
+    with Server(unique("flood"), n) as srv:
+        raw = RawClient(srv.service)
+        delivered = received = 0
+        try:
+            s = 7
+            assert raw.send(RawClient.header(L.CMD_GET_SPEC, s, 1)) == 1
+            assert raw.receive(10) is not None
+            acts = np.zeros(n, np.float32).tobytes()
+            seqs = []
+            for seq in range(2, 12):  # 10 requests, no reply read in between
+                if raw.send(step_fields(s, seq, n), acts) == 1:
+                    delivered += 1
+                    seqs.append(seq)
+            got = []
+            while True:
+                r = raw.receive(2.0 if len(got) < delivered else 0.2)
+                if r is None:
+                    break
+                got.append(r.header.seq)
+            received = len(got)
+            # Replies come in order, each for a delivered request, none twice.
+            assert got == sorted(set(got)) and set(got) <= set(seqs)
+            assert delivered >= L.MAX_IN_FLIGHT
+        finally:
+            raw.close()
+        log = srv.stop()
+        m = re.search(r"after (\d+) requests \((\d+) errors, (\d+) undelivered", log)
+        assert m, log
+        assert int(m.group(1)) == delivered + 1
+        # Every request the server read was answered; what did not arrive was counted.
+        assert int(m.group(3)) == delivered - received, log
+
+
+# --------------------------------------------------- server of another version
+class FakeServer:
+    """Answers every request with a header of protocol ``version`` (a server of another
+    carpool release), status version-mismatch and a message."""
+
+    def __init__(self, service: str, version: int) -> None:
+        self.service = service
+        names = L.service_names(service)
+        self.node = iox2.NodeBuilder.new().signal_handling_mode(iox2.SignalHandlingMode.Disabled).create(
+            iox2.ServiceType.Ipc
+        )
+        sb = self.node.service_builder
+
+        def pubsub(name: str, header: type) -> object:
+            return (
+                sb(iox2.ServiceName.new(name))
+                .publish_subscribe(iox2.Slice[L.Block64])
+                .user_header(header)
+                .max_publishers(1)
+                .max_subscribers(1)
+                .create()
+            )
+
+        self.req = pubsub(names["request"], L.RequestHeader)
+        self.resp = pubsub(names["response"], L.ResponseHeader)
+        self.to_server = sb(iox2.ServiceName.new(names["to_server"])).event().create()
+        self.to_client = sb(iox2.ServiceName.new(names["to_client"])).event().create()
+        self.sub = self.req.subscriber_builder().create()
+        self.pub = self.resp.publisher_builder().initial_max_slice_len(4).create()
+        self.listener = self.to_server.listener_builder().create()
+        self.notifier = self.to_client.notifier_builder().default_event_id(iox2.EventId.new(1)).create()
+        self.version = version
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.serve, daemon=True)
+        self.thread.start()
+
+    def serve(self) -> None:
+        msg = b"protocol version 2 is not this server's version 3"
+        while not self.stop.is_set():
+            self.listener.timed_wait(iox2.Duration.from_millis(20))
+            s = self.sub.receive()
+            while s is not None:
+                seq = L.RequestHeader.from_address(s.user_header_ptr).seq
+                s.delete()
+                out = self.pub.loan_slice_uninit(1)
+                h = L.ResponseHeader.from_address(out.user_header_ptr)
+                h.magic, h.version, h.status, h.seq, h.payload_bytes = L.MAGIC, self.version, 1, seq, len(msg)
+                h.session = 0  # another layout: not where this client looks
+                ctypes.memmove(out.payload_ptr, msg, len(msg))
+                out.assume_init().send()
+                self.notifier.notify()
+                s = self.sub.receive()
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        for port in (self.notifier, self.listener, self.pub, self.sub):
+            port.delete()
+
+
+def test_a_server_of_another_version_gives_a_clear_error() -> None:
+    fake = FakeServer(unique("v3"), 3)
+    try:
+        with pytest.raises(shm.ShmVersionError, match="speaks protocol version 3, this client version 2"):
+            shm.connect(fake.service, timeout_s=10, reply_timeout_s=10)
+    finally:
+        fake.close()

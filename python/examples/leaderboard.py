@@ -3,13 +3,14 @@ run the benchmark (every split, fixed seeds) on both agents beside the classical
 controllers and the zero policy, and write the leaderboard into docs/.
 
     python python/examples/leaderboard.py                    # both trainings, then the benchmark
-    python python/examples/leaderboard.py --minutes 12 --episodes 256
+    python python/examples/leaderboard.py --timesteps 4000000 --episodes 256
     python python/examples/leaderboard.py --reuse            # skip training where a model exists
 
 The recipe (one run each, on the 2-core CI-sized machine): PPO from stable-baselines3,
 32 envs × 256 steps per rollout, minibatch 2048, 5 epochs, lr 3e-4, γ 0.99, λ 0.95, a
-64-64 MLP for policy and value, VecNormalize on observations and rewards, `--minutes`
-of training (default 12). "randomized" trains on the task's train split, "nominal" on its
+64-64 MLP for policy and value, VecNormalize on observations and rewards, `--timesteps`
+of training (default 4 M, about 9 min on 2 idle cores) capped at `--minutes` (default 14).
+"randomized" trains on the task's train split, "nominal" on its
 nominal split (no randomization: the sedan at 20 m/s on μ = 0.75). Both are then
 evaluated on train, nominal and extreme by :mod:`carpool.benchmark`.
 
@@ -45,7 +46,10 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--minutes", type=float, default=12.0, help="training budget of each run, min (default 12)")
+    p.add_argument("--timesteps", type=int, default=4_000_000,
+                   help="training steps of each run (default 4e6; the same count on any machine)")
+    p.add_argument("--minutes", type=float, default=14.0,
+                   help="wall-clock cap of each run, min (default 14: a loaded machine stops early, and says so)")
     p.add_argument("--episodes", type=int, default=256, help="benchmark episodes per split (default 256)")
     p.add_argument("--out", default="out/leaderboard", help="output folder (default out/leaderboard)")
     p.add_argument("--docs", default=str(ROOT / "docs"), help="where leaderboard.md goes (default docs/)")
@@ -60,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
             summary = json.loads((run_dir / "training.json").read_text())
         else:
             targs = train_ppo.parse_args([
-                "--task", TASK, "--minutes", str(args.minutes), "--timesteps", "100000000",
+                "--task", TASK, "--minutes", str(args.minutes), "--timesteps", str(args.timesteps),
                 "--num-envs", "32", "--n-steps", "256", "--batch-size", "2048", "--epochs", "5",
                 "--eval-every", "1000000", "--eval-episodes", "16", "--threads", str(args.threads),
                 "--no-progress", *([] if randomize else ["--no-randomize"]),

@@ -186,3 +186,17 @@ def test_benchmark_runner_writes_json_markdown_and_plot(tmp_path):
 def test_benchmark_rejects_unknown_policies():
     with pytest.raises(carpool.ConfigError, match="bogus"):
         run_benchmark(policies=["bogus"], episodes=1, progress=False)
+
+
+def test_controllers_start_from_the_tasks_tuned_gains():
+    hard = carpool.VectorEnv(2, config="carpool/LaneKeepingHard-v0")
+    try:
+        assert carpool.controllers.make("lqr", hard).gains["r_steer"] == 1000.0
+        assert carpool.controllers.make("lqr", hard, r_steer=30.0).gains["r_steer"] == 30.0
+    finally:
+        hard.close()
+    plain = carpool.VectorEnv(2)
+    try:
+        assert carpool.controllers.make("lqr", plain).gains["r_steer"] == 50.0
+    finally:
+        plain.close()

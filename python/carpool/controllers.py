@@ -121,6 +121,11 @@ def make(name: str, vector_env: Any, *, vehicle: str | None = None, **gains: flo
             reads its observation layout, control period and nominal vehicle.
         vehicle: Design the controller for this preset (name or file) instead of the
             task's vehicle (e.g. to evaluate a sedan-tuned controller on an SUV).
-        **gains: Gains over the defaults; unknown names raise ``ConfigError``.
+        **gains: Gains over the task's tuned gains (its ``[controllers.<name>]`` table,
+            e.g. ``r_steer = 1000`` for LQR on ``carpool/LaneKeepingHard-v0``), which are
+            over the controller's defaults; unknown names raise ``ConfigError``.
+
+    Returns:
+        The controller; ``.gains`` lists every gain in use.
     """
     return Controller(_CoreController(name, _engine(vector_env), gains or None, vehicle))

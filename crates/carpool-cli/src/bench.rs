@@ -101,9 +101,13 @@ pub struct Args {
     /// Untimed full steps before timing.
     #[arg(long, default_value_t = 20)]
     pub warmup: u64,
-    /// Task config (TOML); default: the built-in default task.
+    /// Task config (TOML file or built-in task id); default: the built-in default task.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Evaluation split of the task (train, nominal, extreme, or one the task file adds):
+    /// its keys set on top of the task's. Default: the task as written.
+    #[arg(long)]
+    pub split: Option<String>,
     /// Seed of the reset.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -233,7 +237,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     if args.repeat == 0 {
         return Err(CliError::Argument { name: "--repeat", value: "0".into(), reason: "must be >= 1" });
     }
-    let config = load_config(args.config.as_deref())?;
+    let config = load_config(args.config.as_deref(), args.split.as_deref())?;
     let tires: Vec<TireModel> =
         if args.tires.is_empty() { vec![config.tire] } else { args.tires.iter().map(|&t| t.into()).collect() };
     let mut tasks = Vec::new();

@@ -13,9 +13,13 @@ use crate::task::{build_task, load_config};
 /// Arguments of `rollout`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Task config (TOML).
+    /// Task config (TOML file or built-in task id).
     #[arg(long)]
     pub config: PathBuf,
+    /// Evaluation split of the task (train, nominal, extreme, or one the task file adds):
+    /// its keys set on top of the task's. Default: the task as written.
+    #[arg(long)]
+    pub split: Option<String>,
     /// Number of envs N.
     #[arg(long)]
     pub num_envs: usize,
@@ -41,7 +45,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     if args.num_envs == 0 {
         return Err(CliError::Argument { name: "--num-envs", value: "0".into(), reason: "must be >= 1" });
     }
-    let config = load_config(Some(&args.config))?;
+    let config = load_config(Some(&args.config), args.split.as_deref())?;
     let task = build_task(config, Some(&args.config))?;
     let n = args.num_envs;
     let mut cfg = EngineConfig::new(n);

@@ -19,9 +19,13 @@ use crate::task::{build_task, load_config};
 /// Arguments of `serve`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Task config (TOML); the default task when omitted.
+    /// Task config (TOML file or built-in task id); the default task when omitted.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Evaluation split of the task (train, nominal, extreme, or one the task file adds):
+    /// its keys set on top of the task's. Default: the task as written.
+    #[arg(long)]
+    split: Option<String>,
     /// Number of envs N.
     #[arg(long, default_value_t = 1024)]
     num_envs: usize,
@@ -56,7 +60,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
         value: args.autoreset.clone(),
         reason: "must be next_step, same_step or disabled",
     })?;
-    let config = load_config(args.config.as_deref())?;
+    let config = load_config(args.config.as_deref(), args.split.as_deref())?;
     let config_toml = config.to_toml_string();
     let task = build_task(config, args.config.as_deref())?;
     let spec = carpool_env::BlockTask::spec(&*task).clone();

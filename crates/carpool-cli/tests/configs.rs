@@ -208,3 +208,27 @@ fn check_config_huge_sizes_are_errors_not_aborts() {
     );
     rejected("speed.toml", "speed_mps = 1e39\n", &["`speed_mps` = 1e39"]);
 }
+
+fn carpool(args: &[&str]) -> (Option<i32>, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_carpool")).args(args).output().unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn check_config_takes_a_builtin_id_and_a_split() {
+    let (code, out, err) = carpool(&["check-config", "carpool/LaneKeepingHard-v0", "--split", "extreme"]);
+    assert_eq!(code, Some(0), "{err}");
+    let resolved = TaskConfig::from_toml_str("stdout", &out).unwrap();
+    assert_eq!(resolved.randomization.presets.len(), 1);
+    assert_eq!(resolved.randomization.presets[0].name, "light_truck");
+    assert!(resolved.splits.is_empty());
+
+    let file = tasks_dir().join("lane_keeping.toml");
+    let (code, _, err) = carpool(&["check-config", file.to_str().unwrap(), "--split", "holdout"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("lane_keeping.toml") && err.contains("holdout") && err.contains("extreme"), "{err}");
+}

@@ -193,6 +193,11 @@ pub struct TaskConfig {
     /// default those of `carpool/LaneKeeping-v0`. A config resolved to one split
     /// ([`TaskConfig::with_split`]) has none.
     pub splits: BTreeMap<String, Split>,
+    /// Baseline-controller gains tuned for this task: `[controllers.<name>]` tables of
+    /// `gain = value` (`name` one of `stanley`, `pure_pursuit`, `lqr`; gains as
+    /// `carpool.controllers.make` takes them). A controller made for this task starts from
+    /// them, over its own defaults; gains given when it is made win. Default: none.
+    pub controllers: BTreeMap<String, BTreeMap<String, f64>>,
 }
 
 impl Default for TaskConfig {
@@ -215,6 +220,7 @@ impl Default for TaskConfig {
             reward: RewardConfig::default(),
             randomization: RandomizationConfig::default(),
             splits: default_splits(),
+            controllers: BTreeMap::new(),
         }
     }
 }

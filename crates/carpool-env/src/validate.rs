@@ -8,6 +8,7 @@ use carpool_dynamics::tire::{MAX_FRICTION, MIN_FRICTION};
 
 use crate::EnvError;
 use crate::config::TaskConfig;
+use crate::controllers::{CONTROLLER_NAMES, ControllerKind};
 use crate::road::RoadSpec;
 use crate::limits::*;
 use crate::randomization::{Nominal, ParamDist, RandomizationConfig};
@@ -154,7 +155,27 @@ impl TaskConfig {
         c.range("reward.off_lane_penalty", r.off_lane_penalty, (0.0, MAX_REWARD_WEIGHT), "")?;
 
         self.randomization.validate(origin)?;
-        self.check_randomization(origin)
+        self.check_randomization(origin)?;
+        self.check_controllers(origin)
+    }
+
+    /// `[controllers.<name>]`: known controllers by their canonical names, known gains in
+    /// their bounds.
+    fn check_controllers(&self, origin: &str) -> Result<(), EnvError> {
+        for (name, gains) in &self.controllers {
+            let key = format!("controllers.{name}");
+            let kind = ControllerKind::from_name(name)
+                .ok()
+                .filter(|k| k.name() == name)
+                .ok_or_else(|| {
+                    EnvError::invalid(origin, &key, name, &format!("unknown controller; one of {}", CONTROLLER_NAMES.join(", ")))
+                })?;
+            for (gain, &value) in gains {
+                kind.check_gains(&[(gain.as_str(), value)])
+                    .map_err(|e| EnvError::invalid(origin, &format!("{key}.{gain}"), Num(value), &e.to_string()))?;
+            }
+        }
+        Ok(())
     }
 
     /// The road table's size, before any road is built (the spec's own values are checked

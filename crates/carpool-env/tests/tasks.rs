@@ -164,3 +164,31 @@ fn roads_are_matched_to_speed_and_grip() {
         }
     }
 }
+
+#[test]
+fn a_task_tunes_its_controllers_and_gains_given_when_made_win() {
+    use carpool_env::controllers::{Controller, ControllerKind, TaskInfo};
+    let task = LaneKeeping::new(hard()).unwrap();
+    let info = TaskInfo::from_task(&task).unwrap();
+    let gain = |c: &Controller, name: &str| c.gains().into_iter().find(|(n, _)| *n == name).unwrap().1;
+    let tuned = Controller::new(ControllerKind::Lqr, &info, &[]).unwrap();
+    assert_eq!(gain(&tuned, "r_steer"), 1000.0, "the hard task's [controllers.lqr]");
+    let given = Controller::new(ControllerKind::Lqr, &info, &[("r_steer", 20.0)]).unwrap();
+    assert_eq!(gain(&given, "r_steer"), 20.0);
+    // Untuned controllers and tasks keep the defaults.
+    let plain = TaskInfo::from_task(&LaneKeeping::new(TaskConfig::default()).unwrap()).unwrap();
+    assert_eq!(gain(&Controller::new(ControllerKind::Lqr, &plain, &[]).unwrap(), "r_steer"), 50.0);
+}
+
+#[test]
+fn bad_controller_tables_name_the_key_and_value() {
+    for (toml, key, value) in [
+        ("[controllers.lqr]\nr_steer = -1.0\n", "controllers.lqr.r_steer", "-1"),
+        ("[controllers.lqr]\nr_stear = 1.0\n", "controllers.lqr.r_stear", "1"),
+        ("[controllers.pid]\nk = 1.0\n", "controllers.pid", "pid"),
+        ("[controllers.pp]\nlookahead_s = 1.0\n", "controllers.pp", "pp"),
+    ] {
+        let err = TaskConfig::from_toml_str("t.toml", toml).unwrap_err().to_string();
+        assert!(err.contains("t.toml") && err.contains(key) && err.contains(value), "{toml:?}: {err}");
+    }
+}

@@ -20,6 +20,8 @@ mod lqr;
 mod pure_pursuit;
 mod stanley;
 
+use std::collections::BTreeMap;
+
 use carpool_dynamics::VehicleParams;
 
 use crate::LaneKeeping;
@@ -86,6 +88,16 @@ impl ControllerKind {
             Self::Lqr => "lqr",
         }
     }
+
+    /// Checks `gains` against this controller's gain table (names and bounds) without a
+    /// task to design for.
+    pub fn check_gains(self, gains: Gains<'_>) -> Result<(), ControllerError> {
+        match self {
+            Self::Stanley => StanleyGains::from_pairs(gains).map(drop),
+            Self::PurePursuit => PurePursuitGains::from_pairs(gains).map(drop),
+            Self::Lqr => LqrGains::from_pairs(gains).map(drop),
+        }
+    }
 }
 
 /// What a controller knows of the task: how to read an observation row and what vehicle
@@ -104,6 +116,9 @@ pub struct TaskInfo {
     pub speed_mps: f64,
     /// The vehicle the controller is designed for (nominal: the task's vehicle).
     pub vehicle: VehicleParams,
+    /// Gains tuned for the task, per canonical controller name (the task's
+    /// `[controllers.<name>]`), applied before the gains a controller is made with.
+    pub tuned_gains: BTreeMap<String, BTreeMap<String, f64>>,
 }
 
 impl TaskInfo {
@@ -120,6 +135,7 @@ impl TaskInfo {
             dt_s: task.config().dt_s,
             speed_mps: task.config().speed_mps,
             vehicle,
+            tuned_gains: task.config().controllers.clone(),
         })
     }
 
@@ -287,8 +303,13 @@ pub enum Controller {
 }
 
 impl Controller {
-    /// Builds `kind` for the task described by `info`, with `gains` over its defaults.
+    /// Builds `kind` for the task described by `info`: the controller's defaults, then the
+    /// task's tuned gains ([`TaskInfo::tuned_gains`]), then `gains`.
     pub fn new(kind: ControllerKind, info: &TaskInfo, gains: Gains<'_>) -> Result<Self, ControllerError> {
+        let tuned = info.tuned_gains.get(kind.name());
+        let merged: Vec<(&str, f64)> =
+            tuned.into_iter().flatten().map(|(k, v)| (k.as_str(), *v)).chain(gains.iter().copied()).collect();
+        let gains = merged.as_slice();
         Ok(match kind {
             ControllerKind::Stanley => Self::Stanley(Stanley::new(info, StanleyGains::from_pairs(gains)?)),
             ControllerKind::PurePursuit => {

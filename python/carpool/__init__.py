@@ -22,6 +22,7 @@ from carpool.errors import (
     InputError,
     InputTypeError,
     InternalError,
+    StateError,
 )
 
 register_envs()
@@ -45,6 +46,7 @@ __all__ = [
     "InputError",
     "InputTypeError",
     "InternalError",
+    "StateError",
     "__version__",
     "controllers",
     "evaluate",

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from carpool._core import CONTROLLER_NAMES, Controller as _CoreController
+from carpool.errors import InputTypeError
 
 __all__ = ["CONTROLLER_NAMES", "Controller", "make"]
 
@@ -55,7 +56,7 @@ def _engine(env: Any) -> Any:
         seen += 1
     if hasattr(env, "obs_names") and hasattr(env, "step") and hasattr(env, "config_toml"):
         return env  # a BatchEngine
-    raise TypeError(f"cannot find a carpool engine in {type(env).__name__}; pass a carpool.VectorEnv")
+    raise InputTypeError(f"cannot find a carpool engine in {type(env).__name__}; pass a carpool.VectorEnv")
 
 
 class Controller:

@@ -7,10 +7,19 @@
     ├── InputError(CarpoolError, ValueError)       bad array or value: NaN, wrong shape, out of range
     ├── InputTypeError(CarpoolError, TypeError)    wrong type or dtype
     ├── ClosedError(CarpoolError, RuntimeError)    use of a closed object
+    ├── StateError(CarpoolError, RuntimeError)     a call out of order: step() before reset()
     └── InternalError(CarpoolError, RuntimeError)  a bug: a Rust panic, caught at the boundary
 
 Every message names the offending value. Because each class also derives from a
-built-in, ``except ValueError`` / ``except TypeError`` keep working.
+built-in, ``except ValueError`` / ``except TypeError`` / ``except RuntimeError`` keep
+working.
+
+The front ends add their own subclasses: :class:`carpool.shm.ShmError` (and its
+subclasses) for the shared-memory client, :class:`carpool.ray.ActorFailedError` and
+:class:`carpool.ray.ActorTimeoutError` for the Ray fleet.
+
+``StateError`` is defined here, in Python: only the Python wrappers track call
+order (the Rust engine has no notion of "reset yet").
 """
 
 from carpool._core import (
@@ -22,6 +31,13 @@ from carpool._core import (
     InternalError,
 )
 
+
+class StateError(CarpoolError, RuntimeError):
+    """A call the object's state does not allow yet: ``step()`` before ``reset()``, a
+    masked first ``reset()``, ``step_wait()`` without ``step_async()`` (also a
+    RuntimeError)."""
+
+
 __all__ = [
     "CarpoolError",
     "ClosedError",
@@ -29,4 +45,5 @@ __all__ = [
     "InputError",
     "InputTypeError",
     "InternalError",
+    "StateError",
 ]

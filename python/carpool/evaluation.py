@@ -105,7 +105,7 @@ def as_policy(
     elif callable(normalize):
         norm = normalize
     else:
-        raise TypeError(f"normalize must be None, a VecNormalize or a callable, got {type(normalize).__name__}")
+        raise InputTypeError(f"normalize must be None, a VecNormalize or a callable, got {type(normalize).__name__}")
     from carpool.controllers import Controller
 
     if isinstance(policy, Controller):
@@ -116,7 +116,7 @@ def as_policy(
         return lambda o: policy(norm(o))
     if hasattr(policy, "predict"):
         return lambda o: policy.predict(norm(o), deterministic=deterministic)[0]
-    raise TypeError(f"policy must be an SB3 model, a controller or a callable, got {type(policy).__name__}")
+    raise InputTypeError(f"policy must be an SB3 model, a controller or a callable, got {type(policy).__name__}")
 
 
 def _gains(vector_env: Any, obs_dim: int) -> np.ndarray:

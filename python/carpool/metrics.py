@@ -27,6 +27,8 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
+from carpool.errors import InputError
+
 __all__ = [
     "COMFORT_WINDOW_S",
     "ISO_11270_MAX_LATERAL_ACCEL_MPS2",
@@ -70,7 +72,7 @@ def moving_average(values: npt.ArrayLike, window: int) -> _F:
     empty when there are fewer values than ``window``)."""
     v = np.asarray(values, np.float64)
     if window < 1:
-        raise ValueError(f"window must be >= 1, got {window}")
+        raise InputError(f"window must be >= 1, got {window!r}")
     if len(v) < window:
         return np.empty(0)
     c = np.concatenate(([0.0], np.cumsum(v)))

@@ -33,6 +33,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+from carpool.errors import ConfigError, InputError, StateError
 from carpool.vector_env import VectorEnv
 
 __all__ = ["CarpoolVecEnv"]
@@ -69,15 +70,15 @@ class CarpoolVecEnv(VecEnv):
     ) -> None:
         if isinstance(num_envs, VectorEnv):
             if config is not None or seed is not None or num_threads is not None or overrides or info_keys:
-                raise ValueError("give either an existing carpool.VectorEnv or construction arguments, not both")
+                raise ConfigError("give either an existing carpool.VectorEnv or construction arguments, not both")
             venv = num_envs
             if venv.autoreset_mode != AutoresetMode.SAME_STEP:
-                raise ValueError(
+                raise ConfigError(
                     "CarpoolVecEnv needs a VectorEnv in AutoresetMode.SAME_STEP (SB3's done semantics), "
                     f"got {venv.autoreset_mode}"
                 )
             if not venv.copy:
-                raise ValueError("CarpoolVecEnv needs a VectorEnv with copy=True (SB3 keeps references)")
+                raise ConfigError("CarpoolVecEnv needs a VectorEnv with copy=True (SB3 keeps references), got copy=False")
         else:
             venv = VectorEnv(
                 num_envs,
@@ -123,7 +124,7 @@ class CarpoolVecEnv(VecEnv):
             return None
         first = opts[0]
         if any(o != first for o in opts[1:]):
-            raise ValueError("CarpoolVecEnv applies one set of reset options to all envs; got different ones per env")
+            raise InputError(f"CarpoolVecEnv applies one set of reset options to all envs; got different ones per env: {opts!r}")
         return dict(first)
 
     # --------------------------------------------------------------- core
@@ -141,7 +142,7 @@ class CarpoolVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         actions, self._actions = self._actions, None
         if actions is None:
-            raise RuntimeError("step_wait() called without step_async()")
+            raise StateError("step_wait() called without step_async() on a carpool.sb3.CarpoolVecEnv")
         obs, rew, term, trunc, vinfo = self.venv.step(actions)
         dones = term | trunc
         n = self.num_envs

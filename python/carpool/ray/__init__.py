@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from carpool.ray.fleet import (
     ActorFailedError,
+    ActorTimeoutError,
     ConstantPolicy,
     FaultEvent,
     LinearPolicy,
@@ -23,6 +24,7 @@ from carpool.ray.fleet import (
 
 __all__ = [
     "ActorFailedError",
+    "ActorTimeoutError",
     "ConstantPolicy",
     "FaultEvent",
     "LinearPolicy",

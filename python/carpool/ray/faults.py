@@ -20,11 +20,14 @@ import numpy as np
 import ray
 from ray.exceptions import ActorDiedError, GetTimeoutError, RayActorError
 
-__all__ = ["ActorFailedError", "FaultEvent", "FaultHandling"]
+from carpool.errors import CarpoolError
+
+__all__ = ["ActorFailedError", "ActorTimeoutError", "FaultEvent", "FaultHandling"]
 
 
-class ActorFailedError(RuntimeError):
-    """An actor of a :class:`RolloutFleet` died (or could not be restarted).
+class ActorFailedError(CarpoolError, RuntimeError):
+    """An actor of a :class:`RolloutFleet` died (or could not be restarted); a
+    ``carpool.CarpoolError`` and a RuntimeError.
 
     Attributes: ``actor_index``, ``env_indices`` (range of the fleet's env indices the
     actor held), ``cause`` (the exception Ray raised, or None).
@@ -35,6 +38,16 @@ class ActorFailedError(RuntimeError):
         self.actor_index = actor_index
         self.env_indices = env_indices
         self.cause = cause
+
+
+class ActorTimeoutError(CarpoolError, TimeoutError):
+    """Actors of a :class:`RolloutFleet` did not answer within the fleet's ``timeout_s``;
+    a ``carpool.CarpoolError`` and a TimeoutError (as before). ``actor_indices``: the
+    actors that were late."""
+
+    def __init__(self, message: str, actor_indices: Sequence[int]):
+        super().__init__(message)
+        self.actor_indices = list(actor_indices)
 
 
 @dataclass(frozen=True)
@@ -152,8 +165,9 @@ class FaultHandling:
             ready, not_ready = ray.wait(live, num_returns=len(live), timeout=self.timeout_s)
             if not_ready:
                 late = [j for j, r in enumerate(refs) if r is not None and r in not_ready]
-                raise TimeoutError(
-                    f"carpool.ray.RolloutFleet.{what}: actors {late} did not answer within {self.timeout_s:g} s"
+                raise ActorTimeoutError(
+                    f"carpool.ray.RolloutFleet.{what}: actors {late} did not answer within {self.timeout_s:g} s",
+                    late,
                 )
         out: list[Any] = []
         for r in refs:
@@ -172,8 +186,8 @@ class FaultHandling:
         except RayActorError as e:
             return e
         except GetTimeoutError as e:
-            raise TimeoutError(
-                f"carpool.ray.RolloutFleet.{what}: actor {j} did not answer within {self.timeout_s:g} s"
+            raise ActorTimeoutError(
+                f"carpool.ray.RolloutFleet.{what}: actor {j} did not answer within {self.timeout_s:g} s", [j]
             ) from e
 
     def _get_map(self, refs: Mapping[int, Any], what: str) -> dict[int, Any]:

@@ -45,12 +45,14 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from carpool.ray.actor import _EnvActor
-from carpool.ray.faults import ActorFailedError, FaultEvent, FaultHandling
+from carpool.errors import ClosedError, ConfigError, InputError, InputTypeError, StateError
+from carpool.ray.faults import ActorFailedError, ActorTimeoutError, FaultEvent, FaultHandling
 from carpool.ray.policies import ConstantPolicy, LinearPolicy
-from carpool.vector_env import VectorEnv, _autoreset_mode, _entropy_seed
+from carpool.vector_env import VectorEnv, _autoreset_mode, _check_info_keys, _entropy_seed
 
 __all__ = [
     "ActorFailedError",
+    "ActorTimeoutError",
     "ConstantPolicy",
     "FaultEvent",
     "LinearPolicy",
@@ -187,15 +189,19 @@ class RolloutFleet(FaultHandling):
         **overrides: Any,
     ) -> None:
         if not isinstance(num_actors, int) or num_actors < 1:
-            raise ValueError(f"num_actors must be an int >= 1, got {num_actors!r}")
+            raise ConfigError(f"num_actors must be an int >= 1, got {num_actors!r}")
         if not isinstance(envs_per_actor, int) or envs_per_actor < 1:
-            raise ValueError(f"envs_per_actor must be an int >= 1, got {envs_per_actor!r}")
+            raise ConfigError(f"envs_per_actor must be an int >= 1, got {envs_per_actor!r}")
         if on_actor_failure not in _FAILURE_MODES:
-            raise ValueError(f"on_actor_failure must be one of {_FAILURE_MODES}, got {on_actor_failure!r}")
+            raise ConfigError(f"on_actor_failure must be one of {_FAILURE_MODES}, got {on_actor_failure!r}")
         if num_threads_per_actor is not None and (
             not isinstance(num_threads_per_actor, int) or num_threads_per_actor < 1
         ):
-            raise ValueError(f"num_threads_per_actor must be None or an int >= 1, got {num_threads_per_actor!r}")
+            raise ConfigError(f"num_threads_per_actor must be None or an int >= 1, got {num_threads_per_actor!r}")
+        if isinstance(max_restarts, bool) or not isinstance(max_restarts, int) or max_restarts < 0:
+            raise ConfigError(f"max_restarts must be an int >= 0, got {max_restarts!r}")
+        if isinstance(timeout_s, bool) or not isinstance(timeout_s, (int, float)) or not 0 < timeout_s < float("inf"):
+            raise ConfigError(f"timeout_s must be a finite number > 0 (s), got {timeout_s!r}")
         if seed is not None:
             seed = VectorEnv._seed_value(seed)
         if isinstance(config, os.PathLike):
@@ -205,6 +211,7 @@ class RolloutFleet(FaultHandling):
         self.num_envs = num_actors * envs_per_actor
         self.seed: int = _entropy_seed() if seed is None else seed
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
+        _check_info_keys(info_keys)
         self.on_actor_failure = on_actor_failure
         self.max_restarts = int(max_restarts) if on_actor_failure == "restart" else 0
         self.timeout_s = float(timeout_s)
@@ -294,17 +301,17 @@ class RolloutFleet(FaultHandling):
         if options is not None:
             unknown = [k for k in options if k != "reset_mask"]
             if unknown:
-                raise ValueError(f"unknown reset options {unknown}; supported: ['reset_mask']")
+                raise InputError(f"unknown reset options {unknown}; supported: ['reset_mask']")
             mask = options.get("reset_mask")
             if mask is not None:
                 mask = np.asarray(mask)
                 if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
-                    raise ValueError(
+                    raise InputError(
                         f"options['reset_mask'] must be a bool array of shape ({self.num_envs},), "
                         f"got {mask.dtype} {mask.shape}"
                     )
                 if not mask.any():
-                    raise ValueError("options['reset_mask'] must contain at least one True value")
+                    raise InputError(f"options['reset_mask'] must contain at least one True value, got {mask}")
         if seed is None and self._last_obs is None:
             seed = self.seed
         seeds: list[Any]
@@ -313,10 +320,10 @@ class RolloutFleet(FaultHandling):
         elif isinstance(seed, (Sequence, np.ndarray)) and not isinstance(seed, (str, bytes)):
             seed = list(seed)
             if len(seed) != self.num_envs:
-                raise ValueError(f"a seed list must have num_envs={self.num_envs} entries, got {len(seed)}")
+                raise InputError(f"a seed list must have num_envs={self.num_envs} entries, got {len(seed)}: seed={seed!r}")
             seeds = [seed[r.start : r.stop] for r in map(self.env_range, range(self.num_actors))]
         else:
-            raise TypeError(f"seed must be an int, a list of ints or None, got {type(seed).__name__}")
+            raise InputTypeError(f"seed must be an int, a list of ints or None, got {type(seed).__name__} {seed!r}")
 
         refs: dict[int, Any] = {}
         for j, a in enumerate(self.actors):
@@ -348,18 +355,18 @@ class RolloutFleet(FaultHandling):
         """Sends one (N, action_dim) action batch to the actors; returns at once."""
         self._check_open("step_async")
         if self._last_obs is None:
-            raise RuntimeError("call reset() before step() on a carpool.ray.RolloutFleet")
+            raise StateError("call reset() before step() on a carpool.ray.RolloutFleet")
         if self._pending_step is not None:
-            raise RuntimeError("step_async() called twice without step_wait()")
+            raise StateError("step_async() called twice without step_wait() on a carpool.ray.RolloutFleet")
         a = np.asarray(actions)
         if a.dtype.kind != "f":
-            raise TypeError(f"actions must be a float array (float32), got dtype {a.dtype}")
+            raise InputTypeError(f"actions must be a float array (float32), got dtype {a.dtype}")
         if a.shape != self._act_shape:
-            raise ValueError(f"actions must have shape {self._act_shape}, got {a.shape}")
+            raise InputError(f"actions must have shape {self._act_shape}, got {a.shape}")
         a = np.ascontiguousarray(a, dtype=np.float32)
         if not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
-            raise ValueError(f"actions must be finite; env rows {bad[:10].tolist()} hold NaN or inf")
+            raise InputError(f"actions must be finite; env rows {bad[:10].tolist()} hold NaN or inf")
         refs = []
         for j, actor in enumerate(self.actors):
             if j in self._fresh:
@@ -381,7 +388,7 @@ class RolloutFleet(FaultHandling):
         self._check_open("step_wait")
         h = self._pending_step
         if h is None:
-            raise RuntimeError("step_wait() called without step_async()")
+            raise StateError("step_wait() called without step_async() on a carpool.ray.RolloutFleet")
         self._pending_step = None
         n = self.num_envs
         obs = np.empty((n, self._obs_dim), np.float32)
@@ -444,7 +451,7 @@ class RolloutFleet(FaultHandling):
     def _policy_ref(self, policy: Any) -> Any:
         if policy is None:
             if self._policy is None:
-                raise ValueError("no policy: pass one or call set_policy() first")
+                raise StateError("no policy: pass one to sample() or call set_policy() first")
             return self._policy[1]
         if isinstance(policy, ray.ObjectRef):
             return policy
@@ -458,11 +465,11 @@ class RolloutFleet(FaultHandling):
         (n, a), picklable); returns a handle for :meth:`sample_wait` at once."""
         self._check_open("sample_async")
         if self._last_obs is None:
-            raise RuntimeError("call reset() before sample() on a carpool.ray.RolloutFleet")
+            raise StateError("call reset() before sample() on a carpool.ray.RolloutFleet")
         if self._pending_step is not None:
-            raise RuntimeError("a step_async() is pending: call step_wait() first")
-        if int(num_steps) < 1:
-            raise ValueError(f"num_steps must be >= 1, got {num_steps}")
+            raise StateError("a step_async() is pending: call step_wait() before sample() on a carpool.ray.RolloutFleet")
+        if isinstance(num_steps, bool) or not isinstance(num_steps, (int, np.integer)) or int(num_steps) < 1:
+            raise InputError(f"num_steps must be an int >= 1, got {num_steps!r}")
         ref = self._policy_ref(policy)
         refs = [a.sample.remote(ref, int(num_steps)) for a in self.actors]
         h = _StepHandle(refs, list(self._generation), None)
@@ -554,7 +561,7 @@ class RolloutFleet(FaultHandling):
 
     def _check_open(self, what: str) -> None:
         if self.closed:
-            raise RuntimeError(f"{what}() called on a closed carpool.ray.RolloutFleet")
+            raise ClosedError(f"{what}() called on a closed carpool.ray.RolloutFleet")
 
     # ------------------------------------------------------------------ close
     def close(self) -> None:

@@ -7,6 +7,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from carpool.errors import InputError
+
 __all__ = ["ConstantPolicy", "LinearPolicy"]
 
 
@@ -35,7 +37,7 @@ class LinearPolicy:
     ):
         self.weight = np.asarray(weight, dtype=np.float32)
         if self.weight.ndim != 2:
-            raise ValueError(f"weight must be (obs_dim, action_dim), got shape {self.weight.shape}")
+            raise InputError(f"weight must be (obs_dim, action_dim), got shape {self.weight.shape}")
         self.bias = (
             np.zeros(self.weight.shape[1], np.float32) if bias is None else np.asarray(bias, dtype=np.float32)
         )

@@ -34,6 +34,7 @@ from typing import Any
 from gymnasium.vector import AutoresetMode
 
 import carpool  # noqa: F401  (registers carpool's Gymnasium ids in this process)
+from carpool.errors import ConfigError
 from carpool.vector_env import VectorEnv, _autoreset_mode
 
 __all__ = ["ENV_ID", "check_env", "configure"]
@@ -46,7 +47,7 @@ ENV_ID = "carpool:carpool/LaneKeeping-v0"
 def check_env(*, env: Any = None, env_runner: Any = None, **kwargs: Any) -> None:
     """RLlib ``on_environment_created`` callback: the env must be a NEXT_STEP vector env.
 
-    Raises ValueError for a carpool env in another autoreset mode (RLlib would
+    Raises ``carpool.ConfigError`` (a ValueError) for a carpool env in another autoreset mode (RLlib would
     corrupt its episodes) and for a non-vector carpool env.
     """
     inner = getattr(env, "unwrapped", env)
@@ -56,7 +57,7 @@ def check_env(*, env: Any = None, env_runner: Any = None, **kwargs: Any) -> None
         mode = getattr(inner, "metadata", {}).get("autoreset_mode", AutoresetMode.NEXT_STEP)
     if mode != AutoresetMode.NEXT_STEP:
         where = f" (env runner {getattr(env_runner, 'worker_index', '?')})" if env_runner is not None else ""
-        raise ValueError(
+        raise ConfigError(
             f"RLlib's env runners need autoreset_mode=NEXT_STEP, but the env{where} has {mode}; "
             "drop 'autoreset_mode' from env_config"
         )
@@ -90,7 +91,7 @@ def configure(
     """
     cfg = dict(env_config or {})
     if "autoreset_mode" in cfg and _autoreset_mode(cfg["autoreset_mode"]) != AutoresetMode.NEXT_STEP:
-        raise ValueError(
+        raise ConfigError(
             f"RLlib's env runners need autoreset_mode=NEXT_STEP, got {cfg['autoreset_mode']!r} in env_config"
         )
     if num_threads_per_env_runner is not None:

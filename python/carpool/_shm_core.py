@@ -1,6 +1,8 @@
 """The connection behind :class:`carpool.shm.ShmVectorEnv`: :class:`ShmCore` speaks the
 shared-memory protocol (``docs/shm-protocol.md``) with a ``carpool serve`` server and
-offers the methods of ``carpool._core.BatchEngine`` that :class:`carpool.VectorEnv` uses.
+is a :class:`carpool._engine.ViewEngine`: the engine interface of
+:class:`carpool.VectorEnv`, plus :meth:`ShmCore.step_views`, which returns read-only
+views on the reply (owned by the core, valid until its next request).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import iceoryx2 as iox2
 import numpy as np
 
 from carpool import _shm_layout as L
+from carpool._engine import StepViews
 from carpool._shm_errors import (
     NoServerError,
     ReplyTimeoutError,
@@ -27,7 +30,7 @@ from carpool._shm_errors import (
     ShmVersionError,
     remote_error,
 )
-from carpool.errors import ClosedError, InputError
+from carpool.errors import ClosedError, InputError, InputTypeError
 
 __all__ = ["ShmCore"]
 
@@ -61,8 +64,9 @@ def _text(s: Any, h: Any) -> str:
 
 
 class ShmCore:
-    """The engine behind a server, with the methods of ``carpool._core.BatchEngine``
-    that :class:`carpool.VectorEnv` uses, plus :meth:`step_views` (zero copy).
+    """The engine behind a server: a :class:`carpool._engine.ViewEngine` (the methods of
+    ``carpool._core.BatchEngine`` that :class:`carpool.VectorEnv` uses, plus
+    :meth:`step_views`, zero copy).
 
     Args:
         service: the server's service name.
@@ -94,7 +98,7 @@ class ShmCore:
         self.dropped_replies = 0
         self._last: Any = None  # the sample the current views point into
         self._views: dict[tuple[int, str], Any] = {}
-        self._step_views: dict[int, tuple[Any, ...]] = {}
+        self._step_views: dict[int, StepViews] = {}
         self._req_headers: dict[int, Any] = {}
         self._act_views: dict[int, np.ndarray] = {}
         # iceoryx2's Python wrappers re-check the payload type on every call; the hot
@@ -250,7 +254,7 @@ class ShmCore:
         h.session = fields.pop("session", self.session)
         h.reserved = fields.pop("reserved", 0)
         if fields:
-            raise TypeError(f"unknown request header fields {sorted(fields)}")
+            raise InputTypeError(f"unknown request header fields {sorted(fields)}")
 
     def _send(self, command: int, flags: int, blocks: int, fill: Any, **fields: int) -> tuple[int, int]:
         """Sends one request; returns its (session, seq)."""
@@ -400,6 +404,7 @@ class ShmCore:
     def reset(
         self,
         obs: np.ndarray,
+        /,
         seed: int | None = None,
         seeds: np.ndarray | None = None,
         mask: np.ndarray | None = None,
@@ -436,9 +441,10 @@ class ShmCore:
         else:
             obs[mask] = new[mask]
 
-    def step_views(self, actions: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Steps; returns read-only views (obs, reward, terminated, truncated, terms,
-        status, final_obs or None) on the reply, valid until the next request."""
+    def step_views(self, actions: np.ndarray, /) -> StepViews:
+        """Steps; returns read-only views (:class:`carpool._engine.StepViews`: obs,
+        reward, terminated, truncated, terms, status, final_obs or None) on the reply,
+        owned by this core and valid until its next request."""
         nbytes = actions.nbytes
         if nbytes != self._step_nbytes:
             raise InputError(f"actions must have shape ({self.num_envs}, {self._ad}), got {actions.shape}")
@@ -492,13 +498,13 @@ class ShmCore:
             views = self._make_step_views(s)
         return views
 
-    def _make_step_views(self, s: Any) -> tuple[Any, ...]:
+    def _make_step_views(self, s: Any) -> StepViews:
         if len(self._step_views) > 16:
             self._step_views.clear()
         lay = self.layout
         n, od = self.num_envs, lay.obs_dim
         fin = None if lay.final_obs is None else self._array(s, lay.final_obs, np.float32, (n, od))
-        views = (
+        views = StepViews(
             self._array(s, lay.obs, np.float32, (n, od)),
             self._array(s, lay.reward, np.float32, (n,)),
             self._array(s, lay.terminated, np.bool_, (n,)),
@@ -510,8 +516,20 @@ class ShmCore:
         self._step_views[s.payload_ptr] = views
         return views
 
-    def step(self, actions, obs, rew, term, trunc, terms=None, status=None, final_obs=None) -> None:
-        """BatchEngine-style step: copies the reply into the given arrays."""
+    def step(
+        self,
+        actions: np.ndarray,
+        obs: np.ndarray,
+        rew: np.ndarray,
+        term: np.ndarray,
+        trunc: np.ndarray,
+        terms: np.ndarray | None = None,
+        status: np.ndarray | None = None,
+        final_obs: np.ndarray | None = None,
+        /,
+    ) -> None:
+        """BatchEngine-style step (:meth:`carpool._engine.Engine.step`): copies the reply
+        into the caller's arrays."""
         o, r, te, tr, tm, st, fo = self.step_views(actions)
         np.copyto(obs, o)
         np.copyto(rew, r)
@@ -524,7 +542,7 @@ class ShmCore:
         if final_obs is not None and fo is not None:
             np.copyto(final_obs, fo)
 
-    def params(self, out: np.ndarray) -> None:
+    def params(self, out: np.ndarray, /) -> None:
         """Every env's parameters into ``out`` (N × len(param_names), float64)."""
         _, data = self._roundtrip_bytes(L.CMD_GET_PARAMS, 0, 1, None)
         k = self.num_envs * len(self.param_names)

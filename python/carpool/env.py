@@ -25,13 +25,15 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium.utils import seeding
 
-from carpool._core import BatchEngine, ClosedError, InputError, InputTypeError
+from carpool._core import BatchEngine
+from carpool.errors import ClosedError, InputError, InputTypeError, StateError
 from carpool.vector_env import (
     CoreSpec,
     _INT_PARAMS,
     RENDER_MODES,
     _check_info_keys,
     _check_render_mode,
+    _check_render_options,
     _entropy_seed,
     _new_core,
     _PathRecorder,
@@ -80,6 +82,7 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
         **overrides: Any,
     ) -> None:
         _check_render_mode(render_mode)
+        _check_render_options(render_size, render_view_m, render_path_length)
         self.render_mode = render_mode
         self._info_keys = _check_info_keys(info_keys)
         self._core: BatchEngine = _new_core(1, config, overrides, num_threads, "disabled", 0, split)
@@ -115,7 +118,7 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
         if self._closed:
             raise ClosedError("reset() called on a closed carpool.LaneKeepingEnv")
         if options:
-            raise ValueError(f"unknown reset options {sorted(options)}; this env takes none")
+            raise InputError(f"unknown reset options {sorted(options)}; this env takes none")
         if seed is not None:
             if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
                 raise InputTypeError(f"seed must be an int or None, got {type(seed).__name__} {seed!r}")
@@ -145,7 +148,7 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
         if self._closed:
             raise ClosedError("step() called on a closed carpool.LaneKeepingEnv")
         if not self._was_reset:
-            raise RuntimeError("call reset() before step() on a carpool.LaneKeepingEnv")
+            raise StateError("call reset() before step() on a carpool.LaneKeepingEnv")
         a = action
         if isinstance(a, np.ndarray):
             if not a.flags.c_contiguous:

@@ -44,10 +44,6 @@ server and client as the same user.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
-
-import numpy as np
-
 from carpool._shm_core import ShmCore
 from carpool._shm_errors import (
     NoServerError,
@@ -60,6 +56,7 @@ from carpool._shm_errors import (
     ShmProtocolError,
     ShmVersionError,
 )
+from carpool.errors import InputTypeError
 from carpool.vector_env import _MODES, VectorEnv
 
 __all__ = [
@@ -90,41 +87,21 @@ class ShmVectorEnv(VectorEnv):
         self,
         core: ShmCore,
         copy: bool = True,
-        seed: int | None = None,
+        seed: int | Sequence[int | None] | None = None,
         info_keys: Sequence[str] | None = (),
     ) -> None:
+        if not isinstance(core, ShmCore):
+            raise InputTypeError(f"core must be a carpool.shm.ShmCore (see carpool.shm.connect), got {type(core).__name__}")
         mode = _MODES[core.autoreset]
+        # ShmCore is a carpool._engine.ViewEngine: VectorEnv reads its step outputs
+        # through ShmCore.step_views (views on the reply the core owns).
         super().__init__(core.num_envs, seed=seed, autoreset_mode=mode, copy=copy, info_keys=info_keys, _core=core)
-        # The step outputs are views on the reply (set by each step), not buffers.
-        self._want_terms = self._terms_buf is not None
-        self._want_status = self._status_buf is not None
-        self._terms_buf = None
-        self._status_buf = None
-        self._final_obs = None
+        self._shm = core
 
     @property
-    def core(self) -> ShmCore:  # type: ignore[override]
+    def core(self) -> ShmCore:
         """The shared-memory connection (:class:`ShmCore`)."""
-        return self._core  # type: ignore[return-value]
-
-    def reset(self, *, seed: Any = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        # The base class may write rows into self._obs: make sure it is ours, not a
-        # read-only view on a reply.
-        if not self._obs.flags.writeable:
-            self._obs = np.array(self._obs)
-        return super().reset(seed=seed, options=options)
-
-    def _step_outputs(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        if not a.flags.c_contiguous:
-            a = np.ascontiguousarray(a)
-        obs, rew, term, trunc, terms, status, fin = self.core.step_views(a)
-        if self.copy:
-            obs, rew, term, trunc = obs.copy(), rew.copy(), term.copy(), trunc.copy()
-        # The info helpers of VectorEnv read these (they copy what they keep).
-        self._terms_buf = terms if self._want_terms else None
-        self._status_buf = status if self._want_status else None
-        self._final_obs = fin
-        return obs, rew, term, trunc
+        return self._shm
 
     def __repr__(self) -> str:
         return (
@@ -138,7 +115,7 @@ def connect(
     timeout_s: float = 10.0,
     *,
     copy: bool = True,
-    seed: int | None = None,
+    seed: int | Sequence[int | None] | None = None,
     info_keys: Sequence[str] | None = (),
     reply_timeout_s: float | None = None,
     poll_s: float = 0.05,

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium
 import numpy as np
@@ -29,7 +29,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from carpool._core import BatchEngine, ClosedError, InputError, InputTypeError
+from carpool._core import BatchEngine
+from carpool._engine import Engine, RenderEngine, ViewEngine, check_engine, render_engine, view_engine
+from carpool.errors import ClosedError, ConfigError, InputError, InputTypeError, StateError
 
 __all__ = ["INFO_KEYS", "RENDER_MODES", "VectorEnv", "make_spaces", "AutoresetMode"]
 
@@ -64,7 +66,7 @@ def _autoreset_mode(mode: Any) -> AutoresetMode:
         key = {"nextstep": "next_step", "samestep": "same_step"}.get(key, key)
         if key in _MODES:
             return _MODES[key]
-    raise ValueError(
+    raise ConfigError(
         f"autoreset_mode must be a gymnasium.vector.AutoresetMode (or 'next_step', 'same_step', "
         f"'disabled'), got {mode!r}"
     )
@@ -78,7 +80,7 @@ def _core_mode(mode: AutoresetMode) -> str:
     }[mode]
 
 
-def make_spaces(core: BatchEngine) -> tuple[spaces.Box, spaces.Box]:
+def make_spaces(core: Engine) -> tuple[spaces.Box, spaces.Box]:
     """The single-env observation and action spaces of an engine (float32 Boxes).
 
     Components the task leaves unbounded (±inf) get ±float32-max bounds, so that the
@@ -106,7 +108,7 @@ def _check_info_keys(info_keys: Iterable[str] | str | None) -> tuple[str, ...]:
     keys = tuple(info_keys)
     bad = [k for k in keys if k not in INFO_KEYS]
     if bad:
-        raise ValueError(f"unknown info_keys {bad}; available: {list(INFO_KEYS)}")
+        raise ConfigError(f"unknown info_keys {bad}; available: {list(INFO_KEYS)}")
     return keys
 
 
@@ -127,6 +129,7 @@ def _new_core(
         config = dict(config)
     if split is not None and not isinstance(split, str):
         raise InputTypeError(f"split must be None or a split name (str), got {type(split).__name__} {split!r}")
+    env_index_offset = _check_env_index_offset(env_index_offset)
     return BatchEngine(
         num_envs,
         config=config,
@@ -145,7 +148,7 @@ class _PathRecorder:
     (episode step count going back, another road, or a jump) clears the path.
     """
 
-    def __init__(self, core: BatchEngine, index: int, length: int, width: int, height: int, view_m: float) -> None:
+    def __init__(self, core: RenderEngine, index: int, length: int, width: int, height: int, view_m: float) -> None:
         from collections import deque
 
         self.core = core
@@ -159,7 +162,7 @@ class _PathRecorder:
     def set_index(self, index: int) -> None:
         n = self.core.num_envs
         if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= int(index) < n:
-            raise ValueError(f"render index must be an int in [0, {n}), got {index!r}")
+            raise InputError(f"render index must be an int in [0, {n}), got {index!r}")
         self.index = int(index)
         self.clear()
 
@@ -187,7 +190,101 @@ class _PathRecorder:
 
 def _check_render_mode(render_mode: str | None) -> None:
     if render_mode is not None and render_mode not in RENDER_MODES:
-        raise ValueError(f"render_mode {render_mode!r} is not supported; supported: {RENDER_MODES + [None]}")
+        raise ConfigError(f"render_mode {render_mode!r} is not supported; supported: {RENDER_MODES + [None]}")
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _check_render_options(size: Any, view_m: Any, path_length: Any) -> None:
+    """The picture options of :class:`VectorEnv` / ``LaneKeepingEnv``, checked up front
+    (the renderer would otherwise fail at the first ``render()``)."""
+    if (
+        not isinstance(size, (tuple, list))
+        or len(size) != 2
+        or not all(_is_int(v) and 1 <= int(v) <= 4096 for v in size)
+    ):
+        raise ConfigError(f"render_size must be (width, height), ints in [1, 4096] px, got {size!r}")
+    if isinstance(view_m, bool) or not isinstance(view_m, (int, float, np.number)) or not 0 < float(view_m) < np.inf:
+        raise ConfigError(f"render_view_m must be a finite number > 0 (m), got {view_m!r}")
+    if not _is_int(path_length) or int(path_length) < 0:
+        raise ConfigError(f"render_path_length must be an int >= 0, got {path_length!r}")
+
+
+def _check_env_index_offset(offset: Any) -> int:
+    if not _is_int(offset):
+        raise InputTypeError(f"env_index_offset must be an int, got {type(offset).__name__} {offset!r}")
+    if not 0 <= int(offset) < 2**64:
+        raise ConfigError(f"env_index_offset must be in [0, 2**64), got {offset}")
+    return int(offset)
+
+
+def _seed_value(seed: Any) -> int:
+    """One seed: an int in [0, 2**64)."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise InputTypeError(f"seed must be an int, a list of ints or None, got {type(seed).__name__} {seed!r}")
+    seed = int(seed)
+    if not 0 <= seed < 2**64:
+        raise InputError(f"seed must be in [0, 2**64), got {seed}")
+    return seed
+
+
+#: A checked seed argument: None, an int, or one int/None per env.
+Seed = int | list[int | None] | None
+
+
+def _check_seed(seed: Any, num_envs: int) -> Seed:
+    """The seed argument of ``VectorEnv(seed=...)`` and ``reset(seed=...)``, checked:
+    None, an int in [0, 2**64), or a sequence of ``num_envs`` such ints or None."""
+    if seed is None:
+        return None
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+        return _seed_value(seed)
+    if isinstance(seed, (Sequence, np.ndarray)) and not isinstance(seed, (str, bytes)):
+        seeds = list(seed)
+        if len(seeds) != num_envs:
+            # Gymnasium's wording (SyncVectorEnv), so that code matching it keeps working.
+            raise InputError(
+                f"If seeds are passed as a list the length must match num_envs={num_envs} but got "
+                f"length={len(seeds)}: seed={seeds!r}"
+            )
+        out: list[int | None] = []
+        for i, v in enumerate(seeds):
+            try:
+                out.append(None if v is None else _seed_value(v))
+            except (InputError, InputTypeError) as e:
+                raise type(e)(f"seed[{i}]: {e}") from None
+        return out
+    raise InputTypeError(
+        f"seed must be an int, a list of {num_envs} ints/None or None, got {type(seed).__name__} {seed!r}"
+    )
+
+
+def _check_given_engine(core: Any, num_envs: Any, mode: AutoresetMode) -> Engine:
+    """An engine passed as ``VectorEnv(_core=...)``: it must be one, and agree with the
+    constructor's ``num_envs`` and ``autoreset_mode``."""
+    engine = check_engine(core)
+    if num_envs != engine.num_envs:
+        raise ConfigError(f"num_envs={num_envs!r} but the engine given as _core has num_envs={engine.num_envs}")
+    if engine.autoreset != _core_mode(mode):
+        raise ConfigError(
+            f"autoreset_mode={_core_mode(mode)!r} but the engine given as _core resets with {engine.autoreset!r}"
+        )
+    return engine
+
+
+class _StepOutputs(NamedTuple):
+    """One step's outputs as :meth:`VectorEnv.step` sees them; the info sources (terms,
+    status, final_obs) are None when not requested / not in same_step mode."""
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    terms: np.ndarray | None
+    status: np.ndarray | None
+    final_obs: np.ndarray | None
 
 
 def _entropy_seed() -> int:
@@ -199,7 +296,7 @@ class CoreSpec:
     """What an env built on a carpool engine core tells about its task (shared by the
     vector env and the single env)."""
 
-    _core: Any
+    _core: Engine
     _term_names: tuple[str, ...]
 
     @property
@@ -241,7 +338,9 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
             vehicles); None (default): the task as written, which is ``"train"``.
             ``overrides`` are set on top of the split.
         seed: Seed of the first :meth:`reset` that is given no seed (as EnvPool's
-            ``seed``); None: that reset draws a seed from the OS.
+            ``seed``): an int, or a list of ``num_envs`` ints/None, exactly as
+            ``reset(seed=...)`` takes it (see Seeding below); None: that reset draws a
+            seed from the OS. Checked here: a bad seed raises at construction.
         num_threads: Threads that step the envs, the calling one included; None: one per core.
         autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default), ``SAME_STEP`` or
             ``DISABLED`` (then reset ended envs with ``options={"reset_mask": ...}``).
@@ -299,7 +398,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         self,
         num_envs: int,
         config: str | os.PathLike[str] | Mapping[str, Any] | None = None,
-        seed: int | None = None,
+        seed: int | Sequence[int | None] | None = None,
         num_threads: int | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         copy: bool = True,
@@ -311,17 +410,23 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         render_view_m: float = 60.0,
         render_path_length: int = 200,
         split: str | None = None,
-        _core: BatchEngine | None = None,
+        _core: Engine | None = None,
         **overrides: Any,
     ) -> None:
         mode = _autoreset_mode(autoreset_mode)
         _check_render_mode(render_mode)
+        _check_render_options(render_size, render_view_m, render_path_length)
         self._info_keys = _check_info_keys(info_keys)
-        # `_core`: an engine built elsewhere with the same interface (the shared-memory
+        # `_core`: an engine built elsewhere (carpool._engine.Engine; the shared-memory
         # client passes its connection); otherwise the in-process engine.
         if _core is None:
-            _core = _new_core(num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset, split)
-        self._core = _core
+            self._core: Engine = _new_core(
+                num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset, split
+            )
+        else:
+            self._core = _check_given_engine(_core, num_envs, mode)
+        # An engine that owns its step outputs (ShmCore) is read through its views.
+        self._views: ViewEngine | None = view_engine(self._core)
         n = self._core.num_envs
         self.num_envs = n
         self.metadata = {**type(self).metadata, "autoreset_mode": mode, "render_fps": round(1.0 / self._core.dt_s)}
@@ -337,26 +442,29 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         self._act_shape = (n, len(self._core.action_names))
         self._term_names: tuple[str, ...] = tuple(self._core.reward_terms)
         self._param_names: tuple[str, ...] = tuple(self._core.param_names)
-        # Buffers the engine writes into (reused when copy=False).
+        # Buffers the engine writes into (reused when copy=False); an engine with views
+        # needs none of the step's (its views are read instead).
         self._obs = np.zeros(self._obs_shape, np.float32)
         self._rew = np.zeros(n, np.float32)
         self._term = np.zeros(n, np.bool_)
         self._trunc = np.zeros(n, np.bool_)
-        self._final_obs = np.zeros(self._obs_shape, np.float32) if mode == AutoresetMode.SAME_STEP else None
         want = self._info_keys
-        self._terms_buf = np.zeros((n, len(self._term_names)), np.float32) if "reward_terms" in want else None
-        self._status_buf = np.zeros(n, np.uint8) if "status" in want else None
+        self._want_terms = "reward_terms" in want
+        self._want_status = "status" in want
+        own = self._views is None
+        self._final_obs = np.zeros(self._obs_shape, np.float32) if own and mode == AutoresetMode.SAME_STEP else None
+        self._terms_buf = np.zeros((n, len(self._term_names)), np.float32) if own and self._want_terms else None
+        self._status_buf = np.zeros(n, np.uint8) if own and self._want_status else None
         self._params_buf = np.zeros((n, len(self._param_names)), np.float64) if "params" in want else None
         self._params_prev: dict[str, np.ndarray] | None = None
         # Envs whose last step ended (NEXT_STEP: the engine resets them at the next step).
         self._pending = np.zeros(n, np.bool_)
         self._was_reset = False
-        self._pending_seed = seed
-        if seed is not None:
-            _ = self._seed_value(seed)
+        self._pending_seed: Seed = _check_seed(seed, n)
         self._recorder: _PathRecorder | None = None
         if render_mode == "rgb_array":
-            self._recorder = _PathRecorder(self._core, 0, render_path_length, *render_size, render_view_m)
+            drawer = render_engine(self._core)
+            self._recorder = _PathRecorder(drawer, 0, render_path_length, *render_size, render_view_m)
             self._recorder.set_index(render_index)
 
     # ------------------------------------------------------------------ spec
@@ -402,8 +510,9 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         return self._info_keys
 
     @property
-    def core(self) -> BatchEngine:
-        """The Rust engine (``carpool._core.BatchEngine``)."""
+    def core(self) -> Engine:
+        """The engine (``carpool._core.BatchEngine``, or what ``_core`` gave; see
+        :mod:`carpool._engine`)."""
         return self._core
 
     def _check_open(self, what: str) -> None:
@@ -412,12 +521,8 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
 
     @staticmethod
     def _seed_value(seed: Any) -> int:
-        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-            raise InputTypeError(f"seed must be an int, a list of ints or None, got {type(seed).__name__} {seed!r}")
-        seed = int(seed)
-        if not 0 <= seed < 2**64:
-            raise InputError(f"seed must be in [0, 2**64), got {seed}")
-        return seed
+        """One seed, checked (an int in [0, 2**64))."""
+        return _seed_value(seed)
 
     def _reset_mask(self, options: Mapping[str, Any] | None) -> np.ndarray | None:
         if options is None:
@@ -426,16 +531,16 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
             raise InputTypeError(f"options must be a dict or None, got {type(options).__name__}")
         unknown = [k for k in options if k != "reset_mask"]
         if unknown:
-            raise ValueError(f"unknown reset options {unknown}; supported: ['reset_mask']")
+            raise InputError(f"unknown reset options {unknown}; supported: ['reset_mask']")
         if "reset_mask" not in options:
             return None
         mask = options["reset_mask"]
         if not isinstance(mask, np.ndarray):
-            raise TypeError(f"`options['reset_mask']` must be a numpy array, got {type(mask)}")
+            raise InputTypeError(f"`options['reset_mask']` must be a numpy array, got {type(mask)}")
         if mask.shape != (self.num_envs,):
-            raise ValueError(f"`options['reset_mask']` must have shape `({self.num_envs},)`, got {mask.shape}")
+            raise InputError(f"`options['reset_mask']` must have shape `({self.num_envs},)`, got {mask.shape}")
         if mask.dtype != np.bool_:
-            raise TypeError(f"`options['reset_mask']` must have `dtype=np.bool_`, got {mask.dtype}")
+            raise InputTypeError(f"`options['reset_mask']` must have `dtype=np.bool_`, got {mask.dtype}")
         if not np.any(mask):
             # InputError (a ValueError, as Gymnasium raises): the class the shared-memory
             # server's rejection of an all-zero mask maps to.
@@ -519,10 +624,11 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         """
         self._check_open("get_diagnostics")
         names = self.diagnostic_names
-        if not names:
+        diagnostics = getattr(self._core, "diagnostics", None)
+        if not names or diagnostics is None:
             raise InputError(f"this env's engine ({type(self._core).__name__}) reports no diagnostics")
         buf = np.empty((self.num_envs, len(names)), np.float64)
-        self._core.diagnostics(buf)
+        diagnostics(buf)
         return {name: buf[:, j].copy() for j, name in enumerate(names)}
 
     def reset(
@@ -539,41 +645,38 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         """
         self._check_open("reset")
         mask = self._reset_mask(options)
+        if not self._obs.flags.writeable:
+            # With copy=False, the last step's obs is a read-only view a ViewEngine owns:
+            # the reset writes into a copy of it.
+            self._obs = self._obs.copy()
         n = self.num_envs
         if mask is None:
             obs = np.empty(self._obs_shape, np.float32) if self.copy else self._obs
         else:
             if not self._was_reset and not mask.all():
-                raise RuntimeError("the first reset() must reset every env (no reset_mask, or an all-True one)")
+                raise StateError("the first reset() must reset every env (no reset_mask, or an all-True one)")
             obs = self._obs.copy() if self.copy else self._obs
 
-        if seed is None and not self._was_reset:
-            seed = self._pending_seed if self._pending_seed is not None else _entropy_seed()
+        checked = _check_seed(seed, n)
+        if checked is None and not self._was_reset:
+            checked = self._pending_seed if self._pending_seed is not None else _entropy_seed()
         self._pending_seed = None
-        if seed is None:
+        if checked is None:
             self._core.reset(obs, mask=mask)
-        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
-            s = self._seed_value(seed)
-            self._core.reset(obs, seed=s, mask=mask)
-            self._np_random, self._np_random_seed = seeding.np_random(s)
-        elif isinstance(seed, (Sequence, np.ndarray)) and not isinstance(seed, (str, bytes)):
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(
-                    f"If seeds are passed as a list the length must match num_envs={n} but got length={len(seeds)}."
-                )
-            given = np.array([s is not None for s in seeds], dtype=np.bool_)
-            values = np.array([self._seed_value(s) if s is not None else 0 for s in seeds], dtype=np.uint64)
+        elif isinstance(checked, int):
+            self._core.reset(obs, seed=checked, mask=mask)
+            self._np_random, self._np_random_seed = seeding.np_random(checked)
+        else:
+            given = np.array([v is not None for v in checked], dtype=np.bool_)
+            values = np.array([0 if v is None else v for v in checked], dtype=np.uint64)
             base = mask if mask is not None else np.ones(n, np.bool_)
             m_seeded, m_cont = base & given, base & ~given
             if m_seeded.any():
                 self._core.reset(obs, seeds=values, mask=m_seeded)
             if m_cont.any():
                 self._core.reset(obs, mask=m_cont)
-            if seeds[0] is not None:
-                self._np_random, self._np_random_seed = seeding.np_random(int(seeds[0]))
-        else:
-            raise InputTypeError(f"seed must be an int, a list of ints or None, got {type(seed).__name__}")
+            if checked[0] is not None:
+                self._np_random, self._np_random_seed = seeding.np_random(checked[0])
         if self._np_random is None:
             self._np_random, self._np_random_seed = seeding.np_random(_entropy_seed())
 
@@ -611,8 +714,9 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         if self.closed:
             raise ClosedError("step() called on a closed carpool.VectorEnv")
         if not self._was_reset:
-            raise RuntimeError("call reset() before step() on a carpool.VectorEnv")
-        obs, rew, term, trunc = self._step_outputs(self._actions(actions))
+            raise StateError("call reset() before step() on a carpool.VectorEnv")
+        out = self._step_outputs(self._actions(actions))
+        obs, rew, term, trunc = out.obs, out.reward, out.terminated, out.truncated
         self._obs = obs
         n = self.num_envs
         mode = self.autoreset_mode
@@ -626,20 +730,35 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         if mode == AutoresetMode.SAME_STEP:
             done = term | trunc
             if done.any():
-                infos = self._same_step_infos(done)
+                infos = self._same_step_infos(done, out)
             elif self._info_keys:
-                infos = self._step_infos(np.ones(n, np.bool_), None)
+                infos = self._step_infos(np.ones(n, np.bool_), out)
         elif self._info_keys:
             stepped = ~was_reset if was_reset is not None else np.ones(n, np.bool_)
-            infos = self._step_infos(stepped, was_reset)
+            infos = self._step_infos(stepped, out)
         if self._recorder is not None:
             self._recorder.record()
         return obs, rew, term, trunc, infos
 
-    def _step_outputs(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Runs the engine on checked actions; returns (obs, rewards, terminations,
-        truncations): fresh arrays when ``copy``, else the reused buffers."""
+    def _step_outputs(self, a: np.ndarray) -> _StepOutputs:
+        """Runs the engine on checked actions. obs, rewards and flags are fresh arrays
+        when ``copy``, else the reused buffers (or, with a ViewEngine, its read-only
+        views); the info sources are the buffers or views, read by the info helpers."""
         n = self.num_envs
+        if self._views is not None:
+            v = self._views.step_views(a)
+            obs, rew, term, trunc = v.obs, v.reward, v.terminated, v.truncated
+            if self.copy:
+                obs, rew, term, trunc = obs.copy(), rew.copy(), term.copy(), trunc.copy()
+            return _StepOutputs(
+                obs,
+                rew,
+                term,
+                trunc,
+                v.terms if self._want_terms else None,
+                v.status if self._want_status else None,
+                v.final_obs,
+            )
         if self.copy:
             obs = np.empty(self._obs_shape, np.float32)
             rew = np.empty(n, np.float32)
@@ -648,22 +767,22 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         else:
             obs, rew, term, trunc = self._obs, self._rew, self._term, self._trunc
         self._core.step(a, obs, rew, term, trunc, self._terms_buf, self._status_buf, self._final_obs)
-        return obs, rew, term, trunc
+        return _StepOutputs(obs, rew, term, trunc, self._terms_buf, self._status_buf, self._final_obs)
 
     # ---------------------------------------------------------------- infos
-    def _step_values(self, rows: np.ndarray) -> dict[str, Any]:
+    def _step_values(self, rows: np.ndarray, out: _StepOutputs) -> dict[str, Any]:
         """The step-only info values (reward terms, status), zero outside ``rows``."""
         vals: dict[str, Any] = {}
-        if self._terms_buf is not None:
-            t = self._terms_buf
+        if out.terms is not None:
+            t = out.terms
             terms = {}
             for j, name in enumerate(self._term_names):
                 col = t[:, j].copy()
                 col[~rows] = 0
                 terms[name] = col
             vals["reward_terms"] = terms
-        if self._status_buf is not None:
-            st = self._status_buf.copy()
+        if out.status is not None:
+            st = out.status.copy()
             st[~rows] = 0
             vals["status"] = st
         return vals
@@ -673,9 +792,9 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
             infos[k] = self._masked(v, mask) if isinstance(v, dict) else v
             infos["_" + k] = mask.copy()
 
-    def _step_infos(self, stepped: np.ndarray, was_reset: np.ndarray | None) -> dict[str, Any]:
+    def _step_infos(self, stepped: np.ndarray, out: _StepOutputs) -> dict[str, Any]:
         infos: dict[str, Any] = {}
-        self._add(infos, self._step_values(stepped), stepped)
+        self._add(infos, self._step_values(stepped, out), stepped)
         if self._params_buf is not None:
             # Params are in every step and reset info: all envs report them.
             params = self._params_dict()
@@ -683,12 +802,12 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
             self._params_prev = params
         return infos
 
-    def _same_step_infos(self, done: np.ndarray) -> dict[str, Any]:
+    def _same_step_infos(self, done: np.ndarray, out: _StepOutputs) -> dict[str, Any]:
         n = self.num_envs
         infos: dict[str, Any] = {}
         idx = np.flatnonzero(done)
         final_obs = np.empty(n, dtype=object)
-        fin = self._final_obs
+        fin = out.final_obs
         assert fin is not None
         for i in idx:
             final_obs[i] = fin[i].copy()
@@ -697,10 +816,10 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         infos["final_obs"] = final_obs
         infos["_final_obs"] = done.copy()
         final_info: dict[str, Any] = {}
-        self._add(final_info, self._step_values(done), done)
+        self._add(final_info, self._step_values(done, out), done)
         alive = ~done
         top: dict[str, Any] = {}
-        self._add(top, self._step_values(alive), alive)
+        self._add(top, self._step_values(alive, out), alive)
         if self._params_buf is not None:
             params = self._params_dict()  # ended envs: the new episode's
             prev = self._params_prev if self._params_prev is not None else params
@@ -726,7 +845,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
     @render_index.setter
     def render_index(self, index: int) -> None:
         if self._recorder is None:
-            raise ValueError("render_index needs render_mode='rgb_array'")
+            raise ConfigError(f"render_index needs render_mode='rgb_array', got render_mode={self.render_mode!r}")
         self._recorder.set_index(index)
 
     def render(self, index: int | None = None) -> np.ndarray | None:

@@ -26,7 +26,7 @@ PY_TARGET_DIR := target-py
 # the Rust rayon pool.
 TEST_ENV := OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 
-.PHONY: venv build build-cli build-py test test-fast demo train benchmark leaderboard bench fmt lint clean distclean
+.PHONY: venv build build-cli build-py test test-fast demo train benchmark leaderboard bench fmt lint lint-py clean distclean
 
 venv: $(STAMP)
 .venv: $(STAMP)
@@ -84,8 +84,14 @@ bench: build
 fmt:
 	cargo fmt --all
 
-lint:
+# Python: ruff (rules in pyproject.toml [tool.ruff]) and mypy --strict on
+# python/carpool ([tool.mypy]); both come with requirements-dev.txt.
+lint: lint-py
 	cargo clippy --workspace --all-targets -- -D warnings
+
+lint-py: $(STAMP)
+	$(VPY) -m ruff check python/carpool
+	$(VPY) -m mypy
 
 clean:
 	cargo clean

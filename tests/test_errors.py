@@ -165,6 +165,7 @@ BAD_CALLS: list[tuple[str, Callable[[], Any], type[Exception], str]] = [
     ("controller gain", lambda: controllers.make("lqr", _env(), bogus=1.0), ConfigError, "bogus"),
     ("controller env", lambda: controllers.make("lqr", object()), InputTypeError, "object"),
     ("controller vehicle", lambda: controllers.make("lqr", _env(), vehicle="nocar"), ConfigError, "nocar"),
+    ("controller vehicle type", lambda: controllers.make("lqr", _env(), vehicle=3), InputTypeError, "3"),
     # --- dynamics
     ("simulate model", lambda: _sim(model="bogus"), ConfigError, "bogus"),
     ("simulate dt", lambda: _sim(dt_s=-0.1), ConfigError, "dt_s"),

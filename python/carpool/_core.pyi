@@ -5,14 +5,14 @@ this module is the thin conversion layer. SI units throughout.
 """
 
 import os
-from typing import Final
+from typing import Final, TypeAlias
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: Final[str]
 
-_Vehicle = str | os.PathLike[str] | dict[str, float]
+_Vehicle: TypeAlias = str | os.PathLike[str] | dict[str, float]
 
 class CarpoolError(Exception):
     """Base class of every error raised by carpool."""
@@ -103,9 +103,15 @@ STATUS_ROAD_END: Final[int]
 VEHICLE_FIELDS: Final[list[str]]
 PARAM_NAMES: Final[list[str]]
 """Names of the per-env physical parameters, in ``BatchEngine.params`` column order."""
+DIAGNOSTIC_NAMES: Final[list[str]]
+"""Names of the diagnostics, in ``BatchEngine.diagnostics`` column order."""
+BUILTIN_TASKS: Final[list[tuple[str, str]]]
+"""``(task id, file in the repository)`` of every built-in task."""
+REQUIRED_SPLITS: Final[list[str]]
+"""The evaluation splits every task defines."""
 
-_Config = str | os.PathLike[str] | dict[str, object] | None
-_F32 = npt.NDArray[np.float32]
+_Config: TypeAlias = str | os.PathLike[str] | dict[str, object] | None
+_F32: TypeAlias = npt.NDArray[np.float32]
 
 class BatchEngine:
     """N lane-keeping envs stepped in parallel (Rust, rayon) into caller-owned numpy
@@ -125,9 +131,11 @@ class BatchEngine:
         autoreset: str = "next_step",
         env_index_offset: int = 0,
         toml: str | None = None,
+        split: str | None = None,
     ) -> None:
-        """``config``: None (default task), a TOML file path or a dict; ``toml``: TOML
-        text instead. ``overrides``: dotted keys (``"reward.lateral"``) or nested
+        """``config``: None (default task), a task id, a TOML file path or a dict;
+        ``toml``: TOML text instead; ``split``: one of the task's evaluation splits.
+        ``overrides``: dotted keys (``"reward.lateral"``) or nested
         dicts merged on top. ``autoreset``: "next_step", "same_step" or "disabled".
         ``env_index_offset``: global index of env 0 (seed streams of a fleet)."""
 
@@ -166,6 +174,24 @@ class BatchEngine:
     def diagnostics(self, out: npt.NDArray[np.float64]) -> None:
         """Every env's diagnostics of its current state into ``out`` (float64
         (N, len(diagnostic_names))): lateral acceleration, axle grip use, sideslip."""
+
+    def render(
+        self,
+        index: int,
+        path: npt.NDArray[np.float64] | None = None,
+        width: int = 400,
+        height: int = 400,
+        view_m: float = 60.0,
+    ) -> npt.NDArray[np.uint8]:
+        """A top-down picture (uint8 (height, width, 3)) of env ``index`` with ``path``
+        (float64 (K, 2) recent CG positions, m); the view is ``view_m`` m wide."""
+
+    def vehicle_pose(self, index: int) -> tuple[float, float, float, float, float, int, float, int]:
+        """``(x_m, y_m, yaw_rad, steer_rad, vx_mps, road_index, s_m, episode_step)``."""
+
+    @property
+    def obs_gain(self) -> list[float]:
+        """Output gain of each observation component (SI value = observation / gain)."""
 
     def episode_steps(self, out: npt.NDArray[np.uint32]) -> None:
         """Steps taken in each env's current episode into ``out`` (uint32 (N,))."""
@@ -215,7 +241,41 @@ class BatchEngine:
     @property
     def diagnostic_names(self) -> list[str]: ...
     @property
+    def split(self) -> str | None:
+        """The split the task was resolved to (None: the task as written)."""
+    @property
+    def splits(self) -> list[tuple[str, str, int]]:
+        """``(name, description, eval_seed)`` of each of the task's splits."""
+    @property
     def max_episode_steps(self) -> int: ...
     @property
     def dt_s(self) -> float:
         """Control period, s."""
+
+# ---------------------------------------------------------------------------
+# Baseline controllers (crates/carpool-py/src/controllers.rs)
+
+CONTROLLER_NAMES: Final[list[str]]
+
+class Controller:
+    """A baseline controller (Stanley, pure pursuit, LQR) for an engine's task.
+    Prefer :func:`carpool.controllers.make`."""
+
+    def __init__(
+        self, name: str, engine: BatchEngine, gains: dict[str, float] | None = None, vehicle: str | None = None
+    ) -> None: ...
+    def act(self, obs: _F32, out: _F32 | None = None) -> _F32:
+        """Actions (N, action_dim) float32 for observations (N, obs_dim) float32."""
+    def steer_rad(self, obs: _F32) -> list[float]:
+        """Road-wheel angles commanded, rad (before clipping)."""
+    def gains(self) -> dict[str, float]: ...
+    def lqr_gain(self, speed_mps: float) -> tuple[float, float, float, float] | None:
+        """The LQR feedback gain at ``speed_mps``; None for the other controllers."""
+    @property
+    def name(self) -> str: ...
+    @property
+    def vehicle(self) -> str: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...

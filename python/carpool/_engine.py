@@ -36,12 +36,15 @@ Optional members, used when present: ``diagnostic_names`` + ``diagnostics(out)``
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
 from carpool.errors import ConfigError, InputTypeError
+
+if TYPE_CHECKING:
+    from carpool._core import BatchEngine
 
 __all__ = [
     "DiagnosticsEngine",
@@ -261,7 +264,9 @@ def engine_members(protocol: type = Engine) -> tuple[str, ...]:
     for klass in protocol.__mro__:
         if klass in (object, Protocol) or not getattr(klass, "_is_protocol", False):
             continue
-        names.update(k for k, v in vars(klass).items() if not k.startswith("_") and (callable(v) or isinstance(v, property)))
+        names.update(
+            k for k, v in vars(klass).items() if not k.startswith("_") and (callable(v) or isinstance(v, property))
+        )
     return tuple(sorted(names))
 
 
@@ -294,3 +299,9 @@ def render_engine(engine: Engine) -> RenderEngine:
             f"render_mode='rgb_array' needs an engine that can draw; {type(engine).__name__} lacks {missing}"
         )
     return engine  # type: ignore[return-value]
+
+
+if TYPE_CHECKING:  # mypy checks that the in-process engine satisfies the interfaces
+
+    def _batch_engine_is_an_engine(e: BatchEngine) -> tuple[DiagnosticsEngine, RenderEngine]:
+        return e, e

@@ -12,13 +12,13 @@ import json
 import logging
 import secrets
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import iceoryx2 as iox2
 import numpy as np
 
 from carpool import _shm_layout as L
-from carpool._engine import StepViews
+from carpool._engine import StepViews, ViewEngine
 from carpool._shm_errors import (
     NoServerError,
     ReplyTimeoutError,
@@ -124,7 +124,7 @@ class ShmCore:
                 )
             time.sleep(0.01)
         req_svc, resp_svc, to_server, to_client = opened
-        self._services = opened
+        self._services: tuple[Any, Any, Any, Any] | None = opened
         try:
             self._pub = (
                 req_svc.publisher_builder()
@@ -477,7 +477,7 @@ class ShmCore:
             if len(self._act_views) > 16:
                 self._act_views.clear()
             buf = (ctypes.c_uint8 * nbytes).from_address(u.payload_ptr)
-            dst = np.frombuffer(buf, dtype=np.float32, count=self._step_values).reshape(actions.shape)
+            dst = np.frombuffer(memoryview(buf), dtype=np.float32, count=self._step_values).reshape(actions.shape)
             self._act_views[u.payload_ptr] = dst
         if actions.shape != dst.shape:
             dst = dst.reshape(actions.shape)
@@ -574,3 +574,9 @@ class ShmCore:
             if port is not None:
                 port.delete()
         self._services = None
+
+
+if TYPE_CHECKING:  # mypy checks that ShmCore satisfies the interface VectorEnv reads it through
+
+    def _shm_core_is_a_view_engine(core: ShmCore) -> ViewEngine:
+        return core

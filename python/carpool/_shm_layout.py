@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ctypes
 from dataclasses import dataclass
+from typing import Any
 
 PROTOCOL_VERSION = 2
 MAGIC = int.from_bytes(b"CPL1", "little")
@@ -152,7 +153,7 @@ class StepLayout:
             align_up(max(at, 1)), align_up(max(n * obs_dim * 4, 1)),
         )
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
@@ -167,7 +168,7 @@ class ResetLayout:
         mask = align_up(num_envs * 8)
         return cls(0, mask, align_up(mask + num_envs))
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return {"seeds": self.seeds, "mask": self.mask, "total_bytes": self.total_bytes}
 
 
@@ -175,11 +176,11 @@ def step_request_bytes(num_envs: int, action_dim: int) -> int:
     return align_up(max(num_envs * action_dim * 4, 1))
 
 
-def header_layout_json() -> dict:
+def header_layout_json() -> dict[str, Any]:
     """Sizes and offsets of the ctypes types, in the form of Rust ``header_layout_json``."""
 
     def fields(t: type[ctypes.Structure]) -> dict[str, int]:
-        return {name: getattr(t, name).offset for name, _ in t._fields_}
+        return {f[0]: getattr(t, f[0]).offset for f in t._fields_}
 
     return {
         "Block64": {"size": ctypes.sizeof(Block64), "align": 64},

@@ -265,7 +265,8 @@ def plot(doc: dict[str, Any], out_dir: Path) -> list[Path]:
         fig, axes = plt.subplots(1, 2, figsize=(11, 4))
         width = 0.8 / max(len(policies), 1)
         x = np.arange(len(splits))
-        for ax, (key, title) in zip(axes, [("lane_departure_fraction", "lane departures"), ("lateral_rms_m", "lateral RMS [m]")]):
+        panels = [("lane_departure_fraction", "lane departures"), ("lateral_rms_m", "lateral RMS [m]")]
+        for ax, (key, title) in zip(axes, panels, strict=True):
             for j, p in enumerate(policies):
                 vals = [by_split[s][p][key] for s in splits]
                 ax.bar(x + (j - (len(policies) - 1) / 2) * width, vals, width, label=p)

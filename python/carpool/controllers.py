@@ -31,7 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from carpool._core import CONTROLLER_NAMES, Controller as _CoreController
+from carpool._core import CONTROLLER_NAMES, BatchEngine
+from carpool._core import Controller as _CoreController
 from carpool.errors import InputTypeError
 
 __all__ = ["CONTROLLER_NAMES", "Controller", "make"]
@@ -124,4 +125,13 @@ def make(name: str, vector_env: Any, *, vehicle: str | None = None, **gains: flo
             task's vehicle (e.g. to evaluate a sedan-tuned controller on an SUV).
         **gains: Gains over the defaults; unknown names raise ``ConfigError``.
     """
-    return Controller(_CoreController(name, _engine(vector_env), gains or None, vehicle))
+    engine = _engine(vector_env)
+    if not isinstance(engine, BatchEngine):
+        # The Rust controller reads the task from the in-process engine.
+        raise InputTypeError(
+            f"controllers need an in-process carpool engine (carpool.BatchEngine, behind carpool.VectorEnv); "
+            f"got {type(engine).__name__}"
+        )
+    if vehicle is not None and not isinstance(vehicle, str):
+        raise InputTypeError(f"vehicle must be a preset name or a path (str), got {type(vehicle).__name__} {vehicle!r}")
+    return Controller(_CoreController(name, engine, gains or None, vehicle))

@@ -28,9 +28,9 @@ from gymnasium.utils import seeding
 from carpool._core import BatchEngine
 from carpool.errors import ClosedError, InputError, InputTypeError, StateError
 from carpool.vector_env import (
-    CoreSpec,
     _INT_PARAMS,
     RENDER_MODES,
+    CoreSpec,
     _check_info_keys,
     _check_render_mode,
     _check_render_options,
@@ -67,7 +67,7 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
     ``seed=s``.
     """
 
-    metadata: dict[str, Any] = {"render_modes": RENDER_MODES}
+    metadata: dict[str, Any] = {"render_modes": RENDER_MODES}  # noqa: RUF012 -- Gymnasium declares it so
 
     def __init__(
         self,
@@ -177,7 +177,7 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
             self._recorder.record()
         return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), info
 
-    def render(self) -> np.ndarray | None:
+    def render(self) -> np.ndarray | None:  # type: ignore[override]  # Gymnasium's RenderFrame is unbound
         """With ``render_mode="rgb_array"``: a top-down picture (uint8 (H, W, 3)) of the
         vehicle on its road with its recent path; None when ``render_mode`` is None."""
         if self._recorder is None:

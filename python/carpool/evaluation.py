@@ -234,7 +234,7 @@ def evaluate(
         ret[valid] += rew[valid]
         steps[valid] += 1
         for i in np.flatnonzero(done):
-            series = log.take(i)
+            series = log.take(int(i))
             if done_count[i] < quota[i]:
                 if term[i]:
                     if status is not None:
@@ -268,14 +268,14 @@ def evaluate(
             pending = done.copy()
         elif mode == AutoresetMode.DISABLED and done.any():
             obs, _ = vector_env.reset(options={"reset_mask": done})
-    m = len(res.returns)
-    if m == 0:
+    n_done = len(res.returns)
+    if n_done == 0:
         raise InputError("no episode finished within the step limit")
-    res.episodes = m
+    res.episodes = n_done
     res.mean_return = float(np.mean(res.returns))
     res.std_return = float(np.std(res.returns))
     res.lane_departure_fraction = float(np.mean(res.departed))
-    res.failure_fraction = fails / m
+    res.failure_fraction = fails / n_done
     res.mean_length = float(np.mean(res.lengths))
     for k in METRIC_NAMES:
         values_k = np.asarray(res.per_episode[k], np.float64)
@@ -307,7 +307,7 @@ def trajectory(
     pose = core.vehicle_pose(index)
     s_prev = pose[6]
 
-    def record(o: np.ndarray, p: tuple) -> None:
+    def record(o: np.ndarray, p: tuple[Any, ...]) -> None:
         cols["distance_m"].append(dist)
         cols["e_y_m"].append(float(o[index, 0] / g[0]))
         cols["e_psi_rad"].append(float(o[index, 1] / g[1]))

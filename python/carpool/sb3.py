@@ -25,8 +25,8 @@ Usage::
 from __future__ import annotations
 
 import os
-from itertools import repeat
 from collections.abc import Iterable, Mapping, Sequence
+from itertools import repeat
 from typing import Any
 
 import numpy as np
@@ -78,7 +78,9 @@ class CarpoolVecEnv(VecEnv):
                     f"got {venv.autoreset_mode}"
                 )
             if not venv.copy:
-                raise ConfigError("CarpoolVecEnv needs a VectorEnv with copy=True (SB3 keeps references), got copy=False")
+                raise ConfigError(
+                    "CarpoolVecEnv needs a VectorEnv with copy=True (SB3 keeps references), got copy=False"
+                )
         else:
             venv = VectorEnv(
                 num_envs,
@@ -124,7 +126,9 @@ class CarpoolVecEnv(VecEnv):
             return None
         first = opts[0]
         if any(o != first for o in opts[1:]):
-            raise InputError(f"CarpoolVecEnv applies one set of reset options to all envs; got different ones per env: {opts!r}")
+            raise InputError(
+                f"CarpoolVecEnv applies one set of reset options to all envs; got different ones per env: {opts!r}"
+            )
         return dict(first)
 
     # --------------------------------------------------------------- core

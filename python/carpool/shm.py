@@ -44,6 +44,7 @@ server and client as the same user.
 from __future__ import annotations
 
 from collections.abc import Sequence
+
 from carpool._shm_core import ShmCore
 from carpool._shm_errors import (
     NoServerError,
@@ -91,7 +92,9 @@ class ShmVectorEnv(VectorEnv):
         info_keys: Sequence[str] | None = (),
     ) -> None:
         if not isinstance(core, ShmCore):
-            raise InputTypeError(f"core must be a carpool.shm.ShmCore (see carpool.shm.connect), got {type(core).__name__}")
+            raise InputTypeError(
+                f"core must be a carpool.shm.ShmCore (see carpool.shm.connect), got {type(core).__name__}"
+            )
         mode = _MODES[core.autoreset]
         # ShmCore is a carpool._engine.ViewEngine: VectorEnv reads its step outputs
         # through ShmCore.step_views (views on the reply the core owns).

@@ -33,7 +33,7 @@ from carpool._core import BatchEngine
 from carpool._engine import Engine, RenderEngine, ViewEngine, check_engine, render_engine, view_engine
 from carpool.errors import ClosedError, ConfigError, InputError, InputTypeError, StateError
 
-__all__ = ["INFO_KEYS", "RENDER_MODES", "VectorEnv", "make_spaces", "AutoresetMode"]
+__all__ = ["INFO_KEYS", "RENDER_MODES", "AutoresetMode", "VectorEnv", "make_spaces"]
 
 #: The render modes of :class:`VectorEnv` and :class:`carpool.LaneKeepingEnv`.
 RENDER_MODES = ["rgb_array"]
@@ -156,7 +156,7 @@ class _PathRecorder:
         self.size = (int(width), int(height))
         self.view_m = float(view_m)
         self._points: Any = deque(maxlen=max(self.length, 1))
-        self._last: tuple | None = None
+        self._last: tuple[float, float, int, int] | None = None
         self.index = int(index)
 
     def set_index(self, index: int) -> None:
@@ -190,7 +190,7 @@ class _PathRecorder:
 
 def _check_render_mode(render_mode: str | None) -> None:
     if render_mode is not None and render_mode not in RENDER_MODES:
-        raise ConfigError(f"render_mode {render_mode!r} is not supported; supported: {RENDER_MODES + [None]}")
+        raise ConfigError(f"render_mode {render_mode!r} is not supported; supported: {[*RENDER_MODES, None]}")
 
 
 def _is_int(value: Any) -> bool:
@@ -227,7 +227,7 @@ def _seed_value(seed: Any) -> int:
     seed = int(seed)
     if not 0 <= seed < 2**64:
         raise InputError(f"seed must be in [0, 2**64), got {seed}")
-    return seed
+    return int(seed)
 
 
 #: A checked seed argument: None, an int, or one int/None per env.
@@ -324,7 +324,7 @@ class CoreSpec:
         return self._core.config_toml()
 
 
-class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
+class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     """N lane-keeping vehicles stepped by the Rust engine, as a Gymnasium vector env.
 
     Args:
@@ -389,7 +389,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
     truncates episodes at ``max_episode_steps`` itself (``truncations`` True).
     """
 
-    metadata: dict[str, Any] = {
+    metadata: dict[str, Any] = {  # noqa: RUF012 -- Gymnasium declares it so (an instance may replace it)
         "autoreset_mode": AutoresetMode.NEXT_STEP,
         "render_modes": RENDER_MODES,
     }
@@ -692,7 +692,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
             params = self._params_dict()
             rmask = np.ones(n, np.bool_) if mask is None else mask.copy()
             if mask is not None:
-                for k, v in params.items():
+                for v in params.values():
                     v[~mask] = 0
             infos["params"] = self._masked(params, rmask)
             infos["_params"] = rmask
@@ -848,7 +848,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
             raise ConfigError(f"render_index needs render_mode='rgb_array', got render_mode={self.render_mode!r}")
         self._recorder.set_index(index)
 
-    def render(self, index: int | None = None) -> np.ndarray | None:
+    def render(self, index: int | None = None) -> np.ndarray | None:  # type: ignore[override]  # index: extra, optional
         """With ``render_mode="rgb_array"``: a top-down picture (uint8 (H, W, 3)) of env
         :attr:`render_index` with its recent path, or of env ``index`` (without a path,
         unless it is the rendered one). None when ``render_mode`` is None."""

@@ -81,7 +81,7 @@ class _EnvActor:
         self._ready = True
         return self._obs, infos
 
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, ...] | None:
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]] | None:
         if not self._ready:
             return None  # a restarted incarnation: the fleet resets it first
         obs, rew, term, trunc, infos = self._env.step(actions)
@@ -93,8 +93,8 @@ class _EnvActor:
             return None
         env = self._env
         n, k = env.num_envs, int(num_steps)
-        obs_dim = env.single_observation_space.shape[0]
-        act_dim = env.single_action_space.shape[0]
+        obs_dim = len(env.obs_names)
+        act_dim = len(env.action_names)
         out_obs = np.empty((k, n, obs_dim), np.float32)
         out_act = np.empty((k, n, act_dim), np.float32)
         out_rew = np.empty((k, n), np.float32)

@@ -162,7 +162,7 @@ class FaultHandling:
         """ray.get of each ref (None stays None), with exceptions returned in place."""
         live = [r for r in refs if r is not None]
         if live:
-            ready, not_ready = ray.wait(live, num_returns=len(live), timeout=self.timeout_s)
+            _, not_ready = ray.wait(live, num_returns=len(live), timeout=self.timeout_s)
             if not_ready:
                 late = [j for j, r in enumerate(refs) if r is not None and r in not_ready]
                 raise ActorTimeoutError(
@@ -194,7 +194,7 @@ class FaultHandling:
         keys = list(refs)
         vals = self._gather([refs[k] for k in keys], what)
         out = {}
-        for j, v in zip(keys, vals):
+        for j, v in zip(keys, vals, strict=True):
             if isinstance(v, BaseException):
                 if what == "reset" and self.on_actor_failure == "restart":
                     v = (self._handle_fault(j, v), {})  # reset with its fault seed

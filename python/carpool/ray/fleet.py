@@ -34,9 +34,9 @@ marks the reset envs in ``infos["fault_reset"]`` / :attr:`Rollout.fault_reset`.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 import ray
@@ -44,8 +44,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from carpool.ray.actor import _EnvActor
 from carpool.errors import ClosedError, ConfigError, InputError, InputTypeError, StateError
+from carpool.ray.actor import _EnvActor
 from carpool.ray.faults import ActorFailedError, ActorTimeoutError, FaultEvent, FaultHandling
 from carpool.ray.policies import ConstantPolicy, LinearPolicy
 from carpool.vector_env import VectorEnv, _autoreset_mode, _check_info_keys, _entropy_seed
@@ -96,8 +96,8 @@ class Rollout:
 # --------------------------------------------------------------------------- infos
 def _filler(sample: np.ndarray, n: int) -> np.ndarray:
     if sample.dtype == object:
-        return np.full((n,) + sample.shape[1:], None, dtype=object)
-    return np.zeros((n,) + sample.shape[1:], dtype=sample.dtype)
+        return np.full((n, *sample.shape[1:]), None, dtype=object)
+    return np.zeros((n, *sample.shape[1:]), dtype=sample.dtype)
 
 
 def _concat_infos(parts: Sequence[Mapping[str, Any]], sizes: Sequence[int]) -> dict[str, Any]:
@@ -120,7 +120,7 @@ def _concat_infos(parts: Sequence[Mapping[str, Any]], sizes: Sequence[int]) -> d
         else:
             sample = np.asarray(sample)
             out[k] = np.concatenate(
-                [np.asarray(v) if v is not None else _filler(sample, n) for v, n in zip(vals, sizes)]
+                [np.asarray(v) if v is not None else _filler(sample, n) for v, n in zip(vals, sizes, strict=True)]
             )
     return out
 
@@ -320,7 +320,9 @@ class RolloutFleet(FaultHandling):
         elif isinstance(seed, (Sequence, np.ndarray)) and not isinstance(seed, (str, bytes)):
             seed = list(seed)
             if len(seed) != self.num_envs:
-                raise InputError(f"a seed list must have num_envs={self.num_envs} entries, got {len(seed)}: seed={seed!r}")
+                raise InputError(
+                    f"a seed list must have num_envs={self.num_envs} entries, got {len(seed)}: seed={seed!r}"
+                )
             seeds = [seed[r.start : r.stop] for r in map(self.env_range, range(self.num_actors))]
         else:
             raise InputTypeError(f"seed must be an int, a list of ints or None, got {type(seed).__name__} {seed!r}")
@@ -367,7 +369,7 @@ class RolloutFleet(FaultHandling):
         if not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
             raise InputError(f"actions must be finite; env rows {bad[:10].tolist()} hold NaN or inf")
-        refs = []
+        refs: list[Any] = []
         for j, actor in enumerate(self.actors):
             if j in self._fresh:
                 refs.append(None)  # NEXT_STEP after a restart: this step is the reset transition
@@ -467,7 +469,9 @@ class RolloutFleet(FaultHandling):
         if self._last_obs is None:
             raise StateError("call reset() before sample() on a carpool.ray.RolloutFleet")
         if self._pending_step is not None:
-            raise StateError("a step_async() is pending: call step_wait() before sample() on a carpool.ray.RolloutFleet")
+            raise StateError(
+                "a step_async() is pending: call step_wait() before sample() on a carpool.ray.RolloutFleet"
+            )
         if isinstance(num_steps, bool) or not isinstance(num_steps, (int, np.integer)) or int(num_steps) < 1:
             raise InputError(f"num_steps must be an int >= 1, got {num_steps!r}")
         ref = self._policy_ref(policy)
@@ -527,7 +531,9 @@ class RolloutFleet(FaultHandling):
         """``num_steps`` steps of ``policy`` in every actor, as one :class:`Rollout`."""
         return self.sample_wait(self.sample_async(policy, num_steps))
 
-    def iter_samples(self, policy: Any = None, num_steps: int = 1, num_batches: int | None = None):
+    def iter_samples(
+        self, policy: Any = None, num_steps: int = 1, num_batches: int | None = None
+    ) -> Iterator[Rollout]:
         """Yields :class:`Rollout` batches of ``num_steps`` steps, pipelined: the next
         batch is already requested (with the policy current at that moment: the one
         last given to :meth:`set_policy`, or ``policy``) when a batch is yielded, so the
@@ -551,7 +557,7 @@ class RolloutFleet(FaultHandling):
                 # Drain the request left in flight so the actors' states stay known.
                 try:
                     self.sample_wait(handle)
-                except Exception:
+                except Exception:  # noqa: BLE001 -- best effort while the iterator is dropped; the fleet stays usable
                     pass
 
     # ------------------------------------------------------------------ plumbing
@@ -572,19 +578,19 @@ class RolloutFleet(FaultHandling):
         for a in self.actors:
             try:
                 ray.kill(a, no_restart=True)
-            except Exception:
+            except Exception:  # noqa: BLE001 -- an actor that is already gone cannot be killed: nothing to do
                 pass
         self.actors = []
 
-    def __enter__(self) -> RolloutFleet:
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc: Any) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def __del__(self) -> None:
         if not getattr(self, "closed", True) and ray.is_initialized():
             try:
                 self.close()
-            except Exception:
+            except Exception:  # noqa: BLE001 -- __del__ must not raise (Ray may be shutting down)
                 pass

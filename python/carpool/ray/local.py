@@ -32,7 +32,7 @@ def loopback_env() -> None:
     if consts is not None:
         # Ray read the variable at import; correct the value it keeps (children
         # read the environment variable set above).
-        consts.ENABLE_RAY_CLUSTER = False
+        setattr(consts, "ENABLE_RAY_CLUSTER", False)  # noqa: B010 -- the module is Ray's private one
 
 
 def _scratch_dir(temp_dir: str | None) -> tuple[str, bool]:

@@ -31,7 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from carpool._core import CONTROLLER_NAMES, Controller as _CoreController
+from carpool._core import CONTROLLER_NAMES, BatchEngine
+from carpool._core import Controller as _CoreController
+from carpool.errors import InputTypeError
 
 __all__ = ["CONTROLLER_NAMES", "Controller", "make"]
 
@@ -55,7 +57,7 @@ def _engine(env: Any) -> Any:
         seen += 1
     if hasattr(env, "obs_names") and hasattr(env, "step") and hasattr(env, "config_toml"):
         return env  # a BatchEngine
-    raise TypeError(f"cannot find a carpool engine in {type(env).__name__}; pass a carpool.VectorEnv")
+    raise InputTypeError(f"cannot find a carpool engine in {type(env).__name__}; pass a carpool.VectorEnv")
 
 
 class Controller:
@@ -128,4 +130,13 @@ def make(name: str, vector_env: Any, *, vehicle: str | None = None, **gains: flo
     Returns:
         The controller; ``.gains`` lists every gain in use.
     """
-    return Controller(_CoreController(name, _engine(vector_env), gains or None, vehicle))
+    engine = _engine(vector_env)
+    if not isinstance(engine, BatchEngine):
+        # The Rust controller reads the task from the in-process engine.
+        raise InputTypeError(
+            f"controllers need an in-process carpool engine (carpool.BatchEngine, behind carpool.VectorEnv); "
+            f"got {type(engine).__name__}"
+        )
+    if vehicle is not None and not isinstance(vehicle, str):
+        raise InputTypeError(f"vehicle must be a preset name or a path (str), got {type(vehicle).__name__} {vehicle!r}")
+    return Controller(_CoreController(name, engine, gains or None, vehicle))

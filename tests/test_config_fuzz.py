@@ -62,10 +62,16 @@ def _leaves(table: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
     return out
 
 
+# Tables whose keys are names the user chooses, not fields: split names (and a split's
+# `set`, which takes any config key) and controller names. Their keys come from the
+# defaults' leaves, and their own checks have tests in test_tasks.py.
+FREE_FORM_TABLES = ("splits", "controllers")
+
+
 def _tables(table: dict[str, Any], prefix: str = "") -> list[str]:
     out = [prefix.rstrip(".")] if prefix else [""]
     for k, v in table.items():
-        if isinstance(v, dict):
+        if isinstance(v, dict) and f"{prefix}{k}" not in FREE_FORM_TABLES:
             out.extend(_tables(v, f"{prefix}{k}."))
     return out
 

@@ -4,7 +4,7 @@
 #   make test-fast  the same without the tests marked slow (the Ray/RLlib cluster tests)
 #   make train  train PPO (randomized vehicles) and compare it with the baseline controllers
 #   make benchmark    the classical controllers and the zero policy on every split of the hard task
-#   make leaderboard  train PPO on the hard task with and without randomization (2 x 4 M steps, ~2 x 9 min),
+#   make leaderboard  train PPO on the hard task with and without randomization (2 x 4 M steps, ~2 x 3 min, then the benchmark),
 #                     benchmark everything, write docs/leaderboard.md
 SHELL := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c

@@ -9,7 +9,7 @@ controllers and the zero policy, and write the leaderboard into docs/.
 The recipe (one run each, on the 2-core CI-sized machine): PPO from stable-baselines3,
 32 envs × 256 steps per rollout, minibatch 2048, 5 epochs, lr 3e-4, γ 0.99, λ 0.95, a
 64-64 MLP for policy and value, VecNormalize on observations and rewards, `--timesteps`
-of training (default 4 M, about 9 min on 2 idle cores) capped at `--minutes` (default 14).
+of training (default 4 M: 184 s and 168 s on 2 idle cores, 2026-12-18) capped at `--minutes` (default 14).
 "randomized" trains on the task's train split, "nominal" on its
 nominal split (no randomization: the sedan at 20 m/s on μ = 0.75). Both are then
 evaluated on train, nominal and extreme by :mod:`carpool.benchmark`.

@@ -259,17 +259,22 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="shorter timings")
     ap.add_argument("--json", type=Path, help="write all figures to this file")
     ap.add_argument("--no-ppo", action="store_true")
+    ap.add_argument("--only", choices=["vector", "sync_vector_env", "envpool", "sb3_infos", "ppo"],
+                    help="run just this benchmark")
     args = ap.parse_args()
     min_s = 0.6 if args.quick else 2.0
     print(f"carpool {carpool.__version__}, {os.cpu_count()} CPUs, python {sys.version.split()[0]}", flush=True)
-    result = {
-        "cpus": os.cpu_count(),
-        "vector": bench_vector([64, 1024, 4096, 65536], min_s),
-        "sync_vector_env": bench_sync([64, 1024], min_s),
-        "envpool": bench_envpool([64, 1024, 4096, 65536], min_s),
-        "sb3_infos": bench_sb3_infos(4096, min_s),
-        "ppo": None if args.no_ppo else bench_ppo(64, 8192 if args.quick else 32768),
+    benches = {
+        "vector": lambda: bench_vector([64, 1024, 4096, 65536], min_s),
+        "sync_vector_env": lambda: bench_sync([64, 1024], min_s),
+        "envpool": lambda: bench_envpool([64, 1024, 4096, 65536], min_s),
+        "sb3_infos": lambda: bench_sb3_infos(4096, min_s),
+        "ppo": lambda: None if args.no_ppo else bench_ppo(64, 8192 if args.quick else 32768),
     }
+    result = {"cpus": os.cpu_count()}
+    for name, run in benches.items():
+        if args.only in (None, name):
+            result[name] = run()
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
 

@@ -85,6 +85,48 @@ def test_returned_arrays_are_fresh():
     assert not np.shares_memory(o1, o2) and not np.shares_memory(r1, r2) and not np.shares_memory(d1, d2)
 
 
+def test_info_dicts_are_fresh_to_every_holder_and_kept_ones_never_change():
+    venv = CarpoolVecEnv(8, seed=0, **SHORT)
+    venv.reset()
+    a = np.zeros((8, 1), np.float32)
+    kept = []
+    seen_done = False
+    for t in range(60):
+        _, _, dones, infos = venv.step(a)
+        assert len({id(i) for i in infos}) == 8, "one dict per env"
+        for i, info in enumerate(infos):
+            if dones[i]:
+                seen_done = True
+                assert set(info) == {"terminal_observation", "TimeLimit.truncated"}
+            else:
+                assert info == {}, f"step {t}, env {i}: {info}"
+        # What a wrapper or callback does: write into every info; keep some of them.
+        for i, info in enumerate(infos):
+            info["written_at"] = t
+        if t % 7 == 0:
+            kept.append((t, infos))
+        del infos
+    assert seen_done
+    for t, infos in kept:
+        assert all(info["written_at"] == t for info in infos), "a kept info changed"
+
+
+def test_recycle_info_dicts_reuses_only_unreferenced_dicts():
+    from carpool._core import recycle_info_dicts
+
+    pool = [{} for _ in range(4)]
+    held = pool[1]
+    held["x"] = 1
+    pool[2]["y"] = 2  # written, then dropped by its holder: only the pool has it
+    pool[3] = "not a dict"
+    ids = [id(d) for d in pool]
+    out = recycle_info_dicts(pool)
+    assert out is not pool and out == [{}, {}, {}, {}]
+    assert id(out[0]) == ids[0] and id(out[2]) == ids[2], "unreferenced dicts are reused"
+    assert out[1] is not held and held == {"x": 1}, "a held dict is left alone"
+    assert isinstance(pool[3], dict) and out[3] is pool[3]
+
+
 def test_seed_is_honoured_at_the_next_reset():
     venv = CarpoolVecEnv(4)
     assert venv.seed(5) == [5, 6, 7, 8]

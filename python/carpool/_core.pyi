@@ -5,7 +5,7 @@ this module is the thin conversion layer. SI units throughout.
 """
 
 import os
-from typing import Final, TypeAlias
+from typing import Any, Final, TypeAlias
 
 import numpy as np
 import numpy.typing as npt
@@ -279,3 +279,7 @@ class Controller:
     def obs_dim(self) -> int: ...
     @property
     def action_dim(self) -> int: ...
+
+def recycle_info_dicts(pool: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """A new list of empty dicts, reusing those of ``pool`` nothing else references."""
+    ...

@@ -7,10 +7,13 @@ the episode was cut by the time limit or the road's end rather than terminated;
 PPO bootstraps the value there, SAC keeps the true next observation).
 
 Every step returns new arrays (SB3 keeps references to them and adds to rewards in
-place). The list of per-env info dicts is built fresh every step (SB3's wrappers
-write into them: ``VecMonitor`` adds ``"episode"``); only the envs that ended get
-keys, so the cost stays small at large N (about 70 ns per env, 0.3 ms at N = 4096 on
-the 2-core CI box; see ``benches/bench_python.py``).
+place) and a new list of per-env info dicts, each empty but for the envs that ended.
+The dicts are recycled rather than built: a dict handed out two steps ago that nobody
+holds any more (its reference count says so) is emptied and handed out again, and one
+that somebody kept (a callback, a wrapper) is left alone and replaced by a new one. So
+SB3's wrappers may write into the infos (``VecMonitor`` adds ``"episode"``) and
+callbacks may keep them, and the list costs about 10 µs at N = 4096 instead of the
+~200 µs of 4096 new dicts (``benches/bench_python.py``).
 
 Usage::
 
@@ -26,13 +29,13 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Mapping, Sequence
-from itertools import repeat
 from typing import Any
 
 import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+from carpool._core import recycle_info_dicts
 from carpool.errors import ConfigError, InputError, StateError
 from carpool.vector_env import VectorEnv
 
@@ -96,6 +99,13 @@ class CarpoolVecEnv(VecEnv):
         self.render_mode = venv.render_mode  # VecEnv.__init__ reads it via get_attr
         self._actions: np.ndarray | None = None
         self._base_seed: int | None = None
+        # Two pools used in turn: last step's list is usually still alive (PPO's `infos`,
+        # VecMonitor's copy of it) while the one before it is not.
+        self._info_pools: tuple[list[dict[str, Any]], list[dict[str, Any]]] = (
+            [{} for _ in range(venv.num_envs)],
+            [{} for _ in range(venv.num_envs)],
+        )
+        self._info_turn = 0
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         if seed is not None:
             self.seed(seed)
@@ -153,9 +163,9 @@ class CarpoolVecEnv(VecEnv):
         if self.venv.info_keys:
             infos = _unbatch({k: v for k, v in vinfo.items() if not k.startswith(("final_", "_final_"))}, n)
         else:
-            # One fresh dict per env (SB3's wrappers write into them); `repeat` is the
-            # cheapest loop for it (about 70 ns per env here).
-            infos = [{} for _ in repeat(None, n)]
+            pool = self._info_pools[self._info_turn]
+            self._info_turn ^= 1
+            infos = recycle_info_dicts(pool)
         if "final_obs" in vinfo:
             final_obs = vinfo["final_obs"]
             final_info = _unbatch(vinfo["final_info"], n) if self.venv.info_keys else None

@@ -7,6 +7,7 @@ pub mod controllers;
 pub mod dynamics;
 pub mod engine;
 pub mod errors;
+pub mod infos;
 pub mod render;
 
 use pyo3::prelude::*;
@@ -19,5 +20,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     dynamics::register(m)?;
     engine::register(m)?;
     controllers::register(m)?;
+    infos::register(m)?;
     Ok(())
 }

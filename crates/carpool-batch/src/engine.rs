@@ -10,7 +10,7 @@ use carpool_env::{BlockOut, BlockTask, EnvSpec};
 
 use crate::buffers::check_len;
 use crate::pool::ShardPool;
-use crate::{AutoresetMode, BatchError, Seeds, StepBuffers};
+use crate::{AutoresetMode, BatchError, Seeds, SpinBudget, StepBuffers};
 
 /// How an engine is set up.
 #[derive(Debug, Clone)]
@@ -32,6 +32,10 @@ pub struct EngineConfig {
     pub chunk_envs: usize,
     /// SIMD level of the kernels; `None`: the widest the CPU has.
     pub simd: Option<SimdLevel>,
+    /// How long the pool's threads busy-wait at each side of a step's hand-off before
+    /// they sleep, µs (default [`SpinBudget::default`]: helpers 200, caller 50; at most
+    /// [`SpinBudget::MAX_US`] each). Unused with one thread.
+    pub spin: SpinBudget,
 }
 
 impl EngineConfig {
@@ -45,6 +49,7 @@ impl EngineConfig {
             env_index_offset: 0,
             chunk_envs: 512,
             simd: None,
+            spin: SpinBudget::default(),
         }
     }
 }
@@ -293,7 +298,8 @@ impl<T: BlockTask> Engine<T> {
         if config.chunk_envs == 0 {
             return Err(BatchError::InvalidSetting { name: "chunk_envs", value: "0".into(), reason: "must be >= 1" });
         }
-        let pool = if num_threads > 1 { Some(ShardPool::new(num_threads)?) } else { None };
+        config.spin.validate()?;
+        let pool = if num_threads > 1 { Some(ShardPool::new(num_threads, config.spin)?) } else { None };
         let spec = task.spec();
         let n_blocks = n.div_ceil(LANES);
         Ok(Self {
@@ -382,7 +388,7 @@ impl<T: BlockTask> Engine<T> {
             // mutably for the whole call.
             f(c * cl, unsafe { parts.shard(c, cb, cl) });
         };
-        match &self.pool {
+        match &mut self.pool {
             Some(pool) if shards > 1 => pool.run(shards, &job),
             // One shard, or no pool: run here, with no hand-off.
             _ => (0..shards).for_each(job),

@@ -6,6 +6,7 @@
 //! * [`autoreset`]: the three autoreset modes.
 //! * [`buffers`]: the caller's output buffers and their checks.
 //! * [`seeding`]: how reset seeds map to per-env streams.
+//! * [`spin`]: how long the pool's threads busy-wait before they sleep.
 //!
 //! [`BlockTask`]: carpool_env::BlockTask
 
@@ -15,9 +16,11 @@ pub mod engine;
 pub mod error;
 mod pool;
 pub mod seeding;
+pub mod spin;
 
 pub use autoreset::AutoresetMode;
 pub use buffers::StepBuffers;
 pub use engine::{Engine, EngineConfig};
 pub use error::BatchError;
 pub use seeding::Seeds;
+pub use spin::SpinBudget;

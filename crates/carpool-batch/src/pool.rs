@@ -6,22 +6,26 @@
 //! left, and the caller returns once every helper that joined has finished. So a step
 //! costs no hand-off to another thread and no wake-up of the caller at its end.
 //!
-//! Waking a sleeping thread costs tens of microseconds in a virtual machine (an
-//! inter-processor interrupt and a VM exit). So a helper watches for the next job for a
-//! bounded time ([`HELPER_SPIN`]) before it sleeps, and the caller watches for the
-//! helpers to finish ([`CALLER_SPIN`]) before it does: steps that follow each other
-//! closely wake nobody.
+//! Waking a sleeping thread costs tens of microseconds in a virtual machine. So a helper
+//! watches for the next job for a bounded time ([`SpinBudget::helper_us`]) before it
+//! sleeps, and the caller watches for the helpers to finish ([`SpinBudget::caller_us`])
+//! before it does: steps that follow each other closely wake nobody. Watching yields the
+//! core between short bursts, so a second engine (or any other thread) on the same cores
+//! gets it when it needs it.
 //!
 //! The helpers are the threads of a rayon pool of their own, each running the helper
-//! loop for the engine's lifetime; shards are claimed in any order, but a shard's work
-//! depends on nothing outside it, so results do not depend on who ran it.
+//! loop for the pool's lifetime. Rayon starts them through a spawn handler that keeps
+//! their join handles, so dropping the pool joins them: once `drop` returns, every
+//! helper thread has exited. Shards are claimed in any order, but a shard's work depends
+//! on nothing outside it, so results do not depend on who ran it.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::BatchError;
+use crate::{BatchError, SpinBudget};
 
 /// A job borrowed for the duration of one [`ShardPool::run`] call.
 #[derive(Clone, Copy)]
@@ -38,13 +42,6 @@ struct Slot {
     panic: Option<String>,
 }
 
-/// How long the caller watches for the helpers to finish before it sleeps: they finish
-/// about when it does, since all claim from one counter.
-const CALLER_SPIN: Duration = Duration::from_micros(50);
-/// How long a helper watches for the next job before it sleeps: long enough for a caller
-/// that steps in a loop, short enough to cost nothing noticeable otherwise.
-const HELPER_SPIN: Duration = Duration::from_micros(200);
-
 struct Shared {
     slot: Mutex<Slot>,
     work: Condvar,
@@ -59,11 +56,16 @@ struct Shared {
     /// held, for the same reason as `published`.
     running: AtomicUsize,
     shutdown: AtomicBool,
+    /// How long a helper watches for the next job before it sleeps.
+    helper_spin: Duration,
 }
 
 /// Checks `ready` for up to `budget`, yielding the core between short bursts; whether it
-/// became true.
+/// became true. A zero budget checks once.
 fn watch(ready: impl Fn() -> bool, budget: Duration) -> bool {
+    if budget.is_zero() {
+        return ready();
+    }
     let start = Instant::now();
     loop {
         for _ in 0..64 {
@@ -80,29 +82,74 @@ fn watch(ready: impl Fn() -> bool, budget: Duration) -> bool {
 }
 
 /// The text of a caught panic.
-fn panic_message(e: &(dyn std::any::Any + Send)) -> String {
+pub(crate) fn panic_message(e: &(dyn std::any::Any + Send)) -> String {
     e.downcast_ref::<&str>()
         .map(|s| (*s).to_owned())
         .or_else(|| e.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "engine worker panicked".to_owned())
+        .unwrap_or_else(|| "engine worker panicked (non-string payload)".to_owned())
+}
+
+/// Decrements the live-helper count when a helper thread's body ends, however it ends.
+struct Alive(Arc<AtomicUsize>);
+impl Drop for Alive {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::AcqRel);
+    }
 }
 
 /// The caller plus `threads − 1` helper threads.
 pub(crate) struct ShardPool {
     shared: Arc<Shared>,
-    // Kept alive for the helpers; dropped after they are told to stop.
-    _pool: rayon::ThreadPool,
+    /// How long the caller watches for the helpers to finish before it sleeps.
+    caller_spin: Duration,
+    /// The rayon pool the helper loops run on; taken (dropped) in `drop` after the loops
+    /// have been told to stop, so that rayon lets its threads end.
+    rayon: Option<rayon::ThreadPool>,
+    /// Join handles of rayon's threads, joined in `drop`.
+    threads: Vec<JoinHandle<()>>,
+    /// Helper threads started and not yet ended (for tests and diagnostics).
+    live: Arc<AtomicUsize>,
 }
 
 impl ShardPool {
-    /// A pool of `threads` ≥ 2 workers in all, the caller included.
-    pub(crate) fn new(threads: usize) -> Result<Self, BatchError> {
+    /// A pool of `threads` ≥ 2 workers in all, the caller included, watching for work
+    /// as long as `spin` says.
+    pub(crate) fn new(threads: usize, spin: SpinBudget) -> Result<Self, BatchError> {
         let helpers = threads.saturating_sub(1).max(1);
-        let pool = rayon::ThreadPoolBuilder::new()
+        let live = Arc::new(AtomicUsize::new(0));
+        let mut handles = Vec::with_capacity(helpers);
+        let built = rayon::ThreadPoolBuilder::new()
             .num_threads(helpers)
             .thread_name(|i| format!("carpool-{i}"))
-            .build()
-            .map_err(|e| BatchError::ThreadPool(e.to_string()))?;
+            // Rayon's default handler detaches its threads; this one keeps their handles
+            // so that `drop` can join them.
+            .spawn_handler(|thread| {
+                let mut b = std::thread::Builder::new();
+                if let Some(name) = thread.name() {
+                    b = b.name(name.to_owned());
+                }
+                if let Some(size) = thread.stack_size() {
+                    b = b.stack_size(size);
+                }
+                let alive = Alive(live.clone());
+                live.fetch_add(1, Ordering::AcqRel);
+                handles.push(b.spawn(move || {
+                    let _alive = alive;
+                    thread.run();
+                })?);
+                Ok(())
+            })
+            .build();
+        let pool = match built {
+            Ok(p) => p,
+            Err(e) => {
+                // Rayon has told the threads it started to end; wait for them.
+                for h in handles {
+                    let _ = h.join();
+                }
+                return Err(BatchError::ThreadPool(e.to_string()));
+            }
+        };
         let shared = Arc::new(Shared {
             slot: Mutex::new(Slot::default()),
             work: Condvar::new(),
@@ -111,20 +158,30 @@ impl ShardPool {
             next: AtomicUsize::new(0),
             running: AtomicUsize::new(0),
             shutdown: AtomicBool::new(false),
+            helper_spin: spin.helper(),
         });
         for _ in 0..helpers {
             let shared = shared.clone();
             pool.spawn(move || help(&shared));
         }
-        Ok(Self { shared, _pool: pool })
+        Ok(Self { shared, caller_spin: spin.caller(), rayon: Some(pool), threads: handles, live })
+    }
+
+    /// Helper threads started and not yet ended.
+    #[cfg(test)]
+    pub(crate) fn live_helpers(&self) -> Arc<AtomicUsize> {
+        self.live.clone()
     }
 
     /// Runs `job(0) … job(shards − 1)`, each once, on this thread and the helpers, and
     /// returns when all have finished. A panic in any is re-raised here, after the rest
-    /// have finished.
-    pub(crate) fn run(&self, shards: usize, job: &(dyn Fn(usize) + Sync)) {
-        // SAFETY: only the lifetime is erased; this call does not return before the job
-        // is closed and no helper runs it any more (`running` back to 0 below).
+    /// have finished, so that nothing runs the job once this call has ended, whether it
+    /// returns or unwinds. `&mut self`: one job at a time.
+    pub(crate) fn run(&mut self, shards: usize, job: &(dyn Fn(usize) + Sync)) {
+        // SAFETY: only the lifetime is erased; this call does not return or unwind before
+        // the job is closed and no helper runs it any more (`running` back to 0 below;
+        // nothing between publishing and that wait can unwind: the caller's own shards
+        // run under `catch_unwind`, and `lock` and the condvar waits do not panic).
         let erased: *const (dyn Fn(usize) + Sync + 'static) =
             unsafe { std::mem::transmute(job as *const (dyn Fn(usize) + Sync)) };
         let shared = &*self.shared;
@@ -143,7 +200,7 @@ impl ShardPool {
         slot.job = None;
         if shared.running.load(Ordering::Acquire) > 0 {
             drop(slot);
-            watch(|| shared.running.load(Ordering::Acquire) == 0, CALLER_SPIN);
+            watch(|| shared.running.load(Ordering::Acquire) == 0, self.caller_spin);
             slot = lock(&shared.slot);
             while shared.running.load(Ordering::Acquire) > 0 {
                 slot = shared.done.wait(slot).unwrap_or_else(|e| e.into_inner());
@@ -172,11 +229,21 @@ fn claim(shared: &Shared, shards: usize, job: &(dyn Fn(usize) + Sync)) {
 }
 
 impl Drop for ShardPool {
+    /// Stops the helper loops, lets rayon end its threads, and joins them: when this
+    /// returns, no thread of the pool is left.
     fn drop(&mut self) {
         let slot = lock(&self.shared.slot);
         self.shared.shutdown.store(true, Ordering::Release);
         drop(slot);
         self.shared.work.notify_all();
+        // Rayon ends its threads once the pool is dropped and its jobs (the helper loops,
+        // returning now) are done.
+        drop(self.rayon.take());
+        for h in self.threads.drain(..) {
+            // A helper's panics are caught in its loop; a join error would be rayon's own.
+            let _ = h.join();
+        }
+        debug_assert_eq!(self.live.load(Ordering::Acquire), 0);
     }
 }
 
@@ -191,7 +258,7 @@ fn help(shared: &Shared) {
     loop {
         watch(
             || shared.published.load(Ordering::Acquire) > seen || shared.shutdown.load(Ordering::Acquire),
-            HELPER_SPIN,
+            shared.helper_spin,
         );
         let mut slot = lock(&shared.slot);
         let (job, shards) = loop {
@@ -243,10 +310,10 @@ mod tests {
     fn every_shard_runs_once_on_both_threads_whether_the_helper_watches_or_sleeps() {
         let (tx, rx) = mpsc::channel();
         std::thread::spawn(move || {
-            let pool = ShardPool::new(2).unwrap();
+            let mut pool = ShardPool::new(2, SpinBudget::default()).unwrap();
             for k in 0..300 {
                 if k % 60 == 0 {
-                    std::thread::sleep(HELPER_SPIN * 4);
+                    std::thread::sleep(SpinBudget::default().helper() * 4);
                 }
                 let counts: Vec<AtomicU32> = (0..16).map(|_| AtomicU32::new(0)).collect();
                 let others = AtomicU32::new(0);
@@ -275,7 +342,7 @@ mod tests {
     /// ran it, and the pool keeps serving.
     #[test]
     fn a_panicking_shard_is_raised_in_the_caller() {
-        let pool = ShardPool::new(2).unwrap();
+        let mut pool = ShardPool::new(2, SpinBudget::default()).unwrap();
         for bad in [0, 7] {
             let err = catch_unwind(AssertUnwindSafe(|| {
                 pool.run(8, &|c| {
@@ -291,5 +358,54 @@ mod tests {
             ran.fetch_add(1, Ordering::Relaxed);
         });
         assert_eq!(ran.load(Ordering::Relaxed), 4);
+    }
+
+    /// A job that only finishes once `threads` distinct threads have each run a shard of
+    /// it (bounded: gives up after 10 s), so every helper is provably alive and joined.
+    fn run_on_all(pool: &mut ShardPool, threads: usize) -> bool {
+        let ids = Mutex::new(Vec::new());
+        pool.run(threads, &|_| {
+            ids.lock().unwrap().push(std::thread::current().id());
+            let start = Instant::now();
+            while ids.lock().unwrap().len() < threads && start.elapsed() < Duration::from_secs(10) {
+                std::thread::yield_now();
+            }
+        });
+        let mut ids = ids.into_inner().unwrap();
+        ids.sort_by_key(|id| format!("{id:?}"));
+        ids.dedup();
+        ids.len() == threads
+    }
+
+    /// Dropping the pool joins its helpers: once `drop` returns, every helper thread has
+    /// exited (each decrements the count as its body ends, before the thread finishes,
+    /// so a drop that did not join would usually leave it above zero). Also with no
+    /// spinning at all, where every hand-off goes through the condvars.
+    #[test]
+    fn drop_returns_after_every_helper_thread_has_exited() {
+        for spin in [SpinBudget::default(), SpinBudget::none(), SpinBudget::uniform(SpinBudget::MAX_US)] {
+            for threads in [2, 4] {
+                let mut pool = ShardPool::new(threads, spin).unwrap();
+                let live = pool.live_helpers();
+                for _ in 0..20 {
+                    assert!(run_on_all(&mut pool, threads), "{spin:?}, {threads} threads: a helper did not join");
+                }
+                assert_eq!(live.load(Ordering::Acquire), threads - 1);
+                drop(pool);
+                assert_eq!(live.load(Ordering::Acquire), 0, "{spin:?}, {threads} threads: helpers outlived drop");
+            }
+        }
+    }
+
+    /// A pool dropped right after it was built (helpers perhaps not yet in their loop)
+    /// still joins them all.
+    #[test]
+    fn a_pool_dropped_at_once_joins_its_helpers() {
+        for _ in 0..50 {
+            let pool = ShardPool::new(3, SpinBudget::default()).unwrap();
+            let live = pool.live_helpers();
+            drop(pool);
+            assert_eq!(live.load(Ordering::Acquire), 0);
+        }
     }
 }

@@ -741,6 +741,41 @@ def test_panic_becomes_internal_error_and_the_engine_is_refused():
         core.reset(obs)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_panic_inside_the_engine_poisons_it_until_every_env_is_reset(threads):
+    """A panic in one shard of the engine's parallel work: InternalError naming it, then
+    every step refused with an InternalError that says how to recover, until a reset of
+    every env (masked resets count); then the env steps again, bit-identical to a fresh
+    one. Unlike a panic at the boundary, this does not disable the engine for good."""
+    n = 1500  # several shards of 512
+    env = carpool.VectorEnv(n, seed=0, num_threads=threads, copy=False)
+    fresh = carpool.VectorEnv(n, seed=0, num_threads=threads, copy=False)
+    env.reset(seed=4)
+    a = np.full((n, 1), 0.05, np.float32)
+    env.step(a)
+    with pytest.raises(carpool.InternalError, match=r"panicked in .*env 1400.*no longer trustworthy.*reset all envs"):
+        env.core._panic_in_shard_for_tests(1400)
+    with pytest.raises(carpool.InternalError, match=rf"refused step.*{n} of {n} envs have not been reset"):
+        env.step(a)
+    with pytest.raises(carpool.InternalError, match="refused params"):
+        env.core.params(np.zeros((n, len(env.param_names)), np.float64))
+    half = np.arange(n) < n // 2
+    env.reset(seed=5, options={"reset_mask": half})
+    with pytest.raises(carpool.InternalError, match=rf"{n - n // 2} of {n} envs have not been reset"):
+        env.step(a)
+    env.reset(seed=5, options={"reset_mask": ~half})
+    obs_ref, _ = fresh.reset(seed=5)
+    np.testing.assert_array_equal(env._obs, obs_ref)
+    for _ in range(20):
+        o1, r1, te1, tr1, _ = env.step(a)
+        o2, r2, te2, tr2, _ = fresh.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+        np.testing.assert_array_equal(te1 | tr1, te2 | tr2)
+    env.close()
+    fresh.close()
+
+
 def test_two_threads_on_one_engine_get_a_clear_error():
     """Two threads stepping one engine: the second gets a clear RuntimeError. (That they
     collide at all shows that the step releases the GIL.)"""

@@ -97,7 +97,11 @@ class BatchEngine:
     dtype and shape and be C-contiguous, writeable and non-overlapping; otherwise
     ``InputTypeError``/``InputError`` naming the argument. A rejected call changes
     nothing. Using one engine from two threads at once raises ``RuntimeError``
-    ("busy"). After a caught panic (``InternalError``) the engine is refused.
+    ("busy"). A panic inside the engine's parallel work (a bug) raises
+    ``InternalError`` and poisons the engine: later steps raise ``InternalError``
+    until every env has been reset (``reset`` with no mask, or masked resets that
+    together cover every env), or the engine is recreated. A panic anywhere else
+    in the binding disables the engine for good (recreate it).
     Prefer :class:`carpool.VectorEnv`."""
 
     def __init__(
@@ -158,6 +162,9 @@ class BatchEngine:
 
     def _panic_for_tests(self) -> None:
         """Panics inside the boundary (tests)."""
+
+    def _panic_in_shard_for_tests(self, env: int) -> None:
+        """Panics inside the engine, in the shard of env ``env`` (tests)."""
 
     @property
     def closed(self) -> bool: ...

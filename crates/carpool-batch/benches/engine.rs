@@ -25,7 +25,7 @@ fn bench(c: &mut Criterion) {
                 b.iter(|| e.step(&actions, StepBuffers::new(&mut obs, &mut rew, &mut term, &mut trunc)).unwrap())
             });
             g.bench_with_input(BenchmarkId::new(format!("integrate_only/threads={threads}"), n), &n, |b, _| {
-                b.iter(|| e.integrate_only())
+                b.iter(|| e.integrate_only().unwrap())
             });
         }
     }

@@ -1,5 +1,27 @@
 //! [`Engine`]: N envs of one task, stepped in parallel into the caller's buffers.
+//!
+//! # Panics inside a step
+//!
+//! The task's code runs inside the engine's parallel sections (reset, step, integrate).
+//! A panic there (a bug) is caught by the engine itself, after every thread has stopped
+//! working on the call, and the engine **poisons itself**: the call returns
+//! [`BatchError::Panicked`], and every later `step`, `integrate_only` and `params`
+//! returns [`BatchError::Poisoned`] until every env has been reset again ([`Engine::reset`]
+//! with no mask, or masked resets that together cover every env), or the engine is
+//! recreated. The envs' state is then trustworthy again: a reset re-initializes an env
+//! whatever state the interrupted call left it in.
+//!
+//! Why this is sound (the reasoning `unsafe` relies on): the engine never moves its own
+//! buffers out during a call (no `mem::take`: the scratch buffers are borrowed in place),
+//! so every pointer a call hands to the threads points into memory that lives, unmoved,
+//! for the whole call; those pointers are locals of the call ([`RawParts`] and [`Rows`]
+//! borrow what they point into for their lifetime), so none survives it; and the pool
+//! returns (or re-raises) only after every thread has finished with the call. What a
+//! panic leaves behind is plain data in a half-updated state (a logic problem, not a
+//! memory one), which the poison keeps from being used.
 
+use std::marker::PhantomData;
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
 
 use carpool_dynamics::LANES;
@@ -9,7 +31,7 @@ use carpool_env::rng::{EnvRng, env_stream};
 use carpool_env::{BlockOut, BlockTask, EnvSpec};
 
 use crate::buffers::check_len;
-use crate::pool::ShardPool;
+use crate::pool::{ShardPool, panic_message};
 use crate::{AutoresetMode, BatchError, Seeds, SpinBudget, StepBuffers};
 
 /// How an engine is set up.
@@ -65,14 +87,54 @@ pub struct Engine<T: BlockTask> {
     simd: SimdLevel,
     num_threads: usize,
     pool: Option<ShardPool>,
+    state: EnvState<T>,
+    /// Reward terms when the caller gives no buffer for them (`N × n_terms`).
+    terms: Vec<f32>,
+    /// Status bits when the caller gives no buffer for them (`N`).
+    status: Vec<u8>,
+    /// The actions with non-finite components zeroed (`N × action_dim`), under the
+    /// `zero` policy.
+    zeroed_actions: Vec<f32>,
+    /// Set by a panic inside a parallel section; see the module docs.
+    poison: Option<Poison>,
+}
+
+/// The per-env arrays that the parallel sections cut into shards.
+struct EnvState<T: BlockTask> {
     blocks: Vec<T::Block>,
     lanes: Vec<T::Lane>,
     rngs: Vec<EnvRng>,
     steps: Vec<u32>,
     pending_reset: Vec<bool>,
-    terms: Vec<f32>,
-    status: Vec<u8>,
-    zeroed_actions: Vec<f32>,
+}
+
+/// What poisoned the engine, and which envs have not been reset since.
+#[derive(Debug)]
+struct Poison {
+    /// The call that panicked (`reset`, `step`, `integrate_only`).
+    op: &'static str,
+    /// The panic's message.
+    message: String,
+    /// Per env: not reset since the panic.
+    unreset: Vec<bool>,
+    /// How many entries of `unreset` are true.
+    left: usize,
+}
+
+impl Poison {
+    fn new(op: &'static str, message: String, n: usize) -> Self {
+        Self { op, message, unreset: vec![true; n], left: n }
+    }
+
+    /// Envs of `mask` (all when `None`) have just been reset.
+    fn mark_reset(&mut self, mask: Option<&[bool]>) {
+        for (i, u) in self.unreset.iter_mut().enumerate() {
+            if *u && mask.is_none_or(|m| m[i]) {
+                *u = false;
+                self.left -= 1;
+            }
+        }
+    }
 }
 
 impl<T: BlockTask> std::fmt::Debug for Engine<T> {
@@ -82,43 +144,72 @@ impl<T: BlockTask> std::fmt::Debug for Engine<T> {
             .field("num_threads", &self.num_threads)
             .field("autoreset", &self.autoreset)
             .field("simd", &self.simd)
+            .field("poisoned", &self.poison.is_some())
             .finish_non_exhaustive()
     }
 }
 
-/// A raw base pointer that may cross to the worker threads. Each parallel task forms
-/// slices only over its own rows, so no two tasks alias.
-#[derive(Clone, Copy)]
-struct Rows<P>(*mut P);
-unsafe impl<P> Send for Rows<P> {}
-unsafe impl<P> Sync for Rows<P> {}
+/// A buffer borrowed mutably for `'a`, whose rows the worker threads write in parallel:
+/// each parallel task forms slices only over its own rows, so no two tasks alias. The
+/// borrow keeps the buffer alive and untouched by anyone else while any copy exists.
+struct Rows<'a, P> {
+    ptr: *mut P,
+    len: usize,
+    _borrow: PhantomData<&'a mut [P]>,
+}
 
-impl<P> Rows<P> {
+impl<P> Clone for Rows<'_, P> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<P> Copy for Rows<'_, P> {}
+
+// SAFETY: a `Rows` hands out `&mut` to disjoint rows, to whichever thread calls `slice`:
+// that moves exclusive access to `P` values between threads, which is sound exactly when
+// `P: Send` (as for `&mut [P]: Send`). Sharing a `&Rows` between threads gives each
+// thread nothing but the same exclusive, disjoint access, never a `&P` that another
+// thread also holds, so `Sync` needs `P: Send` too and not `P: Sync` (as for
+// `Mutex<P>: Sync`).
+unsafe impl<P: Send> Send for Rows<'_, P> {}
+// SAFETY: see above.
+unsafe impl<P: Send> Sync for Rows<'_, P> {}
+
+impl<'a, P> Rows<'a, P> {
+    fn new(buf: &'a mut [P]) -> Self {
+        Self { ptr: buf.as_mut_ptr(), len: buf.len(), _borrow: PhantomData }
+    }
+
+    /// Rows `[start, start + len)`, checked to lie in the buffer (a bug panics here
+    /// instead of writing out of bounds).
+    ///
     /// # Safety
-    /// `[start, start + len)` must lie in the buffer and belong to the caller alone.
+    /// No other live reference may overlap `[start, start + len)` while the slice lives.
     #[inline(always)]
-    unsafe fn slice<'a>(self, start: usize, len: usize) -> &'a mut [P] {
-        // SAFETY: by the caller's contract.
-        unsafe { std::slice::from_raw_parts_mut(self.0.add(start), len) }
+    unsafe fn slice(self, start: usize, len: usize) -> &'a mut [P] {
+        assert!(start <= self.len && len <= self.len - start, "rows out of bounds");
+        // SAFETY: in bounds (checked above) of a buffer borrowed mutably for 'a;
+        // exclusive by the caller's contract.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(start), len) }
     }
 }
 
-/// Base pointers of every output of one step.
+/// Every output buffer of one step.
 #[derive(Clone, Copy)]
-struct OutRows {
-    obs: Rows<f32>,
-    reward: Rows<f32>,
-    terms: Rows<f32>,
-    terminated: Rows<bool>,
-    truncated: Rows<bool>,
-    status: Rows<u8>,
-    final_obs: Option<Rows<f32>>,
+struct OutRows<'a> {
+    obs: Rows<'a, f32>,
+    reward: Rows<'a, f32>,
+    terms: Rows<'a, f32>,
+    terminated: Rows<'a, bool>,
+    truncated: Rows<'a, bool>,
+    status: Rows<'a, u8>,
+    final_obs: Option<Rows<'a, f32>>,
 }
 
-/// The engine's per-env arrays as raw parts, cut into shards by [`RawParts::shard`]: the
-/// one place shard boundaries are computed, whether one thread runs them or several
-/// claim them.
-struct RawParts<T: BlockTask> {
+/// The engine's per-env arrays as raw parts, borrowed mutably from [`EnvState`] for
+/// `'a` and cut into shards by [`RawParts::shard`]: the one place shard boundaries are
+/// computed, whether one thread runs them or several claim them.
+struct RawParts<'a, T: BlockTask> {
     blocks: *mut T::Block,
     n_blocks: usize,
     lanes: *mut T::Lane,
@@ -127,22 +218,43 @@ struct RawParts<T: BlockTask> {
     pending_reset: *mut bool,
     /// Envs (the length of every per-env array).
     n: usize,
+    _borrow: PhantomData<&'a mut EnvState<T>>,
 }
 
 // SAFETY: the parts are only turned into slices by `shard`, whose contract keeps them
-// disjoint, between threads too; blocks and lanes are `Send + Sync` by `BlockTask`'s bounds.
-unsafe impl<T: BlockTask> Sync for RawParts<T> {}
+// disjoint, between threads too, so a thread only ever gets exclusive access to its
+// shard's values: that needs them `Send`, which blocks and lanes are by `BlockTask`'s
+// bounds (and `EnvRng`, `u32`, `bool` are).
+unsafe impl<T: BlockTask> Sync for RawParts<'_, T> {}
 
-impl<T: BlockTask> RawParts<T> {
+impl<T: BlockTask> EnvState<T> {
+    /// Every array, borrowed mutably for as long as the parts live.
+    fn parts(&mut self) -> RawParts<'_, T> {
+        RawParts {
+            blocks: self.blocks.as_mut_ptr(),
+            n_blocks: self.blocks.len(),
+            lanes: self.lanes.as_mut_ptr(),
+            rngs: self.rngs.as_mut_ptr(),
+            steps: self.steps.as_mut_ptr(),
+            pending_reset: self.pending_reset.as_mut_ptr(),
+            n: self.lanes.len(),
+            _borrow: PhantomData,
+        }
+    }
+}
+
+impl<'a, T: BlockTask> RawParts<'a, T> {
     /// Shard `c`, of `cb` blocks and `cl` = `cb`·LANES envs (the last one clipped).
     ///
     /// # Safety
     /// No other live reference may overlap shard `c`'s ranges (each shard index taken by
-    /// one thread at a time), and the arrays must outlive the shard.
-    unsafe fn shard<'s>(&self, c: usize, cb: usize, cl: usize) -> Shard<'s, T> {
+    /// one thread at a time).
+    unsafe fn shard(&self, c: usize, cb: usize, cl: usize) -> Shard<'a, T> {
         let (b0, b1) = (c * cb, ((c + 1) * cb).min(self.n_blocks));
         let (l0, l1) = (c * cl, ((c + 1) * cl).min(self.n));
-        // SAFETY: in bounds by the clipping above; disjoint by the caller's contract.
+        assert!(b0 < b1 && l0 < l1, "shard {c} out of range");
+        // SAFETY: in bounds by the clipping and the check above, of arrays borrowed
+        // mutably for 'a; disjoint by the caller's contract.
         unsafe {
             Shard {
                 blocks: std::slice::from_raw_parts_mut(self.blocks.add(b0), b1 - b0),
@@ -171,7 +283,7 @@ struct StepShard<'a, T: BlockTask> {
     /// Global row of the shard's first env.
     env0: usize,
     actions: &'a [f32],
-    out: OutRows,
+    out: OutRows<'a>,
     mode: AutoresetMode,
 }
 
@@ -276,6 +388,34 @@ impl<T: BlockTask> SimdKernel for IntegrateShard<'_, T> {
     }
 }
 
+/// Runs `f` over the shards of `parts` (`cb` blocks each), in parallel when there is a
+/// pool. Shards are the same whatever the thread count, so results do not depend on it.
+/// A panic in any shard comes back as its message, after every thread has finished with
+/// the call (the pool's contract; on this thread trivially).
+fn run_shards<T, F>(pool: &mut Option<ShardPool>, parts: RawParts<'_, T>, cb: usize, f: F) -> Result<(), String>
+where
+    T: BlockTask,
+    F: Fn(usize, Shard<'_, T>) + Sync,
+{
+    let cl = cb * LANES;
+    let shards = parts.n_blocks.div_ceil(cb);
+    let job = |c: usize| {
+        // SAFETY: each shard index is run once (by the pool's contract, or by the loop
+        // below), and shard c's ranges (blocks [c·cb, (c+1)·cb), lanes [c·cl, (c+1)·cl),
+        // clipped) are disjoint from every other shard's; `parts` borrows the arrays
+        // mutably for the whole call.
+        f(c * cl, unsafe { parts.shard(c, cb, cl) });
+    };
+    // Unwind safety: what a panic leaves half-done is plain data, and the caller poisons
+    // the engine on `Err` so that it is not used (see the module docs).
+    catch_unwind(AssertUnwindSafe(|| match pool {
+        Some(pool) if shards > 1 => pool.run(shards, &job),
+        // One shard, or no pool: run here, with no hand-off.
+        _ => (0..shards).for_each(job),
+    }))
+    .map_err(|e| panic_message(&*e))
+}
+
 impl<T: BlockTask> Engine<T> {
     /// An engine of `config.num_envs` envs of `task`. Envs start un-reset: call
     /// [`Engine::reset`] first.
@@ -303,11 +443,13 @@ impl<T: BlockTask> Engine<T> {
         let spec = task.spec();
         let n_blocks = n.div_ceil(LANES);
         Ok(Self {
-            blocks: (0..n_blocks).map(|_| task.new_block()).collect(),
-            lanes: (0..n).map(|_| task.new_lane()).collect(),
-            rngs: (0..n).map(|i| env_stream(0, config.env_index_offset + i as u64)).collect(),
-            steps: vec![0; n],
-            pending_reset: vec![false; n],
+            state: EnvState {
+                blocks: (0..n_blocks).map(|_| task.new_block()).collect(),
+                lanes: (0..n).map(|_| task.new_lane()).collect(),
+                rngs: (0..n).map(|i| env_stream(0, config.env_index_offset + i as u64)).collect(),
+                steps: vec![0; n],
+                pending_reset: vec![false; n],
+            },
             terms: vec![0.0; n * spec.n_terms()],
             status: vec![0; n],
             zeroed_actions: vec![0.0; n * spec.action_dim()],
@@ -319,6 +461,7 @@ impl<T: BlockTask> Engine<T> {
             env_index_offset: config.env_index_offset,
             num_threads,
             pool,
+            poison: None,
             task,
         })
     }
@@ -347,6 +490,12 @@ impl<T: BlockTask> Engine<T> {
     pub fn autoreset(&self) -> AutoresetMode {
         self.autoreset
     }
+    /// Whether a panic poisoned the engine and not every env has been reset since (see
+    /// the module docs). While poisoned, the accessors below return what the interrupted
+    /// call left.
+    pub fn is_poisoned(&self) -> bool {
+        self.poison.is_some()
+    }
     /// Reward terms of the last step when the caller gave no buffer for them.
     pub fn last_terms(&self) -> &[f32] {
         &self.terms
@@ -357,46 +506,38 @@ impl<T: BlockTask> Engine<T> {
     }
     /// Steps taken in each env's current episode.
     pub fn episode_steps(&self) -> &[u32] {
-        &self.steps
+        &self.state.steps
     }
     /// Env i's block, its lane within the block, and its bookkeeping.
     pub fn env(&self, i: usize) -> (&T::Block, usize, &T::Lane) {
-        (&self.blocks[i / LANES], i % LANES, &self.lanes[i])
+        (&self.state.blocks[i / LANES], i % LANES, &self.state.lanes[i])
     }
 
-    /// Runs `f` over shards, in parallel when the engine has a pool. Shards are the same
-    /// whatever the thread count, so results do not depend on it.
-    fn for_each_shard<F>(&mut self, f: F)
-    where
-        F: Fn(usize, Shard<'_, T>) + Sync + Send,
-    {
-        let (cb, cl) = (self.chunk_blocks, self.chunk_blocks * LANES);
-        let shards = self.blocks.len().div_ceil(cb);
-        let parts = RawParts::<T> {
-            blocks: self.blocks.as_mut_ptr(),
-            n_blocks: self.blocks.len(),
-            lanes: self.lanes.as_mut_ptr(),
-            rngs: self.rngs.as_mut_ptr(),
-            steps: self.steps.as_mut_ptr(),
-            pending_reset: self.pending_reset.as_mut_ptr(),
-            n: self.lanes.len(),
-        };
-        let job = |c: usize| {
-            // SAFETY: each shard index is run once (by the pool's contract, or by the loop
-            // below), shard c's ranges (blocks [c·cb, (c+1)·cb), lanes [c·cl, (c+1)·cl),
-            // clipped) are disjoint from every other shard's, and `self` is borrowed
-            // mutably for the whole call.
-            f(c * cl, unsafe { parts.shard(c, cb, cl) });
-        };
-        match &mut self.pool {
-            Some(pool) if shards > 1 => pool.run(shards, &job),
-            // One shard, or no pool: run here, with no hand-off.
-            _ => (0..shards).for_each(job),
+    /// `Err(Poisoned)` for `op` while the engine is poisoned.
+    fn refuse_if_poisoned(&self, op: &'static str) -> Result<(), BatchError> {
+        match &self.poison {
+            None => Ok(()),
+            Some(p) => Err(BatchError::Poisoned {
+                op,
+                panicked_in: p.op,
+                message: p.message.clone(),
+                unreset: p.left,
+                num_envs: self.num_envs,
+            }),
         }
+    }
+
+    /// Poisons the engine after a panic in `op` (every env counts as not reset, whatever
+    /// an earlier poison had left) and returns the error of the call.
+    fn poison(&mut self, op: &'static str, message: String) -> BatchError {
+        self.poison = Some(Poison::new(op, message.clone(), self.num_envs));
+        BatchError::Panicked { op, message }
     }
 
     /// Resets the envs selected by `mask` (all when `None`), writing their first
     /// observations into their rows of `obs` (`N × obs_dim`; other rows untouched).
+    /// Also the way out of a poisoned state: once every env has been reset, the engine
+    /// steps again.
     pub fn reset(&mut self, seeds: Seeds<'_>, mask: Option<&[bool]>, obs: &mut [f32]) -> Result<(), BatchError> {
         let n = self.num_envs;
         let od = self.spec().obs_dim();
@@ -411,10 +552,10 @@ impl<T: BlockTask> Engine<T> {
         {
             return Err(BatchError::PerEnvLength { name: "seed", expected: n, got: s.len() });
         }
-        let obs_rows = Rows(obs.as_mut_ptr());
-        let task = self.task.clone();
+        let obs_rows = Rows::new(obs);
+        let task = &*self.task;
         let offset = self.env_index_offset;
-        self.for_each_shard(|env0, shard| {
+        let ran = run_shards(&mut self.pool, self.state.parts(), self.chunk_blocks, |env0, shard| {
             for (k, lane) in shard.lanes.iter_mut().enumerate() {
                 let j = env0 + k;
                 if mask.is_some_and(|m| !m[j]) {
@@ -430,12 +571,23 @@ impl<T: BlockTask> Engine<T> {
                 shard.pending_reset[k] = false;
             }
         });
+        if let Err(message) = ran {
+            return Err(self.poison("reset", message));
+        }
+        if let Some(p) = &mut self.poison {
+            p.mark_reset(mask);
+            if p.left == 0 {
+                self.poison = None;
+            }
+        }
         Ok(())
     }
 
     /// Steps every env with `actions` (`N × action_dim`), writing into `out`.
-    /// Rejected calls (shapes, non-finite actions under the `error` policy) change nothing.
+    /// Rejected calls (shapes, non-finite actions under the `error` policy, a poisoned
+    /// engine) change nothing.
     pub fn step(&mut self, actions: &[f32], out: StepBuffers<'_>) -> Result<(), BatchError> {
+        self.refuse_if_poisoned("step")?;
         let n = self.num_envs;
         let spec = self.task.spec();
         let (od, ad, nt) = (spec.obs_dim(), spec.action_dim(), spec.n_terms());
@@ -459,9 +611,9 @@ impl<T: BlockTask> Engine<T> {
             }
             _ => {}
         }
-        let mut actions = actions;
-        if let Some(i) = actions.iter().position(|a| !a.is_finite()) {
-            match self.non_finite {
+        let actions: &[f32] = match actions.iter().position(|a| !a.is_finite()) {
+            None => actions,
+            Some(i) => match self.non_finite {
                 NonFiniteAction::Error => {
                     return Err(BatchError::NonFiniteAction { env: i / ad, component: i % ad, value: actions[i] });
                 }
@@ -469,30 +621,27 @@ impl<T: BlockTask> Engine<T> {
                     for (z, a) in self.zeroed_actions.iter_mut().zip(actions) {
                         *z = if a.is_finite() { *a } else { 0.0 };
                     }
-                    actions = &[];
+                    &self.zeroed_actions
                 }
-            }
-        }
-        // Take the scratch out so the closure can borrow it while `self` is borrowed.
-        let zeroed = std::mem::take(&mut self.zeroed_actions);
-        let actions: &[f32] = if actions.is_empty() { &zeroed } else { actions };
-        let mut terms_scratch = std::mem::take(&mut self.terms);
-        let mut status_scratch = std::mem::take(&mut self.status);
-        let rows = OutRows {
-            obs: Rows(out.obs.as_mut_ptr()),
-            reward: Rows(out.reward.as_mut_ptr()),
-            terms: Rows(out.terms.map_or(terms_scratch.as_mut_ptr(), |t| t.as_mut_ptr())),
-            terminated: Rows(out.terminated.as_mut_ptr()),
-            truncated: Rows(out.truncated.as_mut_ptr()),
-            status: Rows(out.status.map_or(status_scratch.as_mut_ptr(), |s| s.as_mut_ptr())),
-            final_obs: out.final_obs.map(|f| Rows(f.as_mut_ptr())),
+            },
         };
-        let task = self.task.clone();
+        // The engine's own scratch stands in for the buffers the caller did not give; it
+        // is borrowed in place (never moved out), so it cannot be lost to a panic.
+        let rows = OutRows {
+            obs: Rows::new(out.obs),
+            reward: Rows::new(out.reward),
+            terms: Rows::new(out.terms.unwrap_or(&mut self.terms)),
+            terminated: Rows::new(out.terminated),
+            truncated: Rows::new(out.truncated),
+            status: Rows::new(out.status.unwrap_or(&mut self.status)),
+            final_obs: out.final_obs.map(Rows::new),
+        };
+        let task = &*self.task;
         let (simd, mode) = (self.simd, self.autoreset);
-        self.for_each_shard(|env0, shard| {
+        let ran = run_shards(&mut self.pool, self.state.parts(), self.chunk_blocks, |env0, shard| {
             let n_shard = shard.lanes.len();
             simd.run(StepShard {
-                task: &*task,
+                task,
                 shard,
                 env0,
                 actions: &actions[env0 * ad..(env0 + n_shard) * ad],
@@ -500,27 +649,42 @@ impl<T: BlockTask> Engine<T> {
                 mode,
             });
         });
-        self.zeroed_actions = zeroed;
-        self.terms = terms_scratch;
-        self.status = status_scratch;
-        Ok(())
+        ran.map_err(|message| self.poison("step", message))
     }
 
     /// One control period of bare physics for every env (steering held, no road, no
     /// reward, no resets): the baseline the full step is compared with.
-    pub fn integrate_only(&mut self) {
-        let task = self.task.clone();
+    pub fn integrate_only(&mut self) -> Result<(), BatchError> {
+        self.refuse_if_poisoned("integrate_only")?;
+        let task = &*self.task;
         let simd = self.simd;
-        self.for_each_shard(|_, shard| simd.run(IntegrateShard { task: &*task, blocks: shard.blocks }));
+        let ran = run_shards(&mut self.pool, self.state.parts(), self.chunk_blocks, |_, shard| {
+            simd.run(IntegrateShard { task, blocks: shard.blocks })
+        });
+        ran.map_err(|message| self.poison("integrate_only", message))
     }
 
     /// Every env's current parameters, `N × param_names().len()`, row-major.
     pub fn params(&self, out: &mut [f64]) -> Result<(), BatchError> {
+        self.refuse_if_poisoned("params")?;
         let np = self.task.param_names().len();
         check_len("params", out.len(), self.num_envs * np)?;
-        for (i, (lane, row)) in self.lanes.iter().zip(out.chunks_exact_mut(np)).enumerate() {
-            self.task.write_params(&self.blocks[i / LANES], i % LANES, lane, row);
+        for (i, (lane, row)) in self.state.lanes.iter().zip(out.chunks_exact_mut(np)).enumerate() {
+            self.task.write_params(&self.state.blocks[i / LANES], i % LANES, lane, row);
         }
         Ok(())
+    }
+
+    /// Test support (hidden): runs a parallel section, through the same path as a step,
+    /// in which the shard holding env `env` panics, so that callers (the Python binding's
+    /// tests) can check what a panic inside the engine does to them.
+    #[doc(hidden)]
+    pub fn panic_in_shard_for_tests(&mut self, env: usize) -> Result<(), BatchError> {
+        self.refuse_if_poisoned("panic_in_shard_for_tests")?;
+        let ran = run_shards(&mut self.pool, self.state.parts(), self.chunk_blocks, |env0, shard| {
+            let envs = env0..env0 + shard.lanes.len();
+            assert!(!envs.contains(&env), "deliberate panic in the shard of env {env} (envs {envs:?})");
+        });
+        ran.map_err(|message| self.poison("panic_in_shard_for_tests", message))
     }
 }

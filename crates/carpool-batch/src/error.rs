@@ -1,6 +1,7 @@
 //! Typed errors of the batch engine.
 
-/// Why a call to the engine was rejected. The engine's state is unchanged.
+/// Why a call to the engine failed. Every variant but [`BatchError::Panicked`] is a
+/// rejection that left the engine's state unchanged.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BatchError {
     /// The action array has the wrong number of values.
@@ -24,4 +25,21 @@ pub enum BatchError {
     /// The thread pool could not be built.
     #[error("could not start the thread pool: {0}")]
     ThreadPool(String),
+    /// Code inside the engine's parallel work panicked during `op` (a bug, in the task or
+    /// the engine). Every thread had stopped working on the call when this was returned,
+    /// but the envs may be half-updated, so the engine is now poisoned (see
+    /// [`BatchError::Poisoned`]).
+    #[error(
+        "the engine panicked in {op}: {message}; the envs' state is no longer trustworthy, so the engine \
+         refuses to step until every env has been reset: reset all envs, or create a new engine"
+    )]
+    Panicked { op: &'static str, message: String },
+    /// `op` was refused because an earlier call panicked and `unreset` of the `num_envs`
+    /// envs have not been reset since. Resetting them (a reset with no mask resets all)
+    /// or creating a new engine recovers.
+    #[error(
+        "the engine refused {op}: an earlier {panicked_in} panicked ({message}), and {unreset} of {num_envs} \
+         envs have not been reset since; reset all envs, or create a new engine"
+    )]
+    Poisoned { op: &'static str, panicked_in: &'static str, message: String, unreset: usize, num_envs: usize },
 }

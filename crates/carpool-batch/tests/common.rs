@@ -2,9 +2,12 @@
 #![allow(dead_code)]
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds, StepBuffers};
-use carpool_env::{BlockTask, LaneKeeping, TaskConfig};
+use carpool_env::config::NonFiniteAction;
+use carpool_env::rng::EnvRng;
+use carpool_env::{BlockOut, BlockTask, EnvSpec, LaneKeeping, TaskConfig};
 
 /// Everything one step returned, for comparisons.
 #[derive(Debug, Clone, PartialEq)]
@@ -80,7 +83,7 @@ pub fn actions(n: usize, ad: usize, t: usize) -> Vec<f32> {
 }
 
 /// Runs `steps` steps from `Seeds::Base(seed)` and returns every step's outputs.
-pub fn rollout(e: &mut Engine<LaneKeeping>, seed: u64, steps: usize) -> Vec<Outputs> {
+pub fn rollout<T: BlockTask>(e: &mut Engine<T>, seed: u64, steps: usize) -> Vec<Outputs> {
     let spec = e.task().spec().clone();
     let n = e.num_envs();
     let mut out = Outputs::new(n, spec.obs_dim(), spec.n_terms());
@@ -92,4 +95,68 @@ pub fn rollout(e: &mut Engine<LaneKeeping>, seed: u64, steps: usize) -> Vec<Outp
         all.push(out.clone());
     }
     all
+}
+
+/// The action that makes [`PanicTask`] panic: a valid steering command no test uses
+/// otherwise.
+pub const PANIC_ACTION: f32 = 0.123_456_79;
+
+/// The lane-keeping task, except that it panics (a stand-in for a bug in a task): in
+/// `step_block`, after stepping a block whose actions contain [`PANIC_ACTION`] (so that
+/// block is left half-updated: physics stepped, the engine's bookkeeping not), and in
+/// `reset_lane` while `panic_on_reset` is set.
+#[derive(Debug)]
+pub struct PanicTask {
+    pub inner: LaneKeeping,
+    pub panic_on_reset: AtomicBool,
+}
+
+impl PanicTask {
+    pub fn new(cfg: TaskConfig) -> Arc<Self> {
+        Arc::new(Self { inner: LaneKeeping::new(cfg).expect("valid task"), panic_on_reset: AtomicBool::new(false) })
+    }
+}
+
+impl BlockTask for PanicTask {
+    type Block = <LaneKeeping as BlockTask>::Block;
+    type Lane = <LaneKeeping as BlockTask>::Lane;
+
+    fn spec(&self) -> &EnvSpec {
+        self.inner.spec()
+    }
+    fn param_names(&self) -> &[&'static str] {
+        self.inner.param_names()
+    }
+    fn new_block(&self) -> Self::Block {
+        self.inner.new_block()
+    }
+    fn new_lane(&self) -> Self::Lane {
+        self.inner.new_lane()
+    }
+    fn reset_lane(&self, block: &mut Self::Block, index: usize, lane: &mut Self::Lane, rng: &mut EnvRng, obs: &mut [f32]) {
+        assert!(!self.panic_on_reset.load(Ordering::Relaxed), "injected panic in reset_lane");
+        self.inner.reset_lane(block, index, lane, rng, obs);
+    }
+    #[inline(always)]
+    fn step_block(
+        &self,
+        block: &mut Self::Block,
+        lanes: &mut [Self::Lane],
+        rngs: &mut [EnvRng],
+        actions: &[f32],
+        skip: u8,
+        out: BlockOut<'_>,
+    ) {
+        self.inner.step_block(block, lanes, rngs, actions, skip, out);
+        assert!(!actions.contains(&PANIC_ACTION), "injected panic in step_block");
+    }
+    fn integrate_block(&self, block: &mut Self::Block) {
+        self.inner.integrate_block(block);
+    }
+    fn non_finite_actions(&self) -> NonFiniteAction {
+        self.inner.non_finite_actions()
+    }
+    fn write_params(&self, block: &Self::Block, index: usize, lane: &Self::Lane, out: &mut [f64]) {
+        self.inner.write_params(block, index, lane, out);
+    }
 }

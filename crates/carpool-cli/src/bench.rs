@@ -256,7 +256,7 @@ fn run_one(task: &Arc<LaneKeeping>, args: &Args, n: usize, threads: Option<usize
     let elapsed = loop {
         match args.mode {
             Mode::Full => step!(),
-            Mode::Integrate => engine.integrate_only(),
+            Mode::Integrate => engine.integrate_only()?,
         }
         done += 1;
         if done.is_multiple_of(tick) {

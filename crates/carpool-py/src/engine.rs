@@ -273,7 +273,6 @@ fn seed_u64(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<u64> {
 #[pyclass(name = "BatchEngine", module = "carpool._core", frozen)]
 pub struct BatchEngine {
     engine: Mutex<Option<Engine<LaneKeeping>>>,
-    /// Set when a call panicked: the engine's state is then unknown and it is refused.
     spec: EnvSpec,
     param_names: Vec<&'static str>,
     config_toml: String,
@@ -282,6 +281,10 @@ pub struct BatchEngine {
     autoreset: AutoresetMode,
     env_index_offset: u64,
     simd: String,
+    /// Set when a panic was caught here at the boundary, outside the engine's own
+    /// parallel work: what it interrupted is unknown, so the engine is refused for good.
+    /// (A panic inside the engine's parallel work poisons the engine itself, which a
+    /// reset of every env clears; see `carpool_batch::engine`.)
     broken: std::sync::atomic::AtomicBool,
 }
 
@@ -316,10 +319,13 @@ impl BatchEngine {
         Ok(guard)
     }
 
-    /// Marks the engine broken when `r` is an `InternalError` (a caught panic).
-    fn watch<T>(&self, py: Python<'_>, r: PyResult<T>) -> PyResult<T> {
+    /// Marks the engine broken when `r` is an `InternalError` that the engine did not
+    /// report itself: a panic caught at the boundary. (An engine that caught a panic in
+    /// its parallel work has poisoned itself, and says how to recover.)
+    fn watch<T>(&self, py: Python<'_>, engine: Option<&Engine<LaneKeeping>>, r: PyResult<T>) -> PyResult<T> {
         if let Err(e) = &r
             && ErrorKind::Internal.type_object(py).is_ok_and(|t| e.is_instance(py, t))
+            && !engine.is_some_and(Engine::is_poisoned)
         {
             self.broken.store(true, std::sync::atomic::Ordering::Relaxed);
         }
@@ -474,7 +480,7 @@ impl BatchEngine {
             };
             engine.reset(s, mask_slice, obs)
         });
-        self.watch(py, r)
+        self.watch(py, guard.as_ref(), r)
     }
 
     /// Steps every env with `actions` (float32 (N, action_dim), C order, finite unless
@@ -522,7 +528,7 @@ impl BatchEngine {
         };
         let engine = guard.as_mut().expect("checked open");
         let r = call_detached(py, move || engine.step(actions, out));
-        self.watch(py, r)
+        self.watch(py, guard.as_ref(), r)
     }
 
     /// Every env's current physical parameters into `out` (float64 (N, len(param_names))).
@@ -532,7 +538,7 @@ impl BatchEngine {
         let engine = guard.as_mut().expect("checked open");
         let s = slice_mut(&mut a, "out")?;
         let r = call_detached(py, move || engine.params(s));
-        self.watch(py, r)
+        self.watch(py, guard.as_ref(), r)
     }
 
     /// Steps taken in each env's current episode into `out` (uint32 (N,)).
@@ -614,9 +620,19 @@ impl BatchEngine {
     /// Panics inside the boundary while holding the engine (tests: the panic becomes
     /// `InternalError`, and the engine is refused afterwards).
     fn _panic_for_tests(&self, py: Python<'_>) -> PyResult<()> {
-        let _guard = self.lock()?;
+        let guard = self.lock()?;
         let r = call_detached(py, || -> Result<(), CoreError> { panic!("deliberate panic for tests") });
-        self.watch(py, r)
+        self.watch(py, guard.as_ref(), r)
+    }
+
+    /// Panics inside the engine's parallel work, in the shard of env `env` (tests: the
+    /// engine poisons itself, later steps raise `InternalError` until every env has been
+    /// reset).
+    fn _panic_in_shard_for_tests(&self, py: Python<'_>, env: usize) -> PyResult<()> {
+        let mut guard = self.lock()?;
+        let engine = guard.as_mut().expect("checked open");
+        let r = call_detached(py, move || engine.panic_in_shard_for_tests(env));
+        self.watch(py, guard.as_ref(), r)
     }
 
     #[getter]

@@ -200,7 +200,7 @@ fn batch_kind(e: &BatchError) -> ErrorKind {
         | BatchError::MissingBuffer { .. }
         | BatchError::PerEnvLength { .. } => ErrorKind::Input,
         BatchError::InvalidSetting { .. } => ErrorKind::Config,
-        BatchError::ThreadPool(_) => ErrorKind::Internal,
+        BatchError::ThreadPool(_) | BatchError::Panicked { .. } | BatchError::Poisoned { .. } => ErrorKind::Internal,
     }
 }
 

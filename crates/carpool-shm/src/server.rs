@@ -454,6 +454,13 @@ impl<T: BlockTask> Server<T> {
     ) -> Result<R, Reject> {
         match catch_unwind(AssertUnwindSafe(|| f(&mut self.engine))) {
             Ok(Ok(r)) => Ok(r),
+            // The engine caught a panic in its parallel work itself: the same as one caught here.
+            Ok(Err(e @ carpool_batch::BatchError::Panicked { .. })) => {
+                let msg = e.to_string();
+                self.log(&format!("{msg}; refusing reset/step/get-params until restarted"));
+                self.poisoned = Some(msg.clone());
+                Err(Reject(Status::Internal, msg))
+            }
             Ok(Err(e)) => Err(Reject(Status::InvalidInput, e.to_string())),
             Err(p) => {
                 let msg = format!("engine panicked in {what}: {}", panic_text(&*p));

@@ -776,6 +776,34 @@ def test_a_panic_inside_the_engine_poisons_it_until_every_env_is_reset(threads):
     fresh.close()
 
 
+def test_spin_us_reaches_the_engine_and_bad_values_name_themselves():
+    assert carpool.VectorEnv(4, num_threads=2).spin_us == (200, 50)
+    assert carpool.VectorEnv(4, num_threads=2, spin_us=0).spin_us == (0, 0)
+    assert carpool.VectorEnv(4, num_threads=2, spin_us=(300, 20.4)).spin_us == (300, 20)
+    assert _core.BatchEngine(4, spin_us=np.float32(7.0)).spin_us == (7, 7)
+    # Results do not depend on the spin budget.
+    outs = []
+    for spin in [None, 0, (10000, 0)]:
+        env = carpool.VectorEnv(600, seed=1, num_threads=2, spin_us=spin)
+        env.reset(seed=3)
+        outs.append([env.step(np.full((600, 1), 0.3, np.float32))[0] for _ in range(30)])
+        env.close()
+    for other in outs[1:]:
+        np.testing.assert_array_equal(np.stack(outs[0]), np.stack(other))
+    for bad, pattern in [
+        (-1, r"`spin_us` must be between 0 and 10000.*-1"),
+        (1e6, r"`spin_us` must be between 0 and 10000.*1000000"),
+        (float("nan"), r"`spin_us` must be between.*nan"),
+        ((50, -3), r"`spin_us\[1\]` must be between.*-3"),
+        ((1, 2, 3), r"\(helper_us, caller_us\), got 3 items"),
+    ]:
+        with pytest.raises(carpool.ConfigError, match=pattern):
+            carpool.VectorEnv(4, num_threads=2, spin_us=bad)
+    for bad in ["50", True, {"helper": 1}]:
+        with pytest.raises(carpool.InputTypeError, match="`spin_us` must be a number of microseconds"):
+            carpool.VectorEnv(4, spin_us=bad)
+
+
 def test_two_threads_on_one_engine_get_a_clear_error():
     """Two threads stepping one engine: the second gets a clear RuntimeError. (That they
     collide at all shows that the step releases the GIL.)"""

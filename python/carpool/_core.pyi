@@ -113,11 +113,16 @@ class BatchEngine:
         autoreset: str = "next_step",
         env_index_offset: int = 0,
         toml: str | None = None,
+        spin_us: float | tuple[float, float] | None = None,
     ) -> None:
         """``config``: None (default task), a TOML file path or a dict; ``toml``: TOML
         text instead. ``overrides``: dotted keys (``"reward.lateral"``) or nested
         dicts merged on top. ``autoreset``: "next_step", "same_step" or "disabled".
-        ``env_index_offset``: global index of env 0 (seed streams of a fleet)."""
+        ``env_index_offset``: global index of env 0 (seed streams of a fleet).
+        ``spin_us``: how long the engine's threads busy-wait for the next hand-off
+        before sleeping, µs (rounded to whole µs, each in [0, 10000]): None for the
+        defaults (helpers 200, caller 50), one number for both sides, or
+        ``(helper_us, caller_us)``. Unused with one thread."""
 
     def reset(
         self,
@@ -172,6 +177,9 @@ class BatchEngine:
     def num_envs(self) -> int: ...
     @property
     def num_threads(self) -> int: ...
+    @property
+    def spin_us(self) -> tuple[int, int]:
+        """The spin budgets, ``(helper_us, caller_us)``."""
     @property
     def autoreset(self) -> str:
         """"next_step", "same_step" or "disabled"."""

@@ -117,6 +117,7 @@ def _new_core(
     num_threads: int | None,
     autoreset: str,
     env_index_offset: int,
+    spin_us: float | tuple[float, float] | None = None,
 ) -> BatchEngine:
     if config is not None and not isinstance(config, (str, os.PathLike, Mapping)):
         raise InputTypeError(
@@ -131,6 +132,7 @@ def _new_core(
         num_threads=num_threads,
         autoreset=autoreset,
         env_index_offset=env_index_offset,
+        spin_us=spin_us,
     )
 
 
@@ -253,6 +255,16 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         env_index_offset: Global index of env 0, for the seed streams of a fleet of
             engines: env i of this engine draws from the stream of
             (seed, env_index_offset + i).
+        spin_us: How long the engine's threads busy-wait at each side of a step's
+            hand-off before they sleep, µs: the helper threads watching for the next
+            step, the calling thread watching for the helpers to finish it. Spinning
+            saves the tens of µs a wake-up costs (in a VM especially) when steps follow
+            each other closely, and costs that much core time otherwise (yielding to
+            other threads between short bursts). None (default): helpers 200, caller
+            50; one number: both sides; ``(helper_us, caller_us)``: each. Each in
+            [0, 10000] (0: sleep at once, best when other busy processes or engines
+            share the cores; rounded to whole µs). Results do not depend on it; with
+            ``num_threads=1`` it is unused.
         **overrides: Config keys set on top of ``config``: dotted paths such as
             ``**{"reward.lateral": 2.0}``, plain keys such as ``speed_mps=15.0``, or
             nested dicts such as ``reward={"lateral": 2.0}`` (merged key by key; a dict
@@ -300,6 +312,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         render_size: tuple[int, int] = (400, 400),
         render_view_m: float = 60.0,
         render_path_length: int = 200,
+        spin_us: float | tuple[float, float] | None = None,
         _core: BatchEngine | None = None,
         **overrides: Any,
     ) -> None:
@@ -309,7 +322,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
         # `_core`: an engine built elsewhere with the same interface (the shared-memory
         # client passes its connection); otherwise the in-process engine.
         if _core is None:
-            _core = _new_core(num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset)
+            _core = _new_core(num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset, spin_us)
         self._core = _core
         n = self._core.num_envs
         self.num_envs = n
@@ -363,6 +376,13 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv):
     def num_threads(self) -> int:
         """Worker threads of the engine."""
         return int(self._core.num_threads)
+
+    @property
+    def spin_us(self) -> tuple[int, int] | None:
+        """The engine's spin budgets, ``(helper_us, caller_us)``; None when the engine
+        is another process's (shared memory)."""
+        spin = getattr(self._core, "spin_us", None)
+        return None if spin is None else (int(spin[0]), int(spin[1]))
 
     @property
     def env_index_offset(self) -> int:

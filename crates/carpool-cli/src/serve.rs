@@ -8,7 +8,7 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds};
+use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds, SpinBudget};
 use carpool_shm::protocol::{ResetLayout, StepLayout, header_layout_json};
 use carpool_shm::{Server, ServerConfig};
 
@@ -39,6 +39,12 @@ pub struct Args {
     /// Spin this many microseconds polling for a request before blocking (0: block).
     #[arg(long, default_value_t = 0)]
     spin_us: u64,
+    /// The engine's thread-pool spin budgets, µs: how long its helper threads watch for
+    /// the next step, and the stepping thread for the helpers to finish one, before they
+    /// sleep. One value for both, or HELPER,CALLER; each at most 10000 (default 200,50;
+    /// 0 sleeps at once, kinder to other busy processes on the same cores).
+    #[arg(long, value_delimiter = ',', num_args = 1..=2, value_name = "US")]
+    pool_spin_us: Vec<u32>,
     /// Print the message layout for this config and N as JSON and exit.
     #[arg(long)]
     print_layout: bool,
@@ -55,6 +61,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
         value: args.autoreset.clone(),
         reason: "must be next_step, same_step or disabled",
     })?;
+    let pool_spin = pool_spin_budget(&args.pool_spin_us)?;
     let config = load_config(args.config.as_deref())?;
     let config_toml = config.to_toml_string();
     let task = build_task(config, args.config.as_deref())?;
@@ -75,6 +82,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let mut ec = EngineConfig::new(n);
     ec.num_threads = args.threads;
     ec.autoreset = autoreset;
+    ec.spin = pool_spin;
     let mut engine = Engine::new(task, &ec)?;
     let mut obs = vec![0.0f32; n * spec.obs_dim()];
     engine.reset(Seeds::Base(args.seed), None, &mut obs)?;
@@ -102,4 +110,28 @@ pub fn run(args: Args) -> Result<(), CliError> {
         );
     }
     Ok(())
+}
+
+/// `--pool-spin-us`: none (the defaults), one value (both sides) or HELPER,CALLER.
+fn pool_spin_budget(values: &[u32]) -> Result<SpinBudget, CliError> {
+    let value = || values.iter().map(u32::to_string).collect::<Vec<_>>().join(",");
+    let spin = match *values {
+        [] => SpinBudget::default(),
+        [us] => SpinBudget::uniform(us),
+        [helper_us, caller_us] => SpinBudget { helper_us, caller_us },
+        // clap counts `1,2,3` as one occurrence, so its `num_args` does not catch it.
+        _ => {
+            return Err(CliError::Argument {
+                name: "--pool-spin-us",
+                value: value(),
+                reason: "expected one budget (both sides) or HELPER,CALLER",
+            });
+        }
+    };
+    spin.validate().map_err(|_| CliError::Argument {
+        name: "--pool-spin-us",
+        value: value(),
+        reason: "each budget must be at most 10000 µs",
+    })?;
+    Ok(spin)
 }

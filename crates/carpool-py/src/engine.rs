@@ -12,7 +12,7 @@
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, TryLockError};
 
-use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds, StepBuffers};
+use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds, SpinBudget, StepBuffers};
 use carpool_env::config::set_path;
 use carpool_env::{BlockTask, EnvError, EnvSpec, LaneKeeping, TaskConfig};
 use numpy::{
@@ -266,6 +266,49 @@ fn seed_u64(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<u64> {
     })
 }
 
+/// One spin budget, µs: a finite number in [0, SpinBudget::MAX_US], rounded to whole µs.
+fn spin_value(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<u32> {
+    let v: f64 = if obj.is_instance_of::<PyBool>() { None } else { obj.extract::<f64>().ok() }.ok_or_else(|| {
+        CoreError::InputType(format!(
+            "`{what}` must be a number of microseconds, a pair (helper_us, caller_us) or None, got {}",
+            describe(obj)
+        ))
+    })?;
+    let max = f64::from(SpinBudget::MAX_US);
+    if !(v.is_finite() && (0.0..=max).contains(&v)) {
+        return Err(CoreError::Config(format!(
+            "`{what}` must be between 0 and {max} µs (0: sleep at once; a wake-up costs tens of µs, so longer \
+             spinning only burns a core), got {}",
+            describe(obj)
+        ))
+        .into());
+    }
+    Ok(v.round() as u32)
+}
+
+/// `spin_us`: None (the defaults), one number (both sides) or `(helper_us, caller_us)`.
+fn spin_budget(spin_us: Option<&Bound<'_, PyAny>>) -> PyResult<SpinBudget> {
+    let Some(s) = spin_us.filter(|s| !s.is_none()) else {
+        return Ok(SpinBudget::default());
+    };
+    if s.is_instance_of::<PyList>() || s.is_instance_of::<PyTuple>() {
+        let items: Vec<Bound<'_, PyAny>> = s.try_iter()?.collect::<PyResult<_>>()?;
+        let [helper, caller] = items.as_slice() else {
+            return Err(CoreError::Config(format!(
+                "`spin_us` as a sequence must be (helper_us, caller_us), got {} items: {}",
+                items.len(),
+                describe(s)
+            ))
+            .into());
+        };
+        return Ok(SpinBudget {
+            helper_us: spin_value(helper, "spin_us[0]")?,
+            caller_us: spin_value(caller, "spin_us[1]")?,
+        });
+    }
+    Ok(SpinBudget::uniform(spin_value(s, "spin_us")?))
+}
+
 // ---------------------------------------------------------------------------
 // The engine.
 
@@ -281,6 +324,7 @@ pub struct BatchEngine {
     autoreset: AutoresetMode,
     env_index_offset: u64,
     simd: String,
+    spin: SpinBudget,
     /// Set when a panic was caught here at the boundary, outside the engine's own
     /// parallel work: what it interrupted is unknown, so the engine is refused for good.
     /// (A panic inside the engine's parallel work poisons the engine itself, which a
@@ -346,14 +390,15 @@ impl BatchEngine {
 #[pymethods]
 impl BatchEngine {
     /// `BatchEngine(num_envs, config=None, overrides=None, num_threads=None,
-    /// autoreset="next_step", env_index_offset=0, toml=None)`.
+    /// autoreset="next_step", env_index_offset=0, toml=None, spin_us=None)`.
     ///
     /// `config`: None (the default lane-keeping task), a path to a task TOML file, or
     /// a dict of config keys; `toml`: TOML text instead. `overrides`: a dict of config
     /// keys (dotted paths such as `"reward.lateral"`, or nested dicts) applied on top.
-    /// Unknown keys are `ConfigError`s naming the key.
+    /// Unknown keys are `ConfigError`s naming the key. `spin_us`: the pool's spin
+    /// budgets, µs (None: the defaults; a number: both sides; `(helper_us, caller_us)`).
     #[new]
-    #[pyo3(signature = (num_envs, config=None, overrides=None, num_threads=None, autoreset="next_step", env_index_offset=0, toml=None))]
+    #[pyo3(signature = (num_envs, config=None, overrides=None, num_threads=None, autoreset="next_step", env_index_offset=0, toml=None, spin_us=None))]
     fn new(
         py: Python<'_>,
         num_envs: &Bound<'_, PyAny>,
@@ -363,6 +408,7 @@ impl BatchEngine {
         autoreset: &str,
         env_index_offset: u64,
         toml: Option<&str>,
+        spin_us: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         if num_envs.is_instance_of::<PyBool>() || !num_envs.is_instance_of::<PyInt>() {
             let np_int = py.import("numpy")?.getattr("integer")?;
@@ -394,6 +440,7 @@ impl BatchEngine {
                 "unknown autoreset mode {autoreset:?}; expected next_step, same_step or disabled"
             ))
         })?;
+        let spin = spin_budget(spin_us)?;
         let (origin, table) = resolve_config(config, toml, overrides)?;
         let n = n as usize;
         let (engine, config_toml) = call_detached(py, move || -> Result<_, CoreError> {
@@ -404,6 +451,7 @@ impl BatchEngine {
             ec.num_threads = num_threads;
             ec.autoreset = mode;
             ec.env_index_offset = env_index_offset;
+            ec.spin = spin;
             Ok((Engine::new(task, &ec)?, config_toml))
         })?;
         Ok(Self {
@@ -416,6 +464,7 @@ impl BatchEngine {
             num_envs: n,
             autoreset: mode,
             env_index_offset,
+            spin,
             broken: false.into(),
         })
     }
@@ -642,6 +691,11 @@ impl BatchEngine {
     #[getter]
     fn num_threads(&self) -> usize {
         self.num_threads
+    }
+    /// The spin budgets, `(helper_us, caller_us)`.
+    #[getter]
+    fn spin_us(&self) -> (u32, u32) {
+        (self.spin.helper_us, self.spin.caller_us)
     }
     /// "next_step", "same_step" or "disabled".
     #[getter]

@@ -133,7 +133,14 @@ impl BlockTask for PanicTask {
     fn new_lane(&self) -> Self::Lane {
         self.inner.new_lane()
     }
-    fn reset_lane(&self, block: &mut Self::Block, index: usize, lane: &mut Self::Lane, rng: &mut EnvRng, obs: &mut [f32]) {
+    fn reset_lane(
+        &self,
+        block: &mut Self::Block,
+        index: usize,
+        lane: &mut Self::Lane,
+        rng: &mut EnvRng,
+        obs: &mut [f32],
+    ) {
         assert!(!self.panic_on_reset.load(Ordering::Relaxed), "injected panic in reset_lane");
         self.inner.reset_lane(block, index, lane, rng, obs);
     }

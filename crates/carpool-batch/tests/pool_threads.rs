@@ -67,7 +67,8 @@ fn helpers_are_joined_on_drop_spin_budgets_keep_bits_and_absurd_budgets_are_reje
 
     let mut reference = engine(1, SpinBudget::default()).unwrap();
     let reference = rollout(&mut reference, 5, 60);
-    for spin in [SpinBudget::none(), SpinBudget::uniform(SpinBudget::MAX_US), SpinBudget { helper_us: 0, caller_us: 500 }]
+    for spin in
+        [SpinBudget::none(), SpinBudget::uniform(SpinBudget::MAX_US), SpinBudget { helper_us: 0, caller_us: 500 }]
     {
         let mut e = engine(2, spin).unwrap();
         let out = rollout(&mut e, 5, 60);

@@ -741,6 +741,69 @@ def test_panic_becomes_internal_error_and_the_engine_is_refused():
         core.reset(obs)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_panic_inside_the_engine_poisons_it_until_every_env_is_reset(threads):
+    """A panic in one shard of the engine's parallel work: InternalError naming it, then
+    every step refused with an InternalError that says how to recover, until a reset of
+    every env (masked resets count); then the env steps again, bit-identical to a fresh
+    one. Unlike a panic at the boundary, this does not disable the engine for good."""
+    n = 1500  # several shards of 512
+    env = carpool.VectorEnv(n, seed=0, num_threads=threads, copy=False)
+    fresh = carpool.VectorEnv(n, seed=0, num_threads=threads, copy=False)
+    env.reset(seed=4)
+    a = np.full((n, 1), 0.05, np.float32)
+    env.step(a)
+    with pytest.raises(carpool.InternalError, match=r"panicked in .*env 1400.*no longer trustworthy.*reset all envs"):
+        env.core._panic_in_shard_for_tests(1400)
+    with pytest.raises(carpool.InternalError, match=rf"refused step.*{n} of {n} envs have not been reset"):
+        env.step(a)
+    with pytest.raises(carpool.InternalError, match="refused params"):
+        env.core.params(np.zeros((n, len(env.param_names)), np.float64))
+    half = np.arange(n) < n // 2
+    env.reset(seed=5, options={"reset_mask": half})
+    with pytest.raises(carpool.InternalError, match=rf"{n - n // 2} of {n} envs have not been reset"):
+        env.step(a)
+    env.reset(seed=5, options={"reset_mask": ~half})
+    obs_ref, _ = fresh.reset(seed=5)
+    np.testing.assert_array_equal(env._obs, obs_ref)
+    for _ in range(20):
+        o1, r1, te1, tr1, _ = env.step(a)
+        o2, r2, te2, tr2, _ = fresh.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+        np.testing.assert_array_equal(te1 | tr1, te2 | tr2)
+    env.close()
+    fresh.close()
+
+
+def test_spin_us_reaches_the_engine_and_bad_values_name_themselves():
+    assert carpool.VectorEnv(4, num_threads=2).spin_us == (200, 50)
+    assert carpool.VectorEnv(4, num_threads=2, spin_us=0).spin_us == (0, 0)
+    assert carpool.VectorEnv(4, num_threads=2, spin_us=(300, 20.4)).spin_us == (300, 20)
+    assert _core.BatchEngine(4, spin_us=np.float32(7.0)).spin_us == (7, 7)
+    # Results do not depend on the spin budget.
+    outs = []
+    for spin in [None, 0, (10000, 0)]:
+        env = carpool.VectorEnv(600, seed=1, num_threads=2, spin_us=spin)
+        env.reset(seed=3)
+        outs.append([env.step(np.full((600, 1), 0.3, np.float32))[0] for _ in range(30)])
+        env.close()
+    for other in outs[1:]:
+        np.testing.assert_array_equal(np.stack(outs[0]), np.stack(other))
+    for bad, pattern in [
+        (-1, r"`spin_us` must be between 0 and 10000.*-1"),
+        (1e6, r"`spin_us` must be between 0 and 10000.*1000000"),
+        (float("nan"), r"`spin_us` must be between.*nan"),
+        ((50, -3), r"`spin_us\[1\]` must be between.*-3"),
+        ((1, 2, 3), r"\(helper_us, caller_us\), got 3 items"),
+    ]:
+        with pytest.raises(carpool.ConfigError, match=pattern):
+            carpool.VectorEnv(4, num_threads=2, spin_us=bad)
+    for bad in ["50", True, {"helper": 1}]:
+        with pytest.raises(carpool.InputTypeError, match="`spin_us` must be a number of microseconds"):
+            carpool.VectorEnv(4, spin_us=bad)
+
+
 def test_two_threads_on_one_engine_get_a_clear_error():
     """Two threads stepping one engine: the second gets a clear RuntimeError. (That they
     collide at all shows that the step releases the GIL.)"""

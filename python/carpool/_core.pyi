@@ -119,7 +119,11 @@ class BatchEngine:
     dtype and shape and be C-contiguous, writeable and non-overlapping; otherwise
     ``InputTypeError``/``InputError`` naming the argument. A rejected call changes
     nothing. Using one engine from two threads at once raises ``RuntimeError``
-    ("busy"). After a caught panic (``InternalError``) the engine is refused.
+    ("busy"). A panic inside the engine's parallel work (a bug) raises
+    ``InternalError`` and poisons the engine: later steps raise ``InternalError``
+    until every env has been reset (``reset`` with no mask, or masked resets that
+    together cover every env), or the engine is recreated. A panic anywhere else
+    in the binding disables the engine for good (recreate it).
     Prefer :class:`carpool.VectorEnv`."""
 
     def __init__(
@@ -132,12 +136,17 @@ class BatchEngine:
         env_index_offset: int = 0,
         toml: str | None = None,
         split: str | None = None,
+        spin_us: float | tuple[float, float] | None = None,
     ) -> None:
         """``config``: None (default task), a task id, a TOML file path or a dict;
         ``toml``: TOML text instead; ``split``: one of the task's evaluation splits.
         ``overrides``: dotted keys (``"reward.lateral"``) or nested
         dicts merged on top. ``autoreset``: "next_step", "same_step" or "disabled".
-        ``env_index_offset``: global index of env 0 (seed streams of a fleet)."""
+        ``env_index_offset``: global index of env 0 (seed streams of a fleet).
+        ``spin_us``: how long the engine's threads busy-wait for the next hand-off
+        before sleeping, µs (rounded to whole µs, each in [0, 10000]): None for the
+        defaults (helpers 200, caller 50), one number for both sides, or
+        ``(helper_us, caller_us)``. Unused with one thread."""
 
     def reset(
         self,
@@ -205,12 +214,18 @@ class BatchEngine:
     def _panic_for_tests(self) -> None:
         """Panics inside the boundary (tests)."""
 
+    def _panic_in_shard_for_tests(self, env: int) -> None:
+        """Panics inside the engine, in the shard of env ``env`` (tests)."""
+
     @property
     def closed(self) -> bool: ...
     @property
     def num_envs(self) -> int: ...
     @property
     def num_threads(self) -> int: ...
+    @property
+    def spin_us(self) -> tuple[int, int]:
+        """The spin budgets, ``(helper_us, caller_us)``."""
     @property
     def autoreset(self) -> str:
         """"next_step", "same_step" or "disabled"."""
@@ -282,4 +297,3 @@ class Controller:
 
 def recycle_info_dicts(pool: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """A new list of empty dicts, reusing those of ``pool`` nothing else references."""
-    ...

@@ -120,6 +120,7 @@ def _new_core(
     autoreset: str,
     env_index_offset: int,
     split: str | None = None,
+    spin_us: float | tuple[float, float] | None = None,
 ) -> BatchEngine:
     if config is not None and not isinstance(config, (str, os.PathLike, Mapping)):
         raise InputTypeError(
@@ -138,6 +139,7 @@ def _new_core(
         autoreset=autoreset,
         env_index_offset=env_index_offset,
         split=split,
+        spin_us=spin_us,
     )
 
 
@@ -362,6 +364,16 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         env_index_offset: Global index of env 0, for the seed streams of a fleet of
             engines: env i of this engine draws from the stream of
             (seed, env_index_offset + i).
+        spin_us: How long the engine's threads busy-wait at each side of a step's
+            hand-off before they sleep, µs: the helper threads watching for the next
+            step, the calling thread watching for the helpers to finish it. Spinning
+            saves the tens of µs a wake-up costs (in a VM especially) when steps follow
+            each other closely, and costs that much core time otherwise (yielding to
+            other threads between short bursts). None (default): helpers 200, caller
+            50; one number: both sides; ``(helper_us, caller_us)``: each. Each in
+            [0, 10000] (0: sleep at once, best when other busy processes or engines
+            share the cores; rounded to whole µs). Results do not depend on it; with
+            ``num_threads=1`` it is unused.
         **overrides: Config keys set on top of ``config``: dotted paths such as
             ``**{"reward.lateral": 2.0}``, plain keys such as ``speed_mps=15.0``, or
             nested dicts such as ``reward={"lateral": 2.0}`` (merged key by key; a dict
@@ -410,6 +422,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         render_view_m: float = 60.0,
         render_path_length: int = 200,
         split: str | None = None,
+        spin_us: float | tuple[float, float] | None = None,
         _core: Engine | None = None,
         **overrides: Any,
     ) -> None:
@@ -421,7 +434,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         # client passes its connection); otherwise the in-process engine.
         if _core is None:
             self._core: Engine = _new_core(
-                num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset, split
+                num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset, split, spin_us
             )
         else:
             self._core = _check_given_engine(_core, num_envs, mode)
@@ -498,6 +511,13 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
     def num_threads(self) -> int:
         """Worker threads of the engine."""
         return int(self._core.num_threads)
+
+    @property
+    def spin_us(self) -> tuple[int, int] | None:
+        """The engine's spin budgets, ``(helper_us, caller_us)``; None when the engine
+        is another process's (shared memory)."""
+        spin = getattr(self._core, "spin_us", None)
+        return None if spin is None else (int(spin[0]), int(spin[1]))
 
     @property
     def env_index_offset(self) -> int:

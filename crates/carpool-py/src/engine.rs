@@ -12,7 +12,7 @@
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, TryLockError};
 
-use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds, StepBuffers};
+use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds, SpinBudget, StepBuffers};
 use carpool_env::config::{read_config_file, set_path};
 use carpool_env::{BlockTask, EnvError, EnvSpec, LaneKeeping, TaskConfig};
 use numpy::{
@@ -306,6 +306,49 @@ fn seed_u64(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<u64> {
     })
 }
 
+/// One spin budget, µs: a finite number in [0, SpinBudget::MAX_US], rounded to whole µs.
+fn spin_value(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<u32> {
+    let v: f64 = if obj.is_instance_of::<PyBool>() { None } else { obj.extract::<f64>().ok() }.ok_or_else(|| {
+        CoreError::InputType(format!(
+            "`{what}` must be a number of microseconds, a pair (helper_us, caller_us) or None, got {}",
+            describe(obj)
+        ))
+    })?;
+    let max = f64::from(SpinBudget::MAX_US);
+    if !(v.is_finite() && (0.0..=max).contains(&v)) {
+        return Err(CoreError::Config(format!(
+            "`{what}` must be between 0 and {max} µs (0: sleep at once; a wake-up costs tens of µs, so longer \
+             spinning only burns a core), got {}",
+            describe(obj)
+        ))
+        .into());
+    }
+    Ok(v.round() as u32)
+}
+
+/// `spin_us`: None (the defaults), one number (both sides) or `(helper_us, caller_us)`.
+fn spin_budget(spin_us: Option<&Bound<'_, PyAny>>) -> PyResult<SpinBudget> {
+    let Some(s) = spin_us.filter(|s| !s.is_none()) else {
+        return Ok(SpinBudget::default());
+    };
+    if s.is_instance_of::<PyList>() || s.is_instance_of::<PyTuple>() {
+        let items: Vec<Bound<'_, PyAny>> = s.try_iter()?.collect::<PyResult<_>>()?;
+        let [helper, caller] = items.as_slice() else {
+            return Err(CoreError::Config(format!(
+                "`spin_us` as a sequence must be (helper_us, caller_us), got {} items: {}",
+                items.len(),
+                describe(s)
+            ))
+            .into());
+        };
+        return Ok(SpinBudget {
+            helper_us: spin_value(helper, "spin_us[0]")?,
+            caller_us: spin_value(caller, "spin_us[1]")?,
+        });
+    }
+    Ok(SpinBudget::uniform(spin_value(s, "spin_us")?))
+}
+
 // ---------------------------------------------------------------------------
 // The engine.
 
@@ -313,7 +356,6 @@ fn seed_u64(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<u64> {
 #[pyclass(name = "BatchEngine", module = "carpool._core", frozen)]
 pub struct BatchEngine {
     engine: Mutex<Option<Engine<LaneKeeping>>>,
-    /// Set when a call panicked: the engine's state is then unknown and it is refused.
     spec: EnvSpec,
     param_names: Vec<&'static str>,
     diagnostic_names: Vec<&'static str>,
@@ -327,6 +369,11 @@ pub struct BatchEngine {
     autoreset: AutoresetMode,
     env_index_offset: u64,
     simd: String,
+    spin: SpinBudget,
+    /// Set when a panic was caught here at the boundary, outside the engine's own
+    /// parallel work: what it interrupted is unknown, so the engine is refused for good.
+    /// (A panic inside the engine's parallel work poisons the engine itself, which a
+    /// reset of every env clears; see `carpool_batch::engine`.)
     broken: std::sync::atomic::AtomicBool,
 }
 
@@ -361,10 +408,13 @@ impl BatchEngine {
         Ok(guard)
     }
 
-    /// Marks the engine broken when `r` is an `InternalError` (a caught panic).
-    fn watch<T>(&self, py: Python<'_>, r: PyResult<T>) -> PyResult<T> {
+    /// Marks the engine broken when `r` is an `InternalError` that the engine did not
+    /// report itself: a panic caught at the boundary. (An engine that caught a panic in
+    /// its parallel work has poisoned itself, and says how to recover.)
+    fn watch<T>(&self, py: Python<'_>, engine: Option<&Engine<LaneKeeping>>, r: PyResult<T>) -> PyResult<T> {
         if let Err(e) = &r
             && ErrorKind::Internal.type_object(py).is_ok_and(|t| e.is_instance(py, t))
+            && !engine.is_some_and(Engine::is_poisoned)
         {
             self.broken.store(true, std::sync::atomic::Ordering::Relaxed);
         }
@@ -385,7 +435,7 @@ impl BatchEngine {
 #[pymethods]
 impl BatchEngine {
     /// `BatchEngine(num_envs, config=None, overrides=None, num_threads=None,
-    /// autoreset="next_step", env_index_offset=0, toml=None, split=None)`.
+    /// autoreset="next_step", env_index_offset=0, toml=None, split=None, spin_us=None)`.
     ///
     /// `config`: None (the default lane-keeping task), a built-in task id
     /// (`"carpool/LaneKeepingHard-v0"`), a path to a task TOML file, or a dict of config
@@ -393,8 +443,10 @@ impl BatchEngine {
     /// (`"train"`, `"nominal"`, `"extreme"`); None: the task as written. `overrides`: a
     /// dict of config keys (dotted paths such as `"reward.lateral"`, or nested dicts)
     /// set on top (of the split). Unknown keys are `ConfigError`s naming the key.
+    /// `spin_us`: the pool's spin budgets, µs (None: the defaults; a number: both sides;
+    /// `(helper_us, caller_us)`).
     #[new]
-    #[pyo3(signature = (num_envs, config=None, overrides=None, num_threads=None, autoreset="next_step", env_index_offset=0, toml=None, split=None))]
+    #[pyo3(signature = (num_envs, config=None, overrides=None, num_threads=None, autoreset="next_step", env_index_offset=0, toml=None, split=None, spin_us=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -406,6 +458,7 @@ impl BatchEngine {
         env_index_offset: u64,
         toml: Option<&str>,
         split: Option<String>,
+        spin_us: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         if num_envs.is_instance_of::<PyBool>() || !num_envs.is_instance_of::<PyInt>() {
             let np_int = py.import("numpy")?.getattr("integer")?;
@@ -437,6 +490,7 @@ impl BatchEngine {
                 "unknown autoreset mode {autoreset:?}; expected next_step, same_step or disabled"
             ))
         })?;
+        let spin = spin_budget(spin_us)?;
         let (origin, table, over) = resolve_config(config, toml, overrides)?;
         let n = n as usize;
         let split_name = split.clone();
@@ -450,6 +504,7 @@ impl BatchEngine {
             ec.num_threads = num_threads;
             ec.autoreset = mode;
             ec.env_index_offset = env_index_offset;
+            ec.spin = spin;
             Ok((Engine::new(task, &ec)?, config_toml, splits))
         })?;
         Ok(Self {
@@ -465,6 +520,7 @@ impl BatchEngine {
             num_envs: n,
             autoreset: mode,
             env_index_offset,
+            spin,
             broken: false.into(),
         })
     }
@@ -529,7 +585,7 @@ impl BatchEngine {
             };
             engine.reset(s, mask_slice, obs)
         });
-        self.watch(py, r)
+        self.watch(py, guard.as_ref(), r)
     }
 
     /// Steps every env with `actions` (float32 (N, action_dim), C order, finite unless
@@ -577,7 +633,7 @@ impl BatchEngine {
         };
         let engine = guard.as_mut().expect("checked open");
         let r = call_detached(py, move || engine.step(actions, out));
-        self.watch(py, r)
+        self.watch(py, guard.as_ref(), r)
     }
 
     /// Every env's current physical parameters into `out` (float64 (N, len(param_names))).
@@ -587,7 +643,7 @@ impl BatchEngine {
         let engine = guard.as_mut().expect("checked open");
         let s = slice_mut(&mut a, "out")?;
         let r = call_detached(py, move || engine.params(s));
-        self.watch(py, r)
+        self.watch(py, guard.as_ref(), r)
     }
 
     /// Every env's diagnostics of its current state into `out` (float64 (N,
@@ -680,9 +736,19 @@ impl BatchEngine {
     /// Panics inside the boundary while holding the engine (tests: the panic becomes
     /// `InternalError`, and the engine is refused afterwards).
     fn _panic_for_tests(&self, py: Python<'_>) -> PyResult<()> {
-        let _guard = self.lock()?;
+        let guard = self.lock()?;
         let r = call_detached(py, || -> Result<(), CoreError> { panic!("deliberate panic for tests") });
-        self.watch(py, r)
+        self.watch(py, guard.as_ref(), r)
+    }
+
+    /// Panics inside the engine's parallel work, in the shard of env `env` (tests: the
+    /// engine poisons itself, later steps raise `InternalError` until every env has been
+    /// reset).
+    fn _panic_in_shard_for_tests(&self, py: Python<'_>, env: usize) -> PyResult<()> {
+        let mut guard = self.lock()?;
+        let engine = guard.as_mut().expect("checked open");
+        let r = call_detached(py, move || engine.panic_in_shard_for_tests(env));
+        self.watch(py, guard.as_ref(), r)
     }
 
     #[getter]
@@ -692,6 +758,11 @@ impl BatchEngine {
     #[getter]
     fn num_threads(&self) -> usize {
         self.num_threads
+    }
+    /// The spin budgets, `(helper_us, caller_us)`.
+    #[getter]
+    fn spin_us(&self) -> (u32, u32) {
+        (self.spin.helper_us, self.spin.caller_us)
     }
     /// "next_step", "same_step" or "disabled".
     #[getter]

@@ -127,6 +127,28 @@ def test_recycle_info_dicts_reuses_only_unreferenced_dicts():
     assert isinstance(pool[3], dict) and out[3] is pool[3]
 
 
+def test_sb3_seeds_reproduce_a_dummy_vec_env_of_gymnasium_envs():
+    import gymnasium
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    n = 4
+    ours = CarpoolVecEnv(n, seed=7, sb3_seeds=True)
+    theirs = DummyVecEnv([lambda: gymnasium.make("carpool/LaneKeeping-v0") for _ in range(n)])
+    theirs.seed(7)
+    o1, o2 = ours.reset(), theirs.reset()
+    np.testing.assert_array_equal(o1, o2)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        a = rng.uniform(-0.05, 0.05, (n, 1)).astype(np.float32)
+        s1, s2 = ours.step(a), theirs.step(a)
+        for x, y in zip(s1[:3], s2[:3]):
+            np.testing.assert_array_equal(x, y)
+    # The default seeds env i with the stream of (7, i): other episodes.
+    assert not np.array_equal(CarpoolVecEnv(n, seed=7).reset(), o1)
+    with pytest.raises(carpool.InputTypeError, match="sb3_seeds"):
+        CarpoolVecEnv(n, sb3_seeds=1)
+
+
 def test_seed_is_honoured_at_the_next_reset():
     venv = CarpoolVecEnv(4)
     assert venv.seed(5) == [5, 6, 7, 8]

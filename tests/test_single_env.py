@@ -18,7 +18,7 @@ IDS = ["carpool/LaneKeeping-v0", "carpool/LaneKeepingNominal-v0"]
 def test_registered_and_passes_check_env_without_warnings(env_id):
     assert env_id in gymnasium.registry
     spec = gymnasium.spec(env_id)
-    assert spec.max_episode_steps is None  # the engine truncates; no TimeLimit on top
+    assert spec.max_episode_steps == 1000  # the task's; make's TimeLimit is the one limit
     env = gymnasium.make(env_id)
     assert isinstance(env.unwrapped, carpool.LaneKeepingEnv)
     with warnings.catch_warnings():
@@ -42,7 +42,33 @@ def test_make_wrappers_do_not_warn_over_an_episode():
                 break
     assert steps <= 50
     if not term:
-        assert trunc and steps == 50  # truncated once, by the engine, at its limit
+        assert trunc and steps == 50  # truncated once, at the limit asked for
+
+
+@pytest.mark.parametrize("limit", [1200, 1000, 30])
+def test_make_max_episode_steps_is_the_one_limit_in_force(limit):
+    """Above the task's 1000 too: the engine does not cut at its own limit under make."""
+    env = gymnasium.make("carpool/LaneKeepingNominal-v0", max_episode_steps=limit)
+    policy = carpool.controllers.make("lqr", env.unwrapped)
+    obs, _ = env.reset(seed=0)
+    for steps in range(1, 2000):
+        obs, _, term, trunc, _ = env.step(policy(obs))
+        if term or trunc:
+            break
+    assert (steps, term, trunc) == (limit, False, True)
+    env.close()
+
+
+def test_make_vec_passes_max_episode_steps_to_the_engine():
+    import tomllib
+
+    for kwargs, want in (({}, 600), ({"max_episode_steps": 40}, 40)):
+        vec = gymnasium.make_vec("carpool/LaneKeepingHard-v0", num_envs=2,
+                                 vectorization_mode="vector_entry_point", **kwargs)
+        try:
+            assert tomllib.loads(vec.unwrapped.config_toml())["max_episode_steps"] == want
+        finally:
+            vec.close()
 
 
 def test_stable_baselines3_env_checker():

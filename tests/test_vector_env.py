@@ -833,4 +833,5 @@ def test_two_threads_on_one_engine_get_a_clear_error():
         t.join()
     assert errors, "concurrent steps should have collided at least once"
     assert all("busy" in str(e) for e in errors)
+    assert all(isinstance(e, carpool.errors.StateError) for e in errors), [type(e) for e in errors]
     env.step(a)  # still usable

@@ -29,6 +29,9 @@ class InputTypeError(CarpoolError, TypeError):
 class ClosedError(CarpoolError, RuntimeError):
     """An operation on an object that was closed (also a RuntimeError)."""
 
+class StateError(CarpoolError, RuntimeError):
+    """A call the object's state does not allow (also a RuntimeError)."""
+
 class InternalError(CarpoolError, RuntimeError):
     """A bug inside carpool: a Rust panic, caught at the boundary (also a RuntimeError)."""
 
@@ -106,6 +109,10 @@ PARAM_NAMES: Final[list[str]]
 DIAGNOSTIC_NAMES: Final[list[str]]
 """Names of the diagnostics, in ``BatchEngine.diagnostics`` column order."""
 BUILTIN_TASKS: Final[list[tuple[str, str]]]
+MAX_EPISODE_STEPS: Final[int]
+
+def builtin_task_config(id: str) -> str:
+    """The built-in task ``id`` as resolved TOML, without building it."""
 """``(task id, file in the repository)`` of every built-in task."""
 REQUIRED_SPLITS: Final[list[str]]
 """The evaluation splits every task defines."""

@@ -17,6 +17,7 @@ the registered ids set no ``TimeLimit``, so the limit is not applied twice).
 from __future__ import annotations
 
 import os
+import tomllib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -25,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium.utils import seeding
 
-from carpool._core import BatchEngine
+from carpool._core import BUILTIN_TASKS, MAX_EPISODE_STEPS, BatchEngine, builtin_task_config
 from carpool.errors import ClosedError, InputError, InputTypeError, StateError
 from carpool.vector_env import (
     _INT_PARAMS,
@@ -40,7 +41,7 @@ from carpool.vector_env import (
     make_spaces,
 )
 
-__all__ = ["LaneKeepingEnv"]
+__all__ = ["LaneKeepingEnv", "gymnasium_entry_point"]
 
 
 class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
@@ -191,3 +192,40 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
         if not self._closed:
             self._core.close()
             self._closed = True
+
+
+def gymnasium_entry_point(**kwargs: Any) -> LaneKeepingEnv:
+    """The env ``gymnasium.make`` builds for a carpool id: a :class:`LaneKeepingEnv`
+    whose engine does not cut episodes itself.
+
+    ``gymnasium.make(id, max_episode_steps=M)`` keeps ``M`` for itself and wraps the env
+    in a ``TimeLimit(M)`` (the registered limit, the task's ``max_episode_steps``, when
+    none is given; none at all with ``M = -1``). So the engine's own limit is lifted to
+    the largest a config allows (``MAX_EPISODE_STEPS``) and the ``TimeLimit`` is the one
+    time limit in force: the one asked for. The starts on an open road stay the task's
+    (``road.start_reserve_steps`` is set to its limit), so ``gymnasium.make(id)`` runs the
+    same episodes as :class:`LaneKeepingEnv`. ``gymnasium.make_vec`` passes the limit to
+    :class:`carpool.VectorEnv` instead, whose engine applies it.
+
+    Args:
+        **kwargs: As :class:`LaneKeepingEnv`; an explicit ``max_episode_steps`` wins.
+    """
+    if "max_episode_steps" not in kwargs:
+        # The starts stay the task's: an open road keeps the task's limit of road ahead.
+        steps = _task_max_episode_steps(kwargs.get("config"), kwargs.get("split"))
+        kwargs.setdefault("road.start_reserve_steps", steps)
+        kwargs["max_episode_steps"] = MAX_EPISODE_STEPS
+    return LaneKeepingEnv(**kwargs)
+
+
+def _task_max_episode_steps(config: Any, split: str | None) -> int:
+    """The ``max_episode_steps`` of the task ``config`` (resolved to ``split``)."""
+    if isinstance(config, str) and config in dict(BUILTIN_TASKS):
+        task = tomllib.loads(builtin_task_config(config))  # cheap: nothing is built
+    else:
+        task = tomllib.loads(BatchEngine(1, config=config, num_threads=1).config_toml())
+    steps = task["max_episode_steps"]
+    if split is not None:
+        # A split may set its own limit; an unknown split is the env's error to raise.
+        steps = task.get("splits", {}).get(split, {}).get("set", {}).get("max_episode_steps", steps)
+    return int(steps)

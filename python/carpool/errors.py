@@ -18,8 +18,8 @@ The front ends add their own subclasses: :class:`carpool.shm.ShmError` (and its
 subclasses) for the shared-memory client, :class:`carpool.ray.ActorFailedError` and
 :class:`carpool.ray.ActorTimeoutError` for the Ray fleet.
 
-``StateError`` is defined here, in Python: only the Python wrappers track call
-order (the Rust engine has no notion of "reset yet").
+``StateError`` is raised by the Python wrappers (which track call order) and by the
+engine (a call while another thread is inside one).
 """
 
 from carpool._core import (
@@ -29,14 +29,8 @@ from carpool._core import (
     InputError,
     InputTypeError,
     InternalError,
+    StateError,
 )
-
-
-class StateError(CarpoolError, RuntimeError):
-    """A call the object's state does not allow yet: ``step()`` before ``reset()``, a
-    masked first ``reset()``, ``step_wait()`` without ``step_async()`` (also a
-    RuntimeError)."""
-
 
 __all__ = [
     "CarpoolError",

@@ -23,17 +23,21 @@ Each takes ``split="train" | "nominal" | "extreme"`` (the task's evaluation spli
 gives the native :class:`carpool.VectorEnv`. Keyword arguments of either reach the
 config (``gymnasium.make(id, speed_mps=15.0)``).
 
-The ids register ``max_episode_steps=None``: the engine truncates episodes itself
-at the config's ``max_episode_steps`` (default 1000), so no ``TimeLimit`` wrapper
-is added on top (that would count the same limit twice). Pass
-``max_episode_steps=...`` to change the engine's limit.
+Each id registers its task's ``max_episode_steps`` (1000 for LaneKeeping-v0, 600 for
+LaneKeepingHard-v0), and ``max_episode_steps=M`` sets the one time limit in force:
+``gymnasium.make(id, max_episode_steps=M)`` wraps Gymnasium's ``TimeLimit(M)`` around an
+env whose engine does not cut episodes itself (:func:`carpool.env.gymnasium_entry_point`;
+``M = -1``: no limit), and ``gymnasium.make_vec(id, ..., max_episode_steps=M)`` passes
+``M`` to the engine of the :class:`carpool.VectorEnv`.
 """
 
 from __future__ import annotations
 
+import tomllib
+
 import gymnasium
 
-from carpool._core import BUILTIN_TASKS
+from carpool._core import BUILTIN_TASKS, builtin_task_config
 
 __all__ = ["ENV_IDS", "TASK_FILES", "register_envs"]
 
@@ -51,8 +55,8 @@ def register_envs() -> None:
             continue
         gymnasium.register(
             id=env_id,
-            entry_point="carpool.env:LaneKeepingEnv",
+            entry_point="carpool.env:gymnasium_entry_point",
             vector_entry_point="carpool.vector_env:VectorEnv",
-            max_episode_steps=None,
+            max_episode_steps=int(tomllib.loads(builtin_task_config(env_id))["max_episode_steps"]),
             kwargs=dict(kwargs),
         )

@@ -36,7 +36,7 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from carpool._core import recycle_info_dicts
-from carpool.errors import ConfigError, InputError, StateError
+from carpool.errors import ConfigError, InputError, InputTypeError, StateError
 from carpool.vector_env import VectorEnv
 
 __all__ = ["CarpoolVecEnv"]
@@ -51,6 +51,11 @@ class CarpoolVecEnv(VecEnv):
         config, num_threads, info_keys, env_index_offset, **overrides: as
             :class:`carpool.VectorEnv`.
         seed: Seed of the first reset (as ``seed()`` before it).
+        sb3_seeds: How ``seed(s)`` seeds env i. False (default): with the stream of
+            (s, i), which never aliases across seeds. True: with s + i, as SB3's
+            ``DummyVecEnv`` seeds its envs, so env i runs the stream of (s + i, 0) and
+            the run reproduces, bit for bit, a ``DummyVecEnv`` of
+            ``gymnasium.make(id)`` envs seeded with s.
 
     ``seed(s)`` and ``set_options(...)`` apply at the next ``reset()``; ``seed(s)``
     seeds the engine with the int s (env i: the stream of (s, i)), so the same seed
@@ -69,8 +74,12 @@ class CarpoolVecEnv(VecEnv):
         num_threads: int | None = None,
         info_keys: Sequence[str] | None = (),
         env_index_offset: int = 0,
+        sb3_seeds: bool = False,
         **overrides: Any,
     ) -> None:
+        if not isinstance(sb3_seeds, bool):
+            raise InputTypeError(f"sb3_seeds must be a bool, got {type(sb3_seeds).__name__} {sb3_seeds!r}")
+        self.sb3_seeds = sb3_seeds
         if isinstance(num_envs, VectorEnv):
             if config is not None or seed is not None or num_threads is not None or overrides or info_keys:
                 raise ConfigError("give either an existing carpool.VectorEnv or construction arguments, not both")
@@ -112,10 +121,10 @@ class CarpoolVecEnv(VecEnv):
 
     # ------------------------------------------------------------ seeding
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Seeds for the next reset: env i gets the stream of (seed, i).
+        """Seeds for the next reset: env i gets the stream of (seed, i), or of
+        (seed + i, 0) with ``sb3_seeds=True``.
 
-        Returns ``[seed + i]`` as SB3 does (the engine derives per-env streams from
-        (seed, index) instead, which never alias across seeds). None: a random seed.
+        Returns ``[seed + i]`` as SB3 does. None: a random seed.
         """
         if seed is None:
             seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
@@ -124,7 +133,11 @@ class CarpoolVecEnv(VecEnv):
         return self._seeds
 
     def _reset_seed_arg(self) -> int | list[int | None] | None:
-        if self._base_seed is not None and self._seeds == [self._base_seed + i for i in range(self.num_envs)]:
+        if (
+            not self.sb3_seeds
+            and self._base_seed is not None
+            and self._seeds == [self._base_seed + i for i in range(self.num_envs)]
+        ):
             return self._base_seed
         if any(s is not None for s in self._seeds):
             return list(self._seeds)

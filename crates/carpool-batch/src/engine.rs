@@ -667,13 +667,14 @@ impl<T: BlockTask> Engine<T> {
     /// Every env's diagnostics of its current state, `N × diagnostic_names().len()`,
     /// row-major (see [`BlockTask::write_diagnostics`]).
     pub fn diagnostics(&self, out: &mut [f64]) -> Result<(), BatchError> {
+        self.refuse_if_poisoned("diagnostics")?;
         let nd = self.task.diagnostic_names().len();
         check_len("diagnostics", out.len(), self.num_envs * nd)?;
         if nd == 0 {
             return Ok(());
         }
-        for (i, (lane, row)) in self.lanes.iter().zip(out.chunks_exact_mut(nd)).enumerate() {
-            self.task.write_diagnostics(&self.blocks[i / LANES], i % LANES, lane, row);
+        for (i, (lane, row)) in self.state.lanes.iter().zip(out.chunks_exact_mut(nd)).enumerate() {
+            self.task.write_diagnostics(&self.state.blocks[i / LANES], i % LANES, lane, row);
         }
         Ok(())
     }

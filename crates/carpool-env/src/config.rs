@@ -49,6 +49,12 @@ pub struct RoadConfig {
     /// μ is the episode's friction with a saturating tire, 1 with the linear one.
     /// 0 (default): any road, whatever the speed.
     pub max_lateral_accel_fraction: f64,
+    /// Episode steps an open road keeps ahead of every start, at the top speed (with the
+    /// farthest preview): starts are drawn where that much road is left. Left out
+    /// (default): `max_episode_steps`. `gymnasium.make` sets it to the task's limit when
+    /// its `TimeLimit` takes over the time limit, so the starts stay the task's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_reserve_steps: Option<u32>,
 }
 
 impl Default for RoadConfig {
@@ -59,6 +65,7 @@ impl Default for RoadConfig {
             spec: RoadSpec::default(),
             min_max_curvature_1pm: None,
             max_lateral_accel_fraction: 0.0,
+            start_reserve_steps: None,
         }
     }
 }

@@ -9,9 +9,9 @@ use carpool_dynamics::tire::{MAX_FRICTION, MIN_FRICTION};
 use crate::EnvError;
 use crate::config::TaskConfig;
 use crate::controllers::{CONTROLLER_NAMES, ControllerKind};
-use crate::road::RoadSpec;
 use crate::limits::*;
 use crate::randomization::{Nominal, ParamDist, RandomizationConfig};
+use crate::road::RoadSpec;
 
 /// Checks that name their origin.
 struct Checker<'a> {
@@ -164,12 +164,14 @@ impl TaskConfig {
     fn check_controllers(&self, origin: &str) -> Result<(), EnvError> {
         for (name, gains) in &self.controllers {
             let key = format!("controllers.{name}");
-            let kind = ControllerKind::from_name(name)
-                .ok()
-                .filter(|k| k.name() == name)
-                .ok_or_else(|| {
-                    EnvError::invalid(origin, &key, name, &format!("unknown controller; one of {}", CONTROLLER_NAMES.join(", ")))
-                })?;
+            let kind = ControllerKind::from_name(name).ok().filter(|k| k.name() == name).ok_or_else(|| {
+                EnvError::invalid(
+                    origin,
+                    &key,
+                    name,
+                    &format!("unknown controller; one of {}", CONTROLLER_NAMES.join(", ")),
+                )
+            })?;
             for (gain, &value) in gains {
                 kind.check_gains(&[(gain.as_str(), value)])
                     .map_err(|e| EnvError::invalid(origin, &format!("{key}.{gain}"), Num(value), &e.to_string()))?;
@@ -197,6 +199,9 @@ impl TaskConfig {
                     ),
                 ));
             }
+        }
+        if let Some(steps) = self.road.start_reserve_steps {
+            c.count("road.start_reserve_steps", steps.into(), (1, MAX_EPISODE_STEPS.into()), "steps")?;
         }
         let fraction = self.road.max_lateral_accel_fraction;
         c.range("road.max_lateral_accel_fraction", fraction, (0.0, 2.0), " (0 = off; a fraction of μ·g)")?;

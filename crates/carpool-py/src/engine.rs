@@ -7,347 +7,19 @@
 //!
 //! The engine lives behind a `Mutex` in a frozen pyclass: a second Python thread
 //! calling into the same engine while one call is running gets a clear
-//! `RuntimeError` at once (never a deadlock), and the spec getters never block.
+//! `StateError` at once (never a deadlock), and the spec getters never block.
 
-use std::path::PathBuf;
 use std::sync::{Arc, Mutex, TryLockError};
 
 use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds, SpinBudget, StepBuffers};
-use carpool_env::config::{read_config_file, set_path};
-use carpool_env::{BlockTask, EnvError, EnvSpec, LaneKeeping, TaskConfig};
-use numpy::{
-    Element, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArray,
-    PyUntypedArrayMethods,
-};
-use pyo3::exceptions::PyRuntimeError;
+use carpool_env::{BlockTask, EnvSpec, LaneKeeping};
+use numpy::PyUntypedArray;
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
+use pyo3::types::{PyBool, PyInt};
 
+use crate::args::*;
 use crate::errors::{CoreError, ErrorKind, call_detached};
-
-// ---------------------------------------------------------------------------
-// Python values → TOML.
-
-fn describe(obj: &Bound<'_, PyAny>) -> String {
-    let repr = obj.repr().map(|r| r.to_string()).unwrap_or_else(|_| "<unrepresentable>".to_owned());
-    let ty = obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".to_owned());
-    format!("{repr} (type {ty})")
-}
-
-/// A Python value as a TOML value; `key` names it in errors.
-fn to_toml(obj: &Bound<'_, PyAny>, key: &str) -> PyResult<toml::Value> {
-    let py = obj.py();
-    if obj.is_none() {
-        return Err(CoreError::Config(format!("config key `{key}`: None is not a config value")).into());
-    }
-    if obj.is_instance_of::<PyBool>() {
-        return Ok(toml::Value::Boolean(obj.extract::<bool>()?));
-    }
-    if obj.is_instance_of::<PyInt>() {
-        let v = obj.extract::<i64>().map_err(|_| {
-            CoreError::Config(format!("config key `{key}`: integer {} does not fit in 64 bits", describe(obj)))
-        })?;
-        return Ok(toml::Value::Integer(v));
-    }
-    if obj.is_instance_of::<PyFloat>() {
-        return Ok(toml::Value::Float(obj.extract::<f64>()?));
-    }
-    if let Ok(s) = obj.cast::<PyString>() {
-        return Ok(toml::Value::String(s.to_string()));
-    }
-    if let Ok(d) = obj.cast::<PyDict>() {
-        let mut table = toml::Table::new();
-        for (k, v) in d.iter() {
-            let k = k.cast::<PyString>().map_err(|_| {
-                CoreError::Config(format!("config key `{key}`: table keys must be str, got {}", describe(&k)))
-            })?;
-            let k = k.to_string();
-            let v = to_toml(&v, &format!("{key}.{k}"))?;
-            table.insert(k, v);
-        }
-        return Ok(toml::Value::Table(table));
-    }
-    if obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() {
-        let mut items = Vec::new();
-        for (i, v) in obj.try_iter()?.enumerate() {
-            items.push(to_toml(&v?, &format!("{key}[{i}]"))?);
-        }
-        return Ok(toml::Value::Array(items));
-    }
-    // numpy scalars and arrays, os.PathLike.
-    let np = py.import("numpy")?;
-    if obj.is_instance(&np.getattr("generic")?)? || obj.is_instance(&np.getattr("ndarray")?)? {
-        return to_toml(&obj.call_method0("tolist")?, key);
-    }
-    if let Ok(p) = obj.extract::<PathBuf>() {
-        return Ok(toml::Value::String(p.to_string_lossy().into_owned()));
-    }
-    Err(CoreError::Config(format!(
-        "config key `{key}`: {} is not a config value (use bool, int, float, str, list or dict)",
-        describe(obj)
-    ))
-    .into())
-}
-
-/// Applies one override; a dict value merges key by key (dotted paths below `key`),
-/// except a dict with a `kind` key (a tagged table such as a road spec), which
-/// replaces the table at `key` whole.
-fn apply_override(table: &mut toml::Table, key: &str, value: &Bound<'_, PyAny>) -> PyResult<()> {
-    if let Ok(d) = value.cast::<PyDict>()
-        && !d.contains("kind")?
-        && !d.is_empty()
-    {
-        for (k, v) in d.iter() {
-            let k = k.cast::<PyString>().map_err(|_| {
-                CoreError::Config(format!("config key `{key}`: table keys must be str, got {}", describe(&k)))
-            })?;
-            apply_override(table, &format!("{key}.{k}"), &v)?;
-        }
-        return Ok(());
-    }
-    let v = to_toml(value, key)?;
-    set_path(table, key, v).map_err(CoreError::from)?;
-    Ok(())
-}
-
-/// The task config and the overrides to set on top of it: `(origin, config table,
-/// overrides table)`. The config is a built-in task id, a path, a dict, TOML text or the
-/// default; the overrides, a dict of dotted keys or nested dicts, become one table
-/// merged later by [`carpool_env::splits::merge_table`].
-fn resolve_config(
-    config: Option<&Bound<'_, PyAny>>,
-    toml_text: Option<&str>,
-    overrides: Option<&Bound<'_, PyAny>>,
-) -> PyResult<(String, toml::Table, toml::Table)> {
-    let (origin, table) = match (config, toml_text) {
-        (Some(_), Some(_)) => {
-            return Err(CoreError::Config("give `config` or `toml`, not both".into()).into());
-        }
-        (None, Some(text)) => {
-            let t: toml::Table = toml::from_str(text)
-                .map_err(|e| CoreError::from(EnvError::Config { origin: "toml".into(), message: e.to_string() }))?;
-            ("toml".to_owned(), t)
-        }
-        (None, None) => ("config".to_owned(), toml::Table::new()),
-        (Some(c), None) if c.is_none() => ("config".to_owned(), toml::Table::new()),
-        (Some(c), None) => {
-            let builtin = c.cast::<PyString>().ok().and_then(|s| carpool_env::tasks::builtin(&s.to_string()));
-            if let Some(task) = builtin {
-                let origin = format!("{} ({})", task.id, task.file);
-                let t: toml::Table = toml::from_str(task.toml).map_err(|e| {
-                    CoreError::from(EnvError::Config { origin: origin.clone(), message: e.to_string() })
-                })?;
-                (origin, t)
-            } else if let Ok(d) = c.cast::<PyDict>() {
-                match to_toml(d.as_any(), "config")? {
-                    toml::Value::Table(t) => ("config".to_owned(), t),
-                    _ => unreachable!("a dict converts to a table"),
-                }
-            } else if let Ok(p) = c.extract::<PathBuf>() {
-                let origin = p.display().to_string();
-                // Capped: `/dev/zero` or a huge file is an error, not an abort.
-                let text = read_config_file(&p).map_err(CoreError::from)?;
-                let t: toml::Table = toml::from_str(&text).map_err(|e| {
-                    CoreError::from(EnvError::Config { origin: origin.clone(), message: e.to_string() })
-                })?;
-                (origin, t)
-            } else {
-                return Err(CoreError::InputType(format!(
-                    "`config` must be None, a path to a TOML file or a dict, got {}",
-                    describe(c)
-                ))
-                .into());
-            }
-        }
-    };
-    let mut over = toml::Table::new();
-    let mut origin = origin;
-    if let Some(o) = overrides.filter(|o| !o.is_none()) {
-        let d = o.cast::<PyDict>().map_err(|_| {
-            CoreError::InputType(format!("`overrides` must be a dict of config keys, got {}", describe(o)))
-        })?;
-        if !d.is_empty() {
-            // A bad key may come from either: the errors say both.
-            origin = format!("{origin} (with overrides)");
-        }
-        for (k, v) in d.iter() {
-            let k = k
-                .cast::<PyString>()
-                .map_err(|_| CoreError::Config(format!("override keys must be str, got {}", describe(&k))))?
-                .to_string();
-            apply_override(&mut over, &k, &v)?;
-        }
-    }
-    Ok((origin, table, over))
-}
-
-/// The task of `table` (from `origin`), resolved to `split` when one is named, with the
-/// overrides set on top; and the splits of the task as written.
-fn build_config(
-    origin: &str,
-    mut table: toml::Table,
-    over: &toml::Table,
-    split: Option<&str>,
-) -> Result<(TaskConfig, std::collections::BTreeMap<String, carpool_env::splits::Split>), CoreError> {
-    use carpool_env::splits::merge_table;
-    match split {
-        None => {
-            merge_table(&mut table, over);
-            let cfg = TaskConfig::from_table(origin, table)?;
-            let splits = cfg.splits.clone();
-            Ok((cfg, splits))
-        }
-        Some(name) => {
-            let task = TaskConfig::from_table(origin, table)?;
-            let mut resolved = task.with_split(origin, name)?.to_table();
-            merge_table(&mut resolved, over);
-            Ok((TaskConfig::from_table(&format!("{origin}, split {name}"), resolved)?, task.splits))
-        }
-    }
-}
-
-// ---------------------------------------------------------------------------
-// Array checks (GIL held).
-
-fn shape_str(shape: &[usize]) -> String {
-    match shape {
-        [n] => format!("({n},)"),
-        _ => format!("({})", shape.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")),
-    }
-}
-
-/// `obj` as an array of exactly `T`, `shape`, C-contiguous.
-fn checked_array<'py, T: Element>(
-    obj: &Bound<'py, PyAny>,
-    name: &str,
-    shape: &[usize],
-) -> PyResult<Bound<'py, PyArrayDyn<T>>> {
-    let py = obj.py();
-    let untyped = obj
-        .cast::<PyUntypedArray>()
-        .map_err(|_| CoreError::InputType(format!("`{name}` must be a numpy array, got {}", describe(obj))))?;
-    let want = numpy::dtype::<T>(py);
-    let got = untyped.dtype();
-    if !got.is_equiv_to(&want) {
-        return Err(CoreError::InputType(format!(
-            "`{name}` must have dtype {}, got dtype {}",
-            want.str().map(|s| s.to_string()).unwrap_or_default(),
-            got.str().map(|s| s.to_string()).unwrap_or_default()
-        ))
-        .into());
-    }
-    if untyped.shape() != shape {
-        return Err(CoreError::Input(format!(
-            "`{name}` must have shape {}, got {}",
-            shape_str(shape),
-            shape_str(untyped.shape())
-        ))
-        .into());
-    }
-    if !untyped.is_c_contiguous() {
-        return Err(CoreError::Input(format!(
-            "`{name}` must be C-contiguous (row-major, no strides); got a non-contiguous array, \
-             pass numpy.ascontiguousarray({name})"
-        ))
-        .into());
-    }
-    Ok(untyped.cast::<PyArrayDyn<T>>()?.clone())
-}
-
-fn readonly<'py, T: Element>(
-    obj: &Bound<'py, PyAny>,
-    name: &str,
-    shape: &[usize],
-) -> PyResult<PyReadonlyArrayDyn<'py, T>> {
-    checked_array::<T>(obj, name, shape)?.try_readonly().map_err(|e| {
-        CoreError::Input(format!("`{name}` cannot be read: {e} (does it overlap an output array?)")).into()
-    })
-}
-
-fn readwrite<'py, T: Element>(
-    obj: &Bound<'py, PyAny>,
-    name: &str,
-    shape: &[usize],
-) -> PyResult<PyReadwriteArrayDyn<'py, T>> {
-    checked_array::<T>(obj, name, shape)?.try_readwrite().map_err(|e| {
-        CoreError::Input(format!("`{name}` cannot be written: {e} (read-only, or overlapping another argument)")).into()
-    })
-}
-
-fn slice_mut<'a, T: Element>(a: &'a mut PyReadwriteArrayDyn<'_, T>, name: &str) -> PyResult<&'a mut [T]> {
-    a.as_slice_mut().map_err(|_| CoreError::Input(format!("`{name}` must be C-contiguous")).into())
-}
-
-fn opt_readwrite<'py, T: Element>(
-    obj: Option<&Bound<'py, PyAny>>,
-    name: &str,
-    shape: &[usize],
-) -> PyResult<Option<PyReadwriteArrayDyn<'py, T>>> {
-    obj.filter(|o| !o.is_none()).map(|o| readwrite::<T>(o, name, shape)).transpose()
-}
-
-fn opt_slice_mut<'a, T: Element>(
-    a: &'a mut Option<PyReadwriteArrayDyn<'_, T>>,
-    name: &str,
-) -> PyResult<Option<&'a mut [T]>> {
-    a.as_mut().map(|a| slice_mut(a, name)).transpose()
-}
-
-fn seed_u64(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<u64> {
-    if obj.is_instance_of::<PyBool>() {
-        return Err(CoreError::InputType(format!("`{what}` must be an int, got {}", describe(obj))).into());
-    }
-    obj.extract::<u64>().map_err(|_| {
-        if obj.extract::<i128>().is_ok() {
-            CoreError::Input(format!("`{what}` must be an int in [0, 2**64), got {}", describe(obj))).into()
-        } else {
-            CoreError::InputType(format!("`{what}` must be an int, got {}", describe(obj))).into()
-        }
-    })
-}
-
-/// One spin budget, µs: a finite number in [0, SpinBudget::MAX_US], rounded to whole µs.
-fn spin_value(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<u32> {
-    let v: f64 = if obj.is_instance_of::<PyBool>() { None } else { obj.extract::<f64>().ok() }.ok_or_else(|| {
-        CoreError::InputType(format!(
-            "`{what}` must be a number of microseconds, a pair (helper_us, caller_us) or None, got {}",
-            describe(obj)
-        ))
-    })?;
-    let max = f64::from(SpinBudget::MAX_US);
-    if !(v.is_finite() && (0.0..=max).contains(&v)) {
-        return Err(CoreError::Config(format!(
-            "`{what}` must be between 0 and {max} µs (0: sleep at once; a wake-up costs tens of µs, so longer \
-             spinning only burns a core), got {}",
-            describe(obj)
-        ))
-        .into());
-    }
-    Ok(v.round() as u32)
-}
-
-/// `spin_us`: None (the defaults), one number (both sides) or `(helper_us, caller_us)`.
-fn spin_budget(spin_us: Option<&Bound<'_, PyAny>>) -> PyResult<SpinBudget> {
-    let Some(s) = spin_us.filter(|s| !s.is_none()) else {
-        return Ok(SpinBudget::default());
-    };
-    if s.is_instance_of::<PyList>() || s.is_instance_of::<PyTuple>() {
-        let items: Vec<Bound<'_, PyAny>> = s.try_iter()?.collect::<PyResult<_>>()?;
-        let [helper, caller] = items.as_slice() else {
-            return Err(CoreError::Config(format!(
-                "`spin_us` as a sequence must be (helper_us, caller_us), got {} items: {}",
-                items.len(),
-                describe(s)
-            ))
-            .into());
-        };
-        return Ok(SpinBudget {
-            helper_us: spin_value(helper, "spin_us[0]")?,
-            caller_us: spin_value(caller, "spin_us[1]")?,
-        });
-    }
-    Ok(SpinBudget::uniform(spin_value(s, "spin_us")?))
-}
+use crate::task_config::{build_config, describe, resolve_config};
 
 // ---------------------------------------------------------------------------
 // The engine.
@@ -395,7 +67,7 @@ impl BatchEngine {
         let guard = match self.engine.try_lock() {
             Ok(g) => g,
             Err(TryLockError::WouldBlock) => {
-                return Err(PyRuntimeError::new_err(
+                return Err(ErrorKind::State.err(
                     "the engine is busy: another thread is inside a call on it; an engine must not be \
                      used from two threads at once",
                 ));
@@ -654,7 +326,7 @@ impl BatchEngine {
         let engine = guard.as_mut().expect("checked open");
         let s = slice_mut(&mut a, "out")?;
         let r = call_detached(py, move || engine.diagnostics(s));
-        self.watch(py, r)
+        self.watch(py, guard.as_ref(), r)
     }
 
     /// Steps taken in each env's current episode into `out` (uint32 (N,)).
@@ -714,7 +386,7 @@ impl BatchEngine {
                 Ok(())
             }
             Err(TryLockError::WouldBlock) => {
-                Err(PyRuntimeError::new_err("cannot close the engine while another thread is inside a call on it"))
+                Err(ErrorKind::State.err("cannot close the engine while another thread is inside a call on it"))
             }
         }
     }
@@ -849,6 +521,17 @@ impl BatchEngine {
     }
 }
 
+/// `builtin_task_config(id)`: the built-in task `id` as resolved TOML (every key, with its
+/// splits), without building it; `ConfigError` naming the id when there is none.
+#[pyfunction]
+fn builtin_task_config(id: &str) -> PyResult<String> {
+    let task = carpool_env::tasks::builtin(id).ok_or_else(|| {
+        let known: Vec<&str> = carpool_env::tasks::BUILTIN_TASKS.iter().map(|t| t.id).collect();
+        CoreError::Config(format!("no built-in task {id:?}; built-in: {}", known.join(", ")))
+    })?;
+    Ok(task.config().map_err(CoreError::from)?.to_toml_string())
+}
+
 /// Status bits of the lane-keeping task.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<BatchEngine>()?;
@@ -860,6 +543,8 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DIAGNOSTIC_NAMES", carpool_env::lane_keeping::DIAGNOSTIC_NAMES.to_vec())?;
     let tasks: Vec<(&str, &str)> = carpool_env::tasks::BUILTIN_TASKS.iter().map(|t| (t.id, t.file)).collect();
     m.add("BUILTIN_TASKS", tasks)?;
+    m.add("MAX_EPISODE_STEPS", carpool_env::limits::MAX_EPISODE_STEPS)?;
+    m.add_function(wrap_pyfunction!(builtin_task_config, m)?)?;
     m.add("REQUIRED_SPLITS", carpool_env::splits::REQUIRED_SPLITS.to_vec())?;
     Ok(())
 }

@@ -6,6 +6,7 @@
 //! ├── InputError(CarpoolError, ValueError)       bad array or value (NaN, shape, range)
 //! ├── InputTypeError(CarpoolError, TypeError)    wrong dtype or Python type
 //! ├── ClosedError(CarpoolError, RuntimeError)    use of a closed object
+//! ├── StateError(CarpoolError, RuntimeError)     a call the object's state does not allow
 //! └── InternalError(CarpoolError, RuntimeError)  a Rust panic, caught
 //! ```
 //!
@@ -43,6 +44,8 @@ pub enum ErrorKind {
     InputType,
     /// `ClosedError(CarpoolError, RuntimeError)`.
     Closed,
+    /// `StateError(CarpoolError, RuntimeError)`.
+    State,
     /// `InternalError(CarpoolError, RuntimeError)`.
     Internal,
 }
@@ -79,6 +82,14 @@ static CLOSED_ERROR: Subclass = Subclass {
     builtin: |py| py.get_type::<PyRuntimeError>(),
     cell: PyOnceLock::new(),
 };
+static STATE_ERROR: Subclass = Subclass {
+    name: "StateError",
+    doc: "A call the object's state does not allow: step() before reset(), a masked first \
+          reset(), step_wait() without step_async(), an engine in use by another thread \
+          (also a RuntimeError).",
+    builtin: |py| py.get_type::<PyRuntimeError>(),
+    cell: PyOnceLock::new(),
+};
 static INTERNAL_ERROR: Subclass = Subclass {
     name: "InternalError",
     doc: "A bug inside carpool: a Rust panic, caught at the boundary (also a RuntimeError).",
@@ -108,6 +119,7 @@ impl ErrorKind {
             Self::Input => &INPUT_ERROR,
             Self::InputType => &INPUT_TYPE_ERROR,
             Self::Closed => &CLOSED_ERROR,
+            Self::State => &STATE_ERROR,
             Self::Internal => &INTERNAL_ERROR,
         }
     }
@@ -131,7 +143,14 @@ impl ErrorKind {
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add("CarpoolError", py.get_type::<CarpoolError>())?;
-    for kind in [ErrorKind::Config, ErrorKind::Input, ErrorKind::InputType, ErrorKind::Closed, ErrorKind::Internal] {
+    for kind in [
+        ErrorKind::Config,
+        ErrorKind::Input,
+        ErrorKind::InputType,
+        ErrorKind::Closed,
+        ErrorKind::State,
+        ErrorKind::Internal,
+    ] {
         m.add(kind.class().name, kind.type_object(py)?)?;
     }
     Ok(())

@@ -3,12 +3,14 @@
 //! Thin by design: convert arguments, release the GIL, call the carpool crates,
 //! map their typed errors to Python exceptions ([`errors`]). No physics here.
 
+pub mod args;
 pub mod controllers;
 pub mod dynamics;
 pub mod engine;
 pub mod errors;
 pub mod infos;
 pub mod render;
+pub mod task_config;
 
 use pyo3::prelude::*;
 

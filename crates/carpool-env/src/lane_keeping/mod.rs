@@ -189,7 +189,8 @@ impl LaneKeeping {
             _ => top_speed,
         };
         let max_preview = config.observation.preview_distances_m.iter().copied().fold(0.0, f64::max);
-        let start_reserve_m = f64::from(config.max_episode_steps) * config.dt_s * top_speed + max_preview + 5.0;
+        let reserve_steps = config.road.start_reserve_steps.unwrap_or(config.max_episode_steps);
+        let start_reserve_m = f64::from(reserve_steps) * config.dt_s * top_speed + max_preview + 5.0;
         let period = PeriodIntegrator {
             integrator: config.integrator,
             substeps: config.substeps,

@@ -243,10 +243,13 @@ impl RoadSpec {
     /// Checks the values that size a road, before anything is read, drawn or allocated: the
     /// lane width and spacing of every kind, and a generated road's length and pieces.
     pub fn check_sizes(&self) -> Result<(), RoadError> {
-        match self {
-            RoadSpec::Segments { lane_width_m, ds_m, .. } | RoadSpec::Csv { lane_width_m, ds_m, .. } => {
-                check_lane_and_spacing(*lane_width_m, *ds_m)
-            }
+        check_lane_and_spacing(self.lane_width_m(), self.ds_m())?;
+        self.generator().map_or(Ok(()), |g| g.validate(self.ds_m()))
+    }
+
+    /// The generator of a generated road (None for a fixed one).
+    fn generator(&self) -> Option<Generator> {
+        match *self {
             RoadSpec::Generated {
                 length_m,
                 max_curvature_1pm,
@@ -254,20 +257,23 @@ impl RoadSpec {
                 min_segment_length_m,
                 max_segment_length_m,
                 straight_probability,
-                lane_width_m,
-                ds_m,
-            } => {
-                check_lane_and_spacing(*lane_width_m, *ds_m)?;
-                Generator {
-                    length_m: *length_m,
-                    max_curvature_1pm: *max_curvature_1pm,
-                    max_curvature_rate_1pm2: *max_curvature_rate_1pm2,
-                    min_segment_length_m: *min_segment_length_m,
-                    max_segment_length_m: *max_segment_length_m,
-                    straight_probability: *straight_probability,
-                }
-                .validate(*ds_m)
-            }
+                ..
+            } => Some(Generator {
+                length_m,
+                max_curvature_1pm,
+                max_curvature_rate_1pm2,
+                min_segment_length_m,
+                max_segment_length_m,
+                straight_probability,
+            }),
+            _ => None,
+        }
+    }
+
+    /// The requested table spacing of roads built from this spec, m.
+    pub fn ds_m(&self) -> f64 {
+        match self {
+            RoadSpec::Segments { ds_m, .. } | RoadSpec::Csv { ds_m, .. } | RoadSpec::Generated { ds_m, .. } => *ds_m,
         }
     }
 
@@ -324,26 +330,9 @@ impl RoadSpec {
                 let closure = if *closed { Closure::Spread } else { Closure::Open };
                 Road::from_pieces(start, &pieces, *ds_m, *lane_width_m, closure, "point pieces")
             }
-            RoadSpec::Generated {
-                length_m,
-                max_curvature_1pm,
-                max_curvature_rate_1pm2,
-                min_segment_length_m,
-                max_segment_length_m,
-                straight_probability,
-                lane_width_m,
-                ds_m,
-            } => {
-                check_lane_and_spacing(*lane_width_m, *ds_m)?;
-                let generator = Generator {
-                    length_m: *length_m,
-                    max_curvature_1pm: *max_curvature_1pm,
-                    max_curvature_rate_1pm2: *max_curvature_rate_1pm2,
-                    min_segment_length_m: *min_segment_length_m,
-                    max_segment_length_m: *max_segment_length_m,
-                    straight_probability: *straight_probability,
-                };
-                generator.validate(*ds_m)?;
+            RoadSpec::Generated { lane_width_m, ds_m, .. } => {
+                self.check_sizes()?;
+                let generator = self.generator().expect("a generated road has a generator");
                 let pieces = generator.draw_pieces(rng);
                 Road::from_pieces(
                     StartPose::default(),

@@ -47,8 +47,10 @@ def test_make_wrappers_do_not_warn_over_an_episode():
 
 @pytest.mark.parametrize("limit", [1200, 1000, 30])
 def test_make_max_episode_steps_is_the_one_limit_in_force(limit):
-    """Above the task's 1000 too: the engine does not cut at its own limit under make."""
-    env = gymnasium.make("carpool/LaneKeepingNominal-v0", max_episode_steps=limit)
+    """Above the task's 1000 too: the engine does not cut at its own limit under make.
+    (An open road keeps the task's 1000 steps of road ahead of a start unless told more.)"""
+    more_road = {"road.start_reserve_steps": limit} if limit > 1000 else {}
+    env = gymnasium.make("carpool/LaneKeepingNominal-v0", max_episode_steps=limit, **more_road)
     policy = carpool.controllers.make("lqr", env.unwrapped)
     obs, _ = env.reset(seed=0)
     for steps in range(1, 2000):

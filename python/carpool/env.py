@@ -204,7 +204,10 @@ def gymnasium_entry_point(**kwargs: Any) -> LaneKeepingEnv:
     the largest a config allows (``MAX_EPISODE_STEPS``) and the ``TimeLimit`` is the one
     time limit in force: the one asked for. The starts on an open road stay the task's
     (``road.start_reserve_steps`` is set to its limit), so ``gymnasium.make(id)`` runs the
-    same episodes as :class:`LaneKeepingEnv`. ``gymnasium.make_vec`` passes the limit to
+    same episodes as :class:`LaneKeepingEnv`; for episodes longer than the task's on an
+    open road, ask for the road too (``gymnasium.make(id, max_episode_steps=1200,
+    **{"road.start_reserve_steps": 1200})``), or the road's end may truncate them first.
+    ``gymnasium.make_vec`` passes the limit to
     :class:`carpool.VectorEnv` instead, whose engine applies it.
 
     Args:

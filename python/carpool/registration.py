@@ -28,7 +28,8 @@ LaneKeepingHard-v0), and ``max_episode_steps=M`` sets the one time limit in forc
 ``gymnasium.make(id, max_episode_steps=M)`` wraps Gymnasium's ``TimeLimit(M)`` around an
 env whose engine does not cut episodes itself (:func:`carpool.env.gymnasium_entry_point`;
 ``M = -1``: no limit), and ``gymnasium.make_vec(id, ..., max_episode_steps=M)`` passes
-``M`` to the engine of the :class:`carpool.VectorEnv`.
+``M`` to the engine of the :class:`carpool.VectorEnv`. On an open road, episodes longer
+than the task's also need ``road.start_reserve_steps=M`` (road kept ahead of a start).
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@
 
 use crate::integrate::{OdeState, OdeSystem};
 use crate::math::{SinCos, atan, tan};
-use crate::tire::{FialaAxle, TireModel, static_axle_loads_n};
+use crate::tire::{FialaAxle, GRAVITY_MPS2, TireModel};
 use crate::{DynamicsError, Integrator, Real, VehicleParams};
 
 /// State of the dynamic model.
@@ -95,18 +95,7 @@ impl Chassis<f64> {
     /// From validated parameters and the tire–road friction coefficient μ (> 0), which
     /// only the saturating tire reads.
     pub fn with_friction(p: &VehicleParams, friction: f64) -> Self {
-        let (load_front_n, load_rear_n) = static_axle_loads_n(p);
-        Self {
-            lf_m: p.lf_m,
-            lr_m: p.lr_m,
-            c_front: p.c_alpha_front_n_per_rad,
-            c_rear: p.c_alpha_rear_n_per_rad,
-            inv_mass: 1.0 / p.mass_kg,
-            inv_yaw_inertia: 1.0 / p.yaw_inertia_kgm2,
-            inv_wheelbase: 1.0 / p.wheelbase_m(),
-            front_grip: FialaAxle::new(p.c_alpha_front_n_per_rad, load_front_n, friction),
-            rear_grip: FialaAxle::new(p.c_alpha_rear_n_per_rad, load_rear_n, friction),
-        }
+        Chassis::from_parts(&ChassisParts::of(p, friction))
     }
 
     /// Every lane of a lane group set to these constants.
@@ -123,6 +112,69 @@ impl Chassis<f64> {
             inv_wheelbase: T::splat(self.inv_wheelbase),
             front_grip: axle(&self.front_grip),
             rear_grip: axle(&self.rear_grip),
+        }
+    }
+}
+
+/// The parameters a [`Chassis`] is built from, as numbers of type `T` (plain, or
+/// [`crate::dual::Dual`]s seeded for the derivatives of a step).
+#[derive(Debug, Clone, Copy)]
+pub struct ChassisParts<T> {
+    /// m, kg.
+    pub mass_kg: T,
+    /// Iz, kg·m².
+    pub yaw_inertia_kgm2: T,
+    /// lf, m.
+    pub lf_m: T,
+    /// lr, m.
+    pub lr_m: T,
+    /// Cαf, N/rad.
+    pub c_alpha_front_n_per_rad: T,
+    /// Cαr, N/rad.
+    pub c_alpha_rear_n_per_rad: T,
+    /// μ of the saturating tire (> 0).
+    pub friction: T,
+}
+
+impl ChassisParts<f64> {
+    /// The parts of validated parameters with friction coefficient `friction`.
+    pub fn of(p: &VehicleParams, friction: f64) -> Self {
+        Self {
+            mass_kg: p.mass_kg,
+            yaw_inertia_kgm2: p.yaw_inertia_kgm2,
+            lf_m: p.lf_m,
+            lr_m: p.lr_m,
+            c_alpha_front_n_per_rad: p.c_alpha_front_n_per_rad,
+            c_alpha_rear_n_per_rad: p.c_alpha_rear_n_per_rad,
+            friction,
+        }
+    }
+}
+
+impl<T: Real> Chassis<T> {
+    /// The constants of `parts`: the static axle loads m·g·lr/L, m·g·lf/L (§6) and the
+    /// reciprocals. The one place they are computed, for plain numbers and duals alike
+    /// (the operations of [`crate::tire::static_axle_loads_n`] and [`FialaAxle::new`], in their order).
+    #[inline(always)]
+    pub fn from_parts(parts: &ChassisParts<T>) -> Self {
+        let one = T::splat(1.0);
+        let weight = parts.mass_kg * T::splat(GRAVITY_MPS2);
+        let wheelbase = parts.lf_m + parts.lr_m;
+        let (load_front_n, load_rear_n) = (weight * parts.lr_m / wheelbase, weight * parts.lf_m / wheelbase);
+        let axle = |c: T, load: T| {
+            let grip_n = parts.friction * load;
+            FialaAxle { grip_n, inv_slide_tan: c / (T::splat(3.0) * grip_n) }
+        };
+        Self {
+            lf_m: parts.lf_m,
+            lr_m: parts.lr_m,
+            c_front: parts.c_alpha_front_n_per_rad,
+            c_rear: parts.c_alpha_rear_n_per_rad,
+            inv_mass: one / parts.mass_kg,
+            inv_yaw_inertia: one / parts.yaw_inertia_kgm2,
+            inv_wheelbase: one / wheelbase,
+            front_grip: axle(parts.c_alpha_front_n_per_rad, load_front_n),
+            rear_grip: axle(parts.c_alpha_rear_n_per_rad, load_rear_n),
         }
     }
 }

@@ -54,4 +54,12 @@ pub enum SimulateError {
     /// An element of an input array was NaN, infinite or out of range.
     #[error("`{what}`[{row}, {col}] = {}: {reason}", Num(*.value))]
     BadElement { what: &'static str, row: usize, col: usize, value: f64, reason: &'static str },
+    /// A per-row value of a batch (a vehicle, a friction) was invalid.
+    #[error("`{what}`[{row}]: {source}")]
+    InRow {
+        what: &'static str,
+        row: usize,
+        #[source]
+        source: DynamicsError,
+    },
 }

@@ -8,6 +8,8 @@
 //! * [`linear`]: the linearized lateral model, its A/B matrices and the understeer
 //!   gradient (§4).
 //! * [`integrate`]: forward Euler and classic RK4 with sub-steps.
+//! * [`jacobian`]: one period of a batch with its exact derivatives, by the forward-mode
+//!   [`dual`] numbers (§8).
 //! * [`textfile`]: reading config files with a size cap.
 //!
 //! Every model is written once, generic over [`Real`], so the same code runs one
@@ -15,9 +17,11 @@
 //! with identical bits: no fused multiply-add, no libm inside the models.
 
 pub mod ackermann;
+pub mod dual;
 pub mod dynamic;
 pub mod error;
 pub mod integrate;
+pub mod jacobian;
 pub mod kinematic;
 pub mod lanes;
 pub mod linear;

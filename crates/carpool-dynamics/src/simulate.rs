@@ -1,13 +1,13 @@
 //! Open-loop trajectories of any model: each input row is held for one period `dt_s`.
 
 use crate::dynamic::{
-    Chassis, DynamicState, FialaTire, HeldDynamics, HeldInput, LinearTire, LowSpeedBlend, Steer, TireLaw,
+    Chassis, ChassisParts, DynamicState, FialaTire, HeldDynamics, HeldInput, LinearTire, LowSpeedBlend, Steer, TireLaw,
 };
 use crate::integrate::Integrator;
 use crate::kinematic::{self, KinematicInput, KinematicState};
-use crate::linear::LinearModel;
+use crate::linear;
 use crate::tire::{TireModel, validate_friction};
-use crate::{DynamicsError, SimulateError, VehicleParams};
+use crate::{DynamicsError, Real, SimulateError, VehicleParams};
 
 /// Which vehicle model to integrate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -99,17 +99,8 @@ fn check_finite(what: &'static str, values: &[f64], cols: usize) -> Result<(), S
     }
 }
 
-/// Integrates `model` from `x0` through the rows of `inputs` (row-major, one row per
-/// period). Returns `(T+1) × n_states` values, row-major, the first row `x0`.
-/// Steering inputs beyond ±`max_steer_rad` are clipped.
-pub fn simulate(
-    model: Model,
-    vehicle: &VehicleParams,
-    x0: &[f64],
-    inputs: &[f64],
-    opts: &SimulateOptions,
-) -> Result<Vec<f64>, SimulateError> {
-    vehicle.validate()?;
+/// Checks the vehicle-independent options of a request for `model`.
+pub(crate) fn check_options(model: Model, opts: &SimulateOptions) -> Result<(), SimulateError> {
     opts.blend.validate()?;
     if !(opts.dt_s.is_finite() && opts.dt_s > 0.0) {
         return Err(DynamicsError::NotPositive { field: "dt_s", value: opts.dt_s }.into());
@@ -136,15 +127,18 @@ pub fn simulate(
         }
         .into());
     }
-    let (ns, ni) = (model.state_names().len(), model.input_names().len());
-    if x0.len() != ns {
-        return Err(SimulateError::Shape { what: "x0", expected: ns, got: x0.len() });
-    }
-    if !inputs.len().is_multiple_of(ni) {
-        return Err(SimulateError::Shape { what: "inputs", expected: ni, got: inputs.len() });
-    }
-    check_finite("x0", x0, ns)?;
-    check_finite("inputs", inputs, ni)?;
+    Ok(())
+}
+
+/// Checks that the rows of `inputs` (`ni` columns) are finite and drive forwards.
+pub(crate) fn check_inputs(
+    model: Model,
+    opts: &SimulateOptions,
+    what: &'static str,
+    inputs: &[f64],
+    ni: usize,
+) -> Result<(), SimulateError> {
+    check_finite(what, inputs, ni)?;
     let speed_must_be_positive = match model {
         Model::Kinematic => false,
         Model::Dynamic => !opts.blend.enabled(),
@@ -160,62 +154,129 @@ pub fn simulate(
             } else {
                 "must be >= 0"
             };
-            return Err(SimulateError::BadElement { what: "inputs", row, col: 0, value: u[0], reason });
+            return Err(SimulateError::BadElement { what, row, col: 0, value: u[0], reason });
         }
     }
+    Ok(())
+}
+
+/// Integrates `model` from `x0` through the rows of `inputs` (row-major, one row per
+/// period). Returns `(T+1) × n_states` values, row-major, the first row `x0`.
+/// Steering inputs beyond ±`max_steer_rad` are clipped.
+pub fn simulate(
+    model: Model,
+    vehicle: &VehicleParams,
+    x0: &[f64],
+    inputs: &[f64],
+    opts: &SimulateOptions,
+) -> Result<Vec<f64>, SimulateError> {
+    vehicle.validate()?;
+    check_options(model, opts)?;
+    let (ns, ni) = (model.state_names().len(), model.input_names().len());
+    if x0.len() != ns {
+        return Err(SimulateError::Shape { what: "x0", expected: ns, got: x0.len() });
+    }
+    if !inputs.len().is_multiple_of(ni) {
+        return Err(SimulateError::Shape { what: "inputs", expected: ni, got: inputs.len() });
+    }
+    check_finite("x0", x0, ns)?;
+    check_inputs(model, opts, "inputs", inputs, ni)?;
 
     let mut out = Vec::with_capacity(x0.len() + inputs.len() / ni * ns);
     out.extend_from_slice(x0);
-    let (dt, n) = (opts.dt_s, opts.substeps);
-    let clip = |d: f64| vehicle.clip_steer(d);
-    // The linear tire reads `friction` as a stiffness factor (exact for the default 1).
-    let mut vehicle_used = *vehicle;
-    if opts.tire == TireModel::Linear {
-        vehicle_used.c_alpha_front_n_per_rad *= opts.friction;
-        vehicle_used.c_alpha_rear_n_per_rad *= opts.friction;
-    }
-    let vehicle = &vehicle_used;
-    match model {
-        Model::Kinematic => {
-            let mut s = KinematicState { x_m: x0[0], y_m: x0[1], yaw_rad: x0[2] };
-            for u in inputs.chunks_exact(ni) {
-                let held = KinematicInput::new(vehicle.lf_m, vehicle.lr_m, u[0], clip(u[1]), clip(u[2]));
-                s = opts.integrator.advance(s, dt, n, |x| kinematic::derivative(&held, &x));
-                out.extend_from_slice(&[s.x_m, s.y_m, s.yaw_rad]);
-            }
-        }
-        Model::Dynamic | Model::Linear => {
-            let mut s = DynamicState { x_m: x0[0], y_m: x0[1], yaw_rad: x0[2], vy_mps: x0[3], yaw_rate_radps: x0[4] };
-            let chassis = Chassis::with_friction(vehicle, opts.friction);
-            let (inv_blend, inv_relax) = (opts.blend.inv_blend_speed(), 1.0 / opts.blend.relaxation_s);
-            for u in inputs.chunks_exact(ni) {
-                let steer = clip(u[1]);
-                s = if model == Model::Dynamic {
-                    let held = HeldInput::new(&chassis, u[0], Steer::new(steer), inv_blend, inv_relax);
-                    match opts.tire {
-                        TireModel::Linear => advance(LinearTire, &chassis, &held, opts.integrator, s, dt, n),
-                        TireModel::Fiala => advance(FialaTire, &chassis, &held, opts.integrator, s, dt, n),
-                    }
-                } else {
-                    let lin = LinearModel::new(vehicle, u[0])?;
-                    opts.integrator.advance(s, dt, n, |x| lin.derivative(steer, &x))
-                };
-                out.extend_from_slice(&[s.x_m, s.y_m, s.yaw_rad, s.vy_mps, s.yaw_rate_radps]);
-            }
-        }
+    let held = PeriodVehicle::of(vehicle, opts.friction);
+    let mut s = [0.0; MAX_STATES];
+    s[..ns].copy_from_slice(x0);
+    for u in inputs.chunks_exact(ni) {
+        s = period(model, opts, &held, &s, u);
+        out.extend_from_slice(&s[..ns]);
     }
     Ok(out)
 }
 
+/// Most states of any model (the dynamic and linear models' five).
+pub const MAX_STATES: usize = 5;
+
+/// What one period of a model reads of the vehicle, as numbers of type `T` (plain, or
+/// duals seeded for the derivatives of a step, `crate::jacobian`).
+#[derive(Debug, Clone, Copy)]
+pub struct PeriodVehicle<T> {
+    /// Mass, inertia, geometry, stiffnesses and friction (as the task gives them: for
+    /// the linear tire [`period`] applies `friction` to the stiffnesses itself).
+    pub parts: ChassisParts<T>,
+    /// Largest road-wheel angle; steering beyond it is clipped, rad.
+    pub max_steer_rad: T,
+}
+
+impl PeriodVehicle<f64> {
+    /// From validated parameters and friction.
+    pub fn of(vehicle: &VehicleParams, friction: f64) -> Self {
+        Self { parts: ChassisParts::of(vehicle, friction), max_steer_rad: vehicle.max_steer_rad }
+    }
+}
+
+/// One period of `model` from state `x` (its first `n_states` entries) with input row
+/// `u` held, as [`simulate`] integrates it: the steering clipped to ±`max_steer_rad`,
+/// for the linear tire the stiffnesses times `friction`, then `substeps` steps of the
+/// integrator. Inputs must have been checked ([`check_options`], [`check_inputs`]).
+/// Written once over [`Real`], so that plain numbers and duals run the same code.
+#[inline(always)]
+pub fn period<T: Real>(
+    model: Model,
+    opts: &SimulateOptions,
+    vehicle: &PeriodVehicle<T>,
+    x: &[T; MAX_STATES],
+    u: &[T],
+) -> [T; MAX_STATES] {
+    let (dt, n) = (T::splat(opts.dt_s), opts.substeps);
+    let max = vehicle.max_steer_rad;
+    let clip = |d: T| d.clamp(-max, max);
+    let mut parts = vehicle.parts;
+    // The linear tire reads `friction` as a stiffness factor (exact for the default 1).
+    if opts.tire == TireModel::Linear {
+        parts.c_alpha_front_n_per_rad = parts.c_alpha_front_n_per_rad * parts.friction;
+        parts.c_alpha_rear_n_per_rad = parts.c_alpha_rear_n_per_rad * parts.friction;
+    }
+    let mut out = *x;
+    match model {
+        Model::Kinematic => {
+            let s = KinematicState { x_m: x[0], y_m: x[1], yaw_rad: x[2] };
+            let held = KinematicInput::new(parts.lf_m, parts.lr_m, u[0], clip(u[1]), clip(u[2]));
+            let s = opts.integrator.advance(s, dt, n, |x| kinematic::derivative(&held, &x));
+            out[..3].copy_from_slice(&[s.x_m, s.y_m, s.yaw_rad]);
+        }
+        Model::Dynamic | Model::Linear => {
+            let s = DynamicState { x_m: x[0], y_m: x[1], yaw_rad: x[2], vy_mps: x[3], yaw_rate_radps: x[4] };
+            let steer = clip(u[1]);
+            let s = if model == Model::Dynamic {
+                let chassis = Chassis::from_parts(&parts);
+                let (inv_blend, inv_relax) =
+                    (T::splat(opts.blend.inv_blend_speed()), T::splat(1.0 / opts.blend.relaxation_s));
+                let held = HeldInput::new(&chassis, u[0], Steer::new(steer), inv_blend, inv_relax);
+                match opts.tire {
+                    TireModel::Linear => advance(LinearTire, &chassis, &held, opts.integrator, s, dt, n),
+                    TireModel::Fiala => advance(FialaTire, &chassis, &held, opts.integrator, s, dt, n),
+                }
+            } else {
+                let (a, b) = linear::matrices(&parts, u[0]);
+                opts.integrator.advance(s, dt, n, |x| linear::derivative(&a, &b, u[0], steer, &x))
+            };
+            out = [s.x_m, s.y_m, s.yaw_rad, s.vy_mps, s.yaw_rate_radps];
+        }
+    }
+    out
+}
+
 /// One period of the dynamic model with tire law `tire`.
-fn advance<L: TireLaw>(
+#[inline(always)]
+fn advance<T: Real, L: TireLaw>(
     tire: L,
-    chassis: &Chassis<f64>,
-    held: &HeldInput<f64>,
+    chassis: &Chassis<T>,
+    held: &HeldInput<T>,
     integrator: Integrator,
-    s: DynamicState<f64>,
-    dt: f64,
+    s: DynamicState<T>,
+    dt: T,
     substeps: u32,
-) -> DynamicState<f64> {
+) -> DynamicState<T> {
     HeldDynamics { chassis, input: held, tire }.advance(integrator, s, dt, substeps)
 }

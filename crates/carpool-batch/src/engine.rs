@@ -522,6 +522,20 @@ impl<T: BlockTask> Engine<T> {
         Ok(())
     }
 
+    /// Every env's physics state and held inputs, `N × model_state_names().len()`,
+    /// row-major (see [`BlockTask::write_model_state`]).
+    pub fn model_states(&self, out: &mut [f64]) -> Result<(), BatchError> {
+        let nm = self.task.model_state_names().len();
+        check_len("model_states", out.len(), self.num_envs * nm)?;
+        if nm == 0 {
+            return Ok(());
+        }
+        for (i, (lane, row)) in self.lanes.iter().zip(out.chunks_exact_mut(nm)).enumerate() {
+            self.task.write_model_state(&self.blocks[i / LANES], i % LANES, lane, row);
+        }
+        Ok(())
+    }
+
     /// Every env's current parameters, `N × param_names().len()`, row-major.
     pub fn params(&self, out: &mut [f64]) -> Result<(), BatchError> {
         let np = self.task.param_names().len();

@@ -96,6 +96,16 @@ pub trait BlockTask: Send + Sync {
     /// Writes lane `index`'s diagnostics at its current state, in
     /// [`BlockTask::diagnostic_names`] order. Computed on demand, off the step path.
     fn write_diagnostics(&self, _block: &Self::Block, _index: usize, _lane: &Self::Lane, _out: &mut [f64]) {}
+
+    /// Names of the model-state columns that [`BlockTask::write_model_state`] reports
+    /// (none by default): what a model-based learner needs to differentiate a step.
+    fn model_state_names(&self) -> &[&'static str] {
+        &[]
+    }
+
+    /// Writes lane `index`'s physics state and held inputs, in
+    /// [`BlockTask::model_state_names`] order. Off the step path.
+    fn write_model_state(&self, _block: &Self::Block, _index: usize, _lane: &Self::Lane, _out: &mut [f64]) {}
 }
 
 const _: () = assert!(LANES <= 8, "skip masks are u8");

@@ -66,6 +66,13 @@ pub const PARAM_NAMES: [&str; VEHICLE_FIELDS.len() + EPISODE_FIELDS.len()] = {
 /// * `sideslip_rad`: the body sideslip angle β = atan(Vy / Vx), rad;
 /// * `lateral_error_m`, `heading_error_rad`: e_y and e_ψ of the vehicle on its road,
 ///   free of observation noise.
+/// The columns of [`BlockTask::write_model_state`]: the dynamic model's state (X, Y, ψ
+/// [m, m, rad], Vy [m/s], r [rad/s]), the speed Vx [m/s] and road-wheel angle δ [rad]
+/// held over the last period, and the actuator lag's per-period blend factor α ∈ (0, 1]
+/// (next δ = δ + α·(target − δ)).
+pub const MODEL_STATE_NAMES: [&str; 8] =
+    ["x_m", "y_m", "yaw_rad", "vy_mps", "yaw_rate_radps", "vx_mps", "steer_rad", "lag_alpha"];
+
 pub const DIAGNOSTIC_NAMES: [&str; 6] = [
     "lateral_accel_mps2",
     "front_utilization",
@@ -581,6 +588,25 @@ impl BlockTask for LaneKeeping {
 
     fn diagnostic_names(&self) -> &[&'static str] {
         &DIAGNOSTIC_NAMES
+    }
+
+    fn model_state_names(&self) -> &[&'static str] {
+        &MODEL_STATE_NAMES
+    }
+
+    fn write_model_state(&self, block: &LaneBlock, i: usize, _lane: &LaneState, out: &mut [f64]) {
+        let v = &block.vehicles;
+        let s = v.lane_state(i);
+        out[..MODEL_STATE_NAMES.len()].copy_from_slice(&[
+            s.x_m,
+            s.y_m,
+            s.yaw_rad,
+            s.vy_mps,
+            s.yaw_rate_radps,
+            v.vx_mps.lane(i),
+            v.steer_rad.lane(i),
+            block.lag_alpha.lane(i),
+        ]);
     }
 
     fn write_diagnostics(&self, block: &LaneBlock, i: usize, _lane: &LaneState, out: &mut [f64]) {

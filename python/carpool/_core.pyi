@@ -5,7 +5,7 @@ this module is the thin conversion layer. SI units throughout.
 """
 
 import os
-from typing import Final, TypeAlias
+from typing import Any, Final, TypeAlias
 
 import numpy as np
 import numpy.typing as npt
@@ -60,6 +60,38 @@ def derivative(
     """ẋ of ``model`` at ``state`` (n_states,) under one ``input`` row (n_inputs,)."""
 
 TIRE_MODELS: Final[list[str]]
+
+JACOBIAN_PARAMS: Final[list[str]]
+
+def step(
+    model: str,
+    vehicle: Any,
+    x: npt.ArrayLike,
+    u: npt.ArrayLike,
+    dt_s: float,
+    integrator: str | None = None,
+    substeps: int | None = None,
+    tire: str | None = None,
+    friction: Any = None,
+    blend_speed_mps: float | None = None,
+    relaxation_s: float | None = None,
+) -> npt.NDArray[np.float64]:
+    """One period of N vehicles: x (N, n_states), u (N, n_inputs) -> (N, n_states)."""
+
+def step_jacobians(
+    model: str,
+    vehicle: Any,
+    x: npt.ArrayLike,
+    u: npt.ArrayLike,
+    dt_s: float,
+    integrator: str | None = None,
+    substeps: int | None = None,
+    tire: str | None = None,
+    friction: Any = None,
+    blend_speed_mps: float | None = None,
+    relaxation_s: float | None = None,
+) -> dict[str, Any]:
+    """:func:`step` with ``x_next``, ``dx``, ``du`` and ``dparams`` (exact, forward-mode)."""
 
 def tire_force(
     tire: str,
@@ -175,6 +207,10 @@ class BatchEngine:
         """Every env's diagnostics of its current state into ``out`` (float64
         (N, len(diagnostic_names))): lateral acceleration, axle grip use, sideslip."""
 
+    def model_states(self, out: npt.NDArray[np.float64]) -> None:
+        """Every env's physics state and held inputs into ``out`` (float64
+        (N, len(model_state_names))): X, Y, ψ, Vy, r, Vx, δ, actuator lag factor."""
+
     def render(
         self,
         index: int,
@@ -240,6 +276,8 @@ class BatchEngine:
     def param_names(self) -> list[str]: ...
     @property
     def diagnostic_names(self) -> list[str]: ...
+    @property
+    def model_state_names(self) -> list[str]: ...
     @property
     def split(self) -> str | None:
         """The split the task was resolved to (None: the task as written)."""

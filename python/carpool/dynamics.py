@@ -29,7 +29,7 @@ dict with exactly the keys of :data:`VEHICLE_KEYS`. Steering inputs beyond
 from __future__ import annotations
 
 import os
-from typing import Final, Union
+from typing import Any, Final, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -118,6 +118,89 @@ def simulate(
     """
     return _core.simulate(
         model, vehicle, x0, inputs, dt_s, integrator, substeps, blend_speed_mps, tire, friction
+    )
+
+
+JACOBIAN_PARAMS: Final = tuple(_core.JACOBIAN_PARAMS)
+"""The parameters :func:`step_jacobians` differentiates with respect to, the keys of its
+``dparams``: ``mass_kg``, ``yaw_inertia_kgm2``, ``c_alpha_front_n_per_rad``,
+``c_alpha_rear_n_per_rad``, ``friction``."""
+
+BatchVehicle = Union[Vehicle, "dict[str, float | npt.ArrayLike]"]
+"""A :data:`Vehicle`, or a dict of the vehicle keys whose values are numbers or (N,)
+arrays (one vehicle per row)."""
+
+
+def step(
+    model: str,
+    vehicle: BatchVehicle,
+    x: npt.ArrayLike,
+    u: npt.ArrayLike,
+    dt_s: float,
+    integrator: str = "rk4",
+    substeps: int = 1,
+    tire: str = "linear",
+    friction: float | npt.ArrayLike = 1.0,
+    blend_speed_mps: float = DEFAULT_BLEND_SPEED_MPS,
+    relaxation_s: float = 0.05,
+) -> npt.NDArray[np.float64]:
+    """One period ``dt_s`` of ``model`` for a batch of N vehicles at once.
+
+    Row i of the result is what :func:`simulate` gives for ``x0 = x[i]``,
+    ``inputs = u[i:i+1]`` (bit for bit). Args as in :func:`step_jacobians`.
+
+    Returns:
+        float64 ``(N, n_states)``.
+    """
+    return _core.step(model, vehicle, x, u, dt_s, integrator, substeps, tire, friction, blend_speed_mps, relaxation_s)
+
+
+def step_jacobians(
+    model: str,
+    vehicle: BatchVehicle,
+    x: npt.ArrayLike,
+    u: npt.ArrayLike,
+    dt_s: float,
+    integrator: str = "rk4",
+    substeps: int = 1,
+    tire: str = "linear",
+    friction: float | npt.ArrayLike = 1.0,
+    blend_speed_mps: float = DEFAULT_BLEND_SPEED_MPS,
+    relaxation_s: float = 0.05,
+) -> dict[str, Any]:
+    """One period of ``model`` for N vehicles with its exact derivatives (§8).
+
+    The derivatives are forward-mode (dual numbers carried through the same model,
+    tire and integrator code as :func:`simulate`, every sub-step and RK4 stage), not
+    finite differences. ``x_next`` is :func:`simulate`'s one-period output bit for bit.
+
+    Args:
+        model: ``"kinematic"``, ``"dynamic"`` or ``"linear"``.
+        vehicle: a preset name, TOML path or dict of :data:`VEHICLE_KEYS`, shared by
+            every row; or a dict whose values are numbers or (N,) arrays.
+        x: states, ``(N, n_states)`` (columns of :data:`STATE_NAMES`).
+        u: inputs held over the period, ``(N, n_inputs)`` (columns of
+            :data:`INPUT_NAMES`; steering clipped to ±``max_steer_rad``).
+        dt_s: the period, s (> 0).
+        integrator, substeps, tire: as in :func:`simulate`.
+        friction: μ (``"fiala"``) or the stiffness factor (``"linear"``), a number or (N,).
+        blend_speed_mps, relaxation_s: the dynamic model's low-speed blend (§3).
+
+    Returns:
+        A dict: ``x_next`` ``(N, n_states)``; ``dx`` = ∂x_next/∂x ``(N, n_states,
+        n_states)`` (``dx[i, r, c]`` = ∂x_next[r]/∂x[c]); ``du`` = ∂x_next/∂u ``(N,
+        n_states, n_inputs)``; ``dparams``: for each of :data:`JACOBIAN_PARAMS`,
+        ∂x_next/∂p ``(N, n_states)``. Where the step is not differentiable (steer exactly
+        at ±max_steer_rad: derivative 0; Vx exactly at the 1e-3 m/s floor) the
+        derivative is one-sided, from the branch the value takes; the Fiala force is
+        C¹ at zero slip and at full sliding, so its derivatives there are exact.
+
+    Raises:
+        carpool.InputError / carpool.InputTypeError / carpool.ConfigError naming the
+        bad value (shapes, dtypes, NaN, unknown model or tire, a bad vehicle row).
+    """
+    return _core.step_jacobians(
+        model, vehicle, x, u, dt_s, integrator, substeps, tire, friction, blend_speed_mps, relaxation_s
     )
 
 
@@ -218,10 +301,12 @@ __all__ = [
     "GRAVITY_MPS2",
     "INPUT_NAMES",
     "INTEGRATORS",
+    "JACOBIAN_PARAMS",
     "MODELS",
     "STATE_NAMES",
     "TIRES",
     "VEHICLE_KEYS",
+    "BatchVehicle",
     "Vehicle",
     "ackermann",
     "axle_loads",
@@ -229,6 +314,8 @@ __all__ = [
     "linearize",
     "load_vehicle",
     "simulate",
+    "step",
+    "step_jacobians",
     "tire_force",
     "understeer_gradient",
     "vehicles",

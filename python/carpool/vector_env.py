@@ -631,6 +631,114 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         diagnostics(buf)
         return {name: buf[:, j].copy() for j, name in enumerate(names)}
 
+    def _model_config(self) -> dict[str, Any]:
+        """The task's integration settings (parsed once from :meth:`config_toml`)."""
+        cached = getattr(self, "_model_cfg", None)
+        if cached is None:
+            import tomllib
+
+            cfg = tomllib.loads(self._core.config_toml())
+            blend = cfg.get("low_speed_blend", {})
+            action = cfg.get("action", {})
+            cached = {
+                "integrator": cfg.get("integrator", "rk4"),
+                "substeps": int(cfg.get("substeps", 1)),
+                "tire": cfg.get("tire", "linear"),
+                "blend_speed_mps": float(blend.get("blend_speed_mps", 3.0)),
+                "relaxation_s": float(blend.get("relaxation_s", 0.05)),
+                "rate_limit_rad": float(action.get("steer_rate_limit_radps", 0.0)) * float(cfg["dt_s"]),
+                "longitudinal": bool(action.get("longitudinal", False)),
+            }
+            self._model_cfg = cached
+        return cached
+
+    def jacobians(self, actions: npt.ArrayLike) -> dict[str, Any]:
+        """The exact derivatives of every env's next physics state, for model-based RL.
+
+        What it is of: the dynamic model's state x = (X, Y, ψ, Vy, r) [m, m, rad, m/s,
+        rad/s] one period after the current one, as the engine integrates it (the
+        task's integrator, sub-steps, tire and low-speed blend), with respect to x, the
+        model's inputs u = (Vx [m/s], δ [rad]) that the next step holds, and each env's
+        drawn parameters (:meth:`get_params`). δ is the road-wheel angle the model sees
+        after the action's scaling (× ``max_steer_rad``), the rate limit and the
+        actuator lag: δ = δ_prev + α·(clip(target) − δ_prev) with α = 1 − exp(−dt/lag).
+        The chain to the action is ``dsteer_daction`` = ∂δ/∂action[0] (α·max_steer_rad
+        inside the limits, 0 where the action or the rate limit clips it), so
+        ∂x_next/∂action[0] = ``du[:, :, 1] * dsteer_daction[:, None]``.
+
+        Computed by :func:`carpool.dynamics.step_jacobians` at each env's state; its
+        ``x_next`` is the state the engine's next step reaches (bit for bit, except that
+        the engine flushes |Vy|, |r|, |ψ| < 1e-60 to 0). Envs that ended last step
+        (``will_reset``, NEXT_STEP autoreset) are reset by the next step instead; their
+        rows describe their final state. With the linear tire the drawn stiffnesses
+        already include ``friction`` (a stiffness factor there): ``dparams`` then holds
+        ∂/∂c_alpha of those drawn stiffnesses, and ∂/∂friction with the undrawn base
+        stiffness held. Tasks with ``action.longitudinal`` are not supported (Vx
+        changes inside the period there): ConfigError.
+
+        Args:
+            actions: (N, action_dim) as for :meth:`step`; finite.
+
+        Returns:
+            A dict: ``x`` (N, 5), ``u`` (N, 2), ``x_next``, ``dx``, ``du``, ``dparams``
+            (as :func:`carpool.dynamics.step_jacobians`), ``dsteer_daction`` (N,), and
+            ``will_reset`` (bool (N,)).
+        """
+        from carpool import dynamics
+
+        self._check_open("jacobians")
+        names = list(getattr(self._core, "model_state_names", ()))
+        if not names:
+            raise InputError(f"this env's engine ({type(self._core).__name__}) does not report its model state")
+        cfg = self._model_config()
+        if cfg["longitudinal"]:
+            raise ConfigError(
+                "jacobians() needs a task without action.longitudinal (Vx changes inside the period there)"
+            )
+        a = self._actions(actions)
+        if not np.all(np.isfinite(a)):
+            bad = np.argwhere(~np.isfinite(a))[0]
+            raise InputError(f"actions[{bad[0]}, {bad[1]}] = {a[tuple(bad)]} is not finite")
+        buf = np.empty((self.num_envs, len(names)), np.float64)
+        getattr(self._core, "model_states")(buf)  # noqa: B009 -- optional engine member
+        col = {name: buf[:, j] for j, name in enumerate(names)}
+        params = self._params_dict()
+        prev, lag, max_steer = col["steer_rad"], col["lag_alpha"], params["max_steer_rad"]
+        # The engine's action pipeline (lane_keeping step): the same IEEE operations.
+        cmd = np.clip(a[:, 0].astype(np.float64), -1.0, 1.0)
+        target = cmd * max_steer
+        slope = np.where(np.abs(a[:, 0].astype(np.float64)) < 1.0, max_steer, 0.0)
+        r = cfg["rate_limit_rad"]
+        if r > 0.0:
+            lo, hi = prev - r, prev + r
+            slope = np.where((lo < target) & (target < hi), slope, 0.0)
+            target = np.minimum(np.maximum(target, lo), hi)
+        steer = prev + lag * (target - prev)
+        x = np.stack([col[k] for k in ("x_m", "y_m", "yaw_rad", "vy_mps", "yaw_rate_radps")], axis=1)
+        u = np.stack([col["vx_mps"], steer], axis=1)
+        linear_tire = cfg["tire"] == "linear"
+        vehicle: dict[str, Any] = {k: params[k] for k in dynamics.VEHICLE_KEYS}
+        out = dynamics.step_jacobians(
+            "dynamic",
+            vehicle,
+            x,
+            u,
+            self.dt_s,
+            integrator=cfg["integrator"],
+            substeps=cfg["substeps"],
+            tire=cfg["tire"],
+            friction=1.0 if linear_tire else params["friction"],
+            blend_speed_mps=cfg["blend_speed_mps"],
+            relaxation_s=cfg["relaxation_s"],
+        )
+        if linear_tire:
+            # Computed at factor 1 on the drawn stiffnesses c = c0·f: ∂/∂f = (∂/∂1)/f.
+            out["dparams"]["friction"] = out["dparams"]["friction"] / params["friction"][:, None]
+        out["x"], out["u"] = x, u
+        out["dsteer_daction"] = lag * slope
+        out["will_reset"] = self._pending.copy()
+        return out
+
     def reset(
         self,
         *,

@@ -23,14 +23,14 @@ use crate::errors::{CoreError, call_detached};
 // Conversion helpers (GIL held).
 
 /// `repr(obj)` and its type name, for messages.
-fn describe(obj: &Bound<'_, PyAny>) -> String {
+pub(crate) fn describe(obj: &Bound<'_, PyAny>) -> String {
     let repr = obj.repr().map(|r| r.to_string()).unwrap_or_else(|_| "<unrepresentable>".to_owned());
     let ty = obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".to_owned());
     format!("{repr} (type {ty})")
 }
 
 /// A Python number (int, float, numpy scalar; not bool) as f64.
-fn number(obj: &Bound<'_, PyAny>, what: &str) -> Result<f64, CoreError> {
+pub(crate) fn number(obj: &Bound<'_, PyAny>, what: &str) -> Result<f64, CoreError> {
     if obj.is_instance_of::<PyBool>() || obj.is_instance_of::<PyString>() {
         return Err(CoreError::InputType(format!("`{what}` must be a number, got {}", describe(obj))));
     }
@@ -38,7 +38,7 @@ fn number(obj: &Bound<'_, PyAny>, what: &str) -> Result<f64, CoreError> {
 }
 
 /// A Python int (not bool) as i64.
-fn integer(obj: &Bound<'_, PyAny>, what: &str) -> Result<i64, CoreError> {
+pub(crate) fn integer(obj: &Bound<'_, PyAny>, what: &str) -> Result<i64, CoreError> {
     if obj.is_instance_of::<PyBool>() {
         return Err(CoreError::InputType(format!("`{what}` must be an integer, got {}", describe(obj))));
     }
@@ -47,7 +47,7 @@ fn integer(obj: &Bound<'_, PyAny>, what: &str) -> Result<i64, CoreError> {
 }
 
 /// A Python str.
-fn string(obj: &Bound<'_, PyAny>, what: &str) -> Result<String, CoreError> {
+pub(crate) fn string(obj: &Bound<'_, PyAny>, what: &str) -> Result<String, CoreError> {
     obj.cast::<PyString>()
         .map(|s| s.to_string())
         .map_err(|_| CoreError::InputType(format!("`{what}` must be a str, got {}", describe(obj))))
@@ -55,7 +55,7 @@ fn string(obj: &Bound<'_, PyAny>, what: &str) -> Result<String, CoreError> {
 
 /// An f64 array (any numeric numpy dtype or nested sequence, converted by numpy) as
 /// row-major values and its shape. Non-numeric dtypes are `InputTypeError`.
-fn f64_array(py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Vec<f64>, Vec<usize>)> {
+pub(crate) fn f64_array(py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Vec<f64>, Vec<usize>)> {
     let array = match obj.cast::<PyArrayDyn<f64>>() {
         Ok(a) => a.clone(),
         Err(_) => {
@@ -84,14 +84,14 @@ fn f64_array(py: Python<'_>, obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Ve
     Ok((view.iter().copied().collect(), view.shape().to_vec()))
 }
 
-fn shape_str(shape: &[usize]) -> String {
+pub(crate) fn shape_str(shape: &[usize]) -> String {
     match shape {
         [n] => format!("({n},)"),
         _ => format!("({})", shape.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")),
     }
 }
 
-fn model_name(model: Model) -> &'static str {
+pub(crate) fn model_name(model: Model) -> &'static str {
     match model {
         Model::Kinematic => "kinematic",
         Model::Dynamic => "dynamic",
@@ -117,13 +117,13 @@ fn state_vector(py: Python<'_>, model: Model, obj: &Bound<'_, PyAny>, what: &str
 }
 
 /// The vehicle argument: a preset name or path, resolved off the GIL, or a dict.
-enum VehicleArg {
+pub(crate) enum VehicleArg {
     Preset(String),
     Params(VehicleParams),
 }
 
 impl VehicleArg {
-    fn from_py(obj: &Bound<'_, PyAny>) -> Result<Self, CoreError> {
+    pub(crate) fn from_py(obj: &Bound<'_, PyAny>) -> Result<Self, CoreError> {
         if let Ok(d) = obj.cast::<PyDict>() {
             return vehicle_from_dict(d).map(Self::Params);
         }
@@ -138,7 +138,7 @@ impl VehicleArg {
     }
 
     /// The validated parameters.
-    fn resolve(self) -> Result<VehicleParams, CoreError> {
+    pub(crate) fn resolve(self) -> Result<VehicleParams, CoreError> {
         match self {
             Self::Preset(name) => Ok(preset::load(&name)?),
             Self::Params(p) => {
@@ -150,7 +150,7 @@ impl VehicleArg {
 }
 
 /// A dict with exactly the keys of `VEHICLE_FIELDS` (not yet validated).
-fn vehicle_from_dict(d: &Bound<'_, PyDict>) -> Result<VehicleParams, CoreError> {
+pub(crate) fn vehicle_from_dict(d: &Bound<'_, PyDict>) -> Result<VehicleParams, CoreError> {
     let valid = || VEHICLE_FIELDS.join(", ");
     for (key, _) in d.iter() {
         let name = key.cast::<PyString>().map(|s| s.to_string()).ok();
@@ -191,12 +191,12 @@ fn vehicle_dict<'py>(py: Python<'py>, p: &VehicleParams) -> PyResult<Bound<'py, 
     Ok(d)
 }
 
-fn blend(blend_speed_mps: f64) -> LowSpeedBlend {
+pub(crate) fn blend(blend_speed_mps: f64) -> LowSpeedBlend {
     LowSpeedBlend { blend_speed_mps, ..LowSpeedBlend::default() }
 }
 
 /// The `tire` argument (default linear).
-fn tire_arg(obj: Option<&Bound<'_, PyAny>>) -> Result<TireModel, CoreError> {
+pub(crate) fn tire_arg(obj: Option<&Bound<'_, PyAny>>) -> Result<TireModel, CoreError> {
     match obj {
         None => Ok(TireModel::Linear),
         Some(t) => Ok(TireModel::from_name(&string(t, "tire")?)?),
@@ -204,7 +204,7 @@ fn tire_arg(obj: Option<&Bound<'_, PyAny>>) -> Result<TireModel, CoreError> {
 }
 
 /// The `friction` argument (default 1), checked.
-fn friction_arg(obj: Option<&Bound<'_, PyAny>>) -> Result<f64, CoreError> {
+pub(crate) fn friction_arg(obj: Option<&Bound<'_, PyAny>>) -> Result<f64, CoreError> {
     let friction = match obj {
         None => 1.0,
         Some(f) => number(f, "friction")?,

@@ -317,6 +317,7 @@ pub struct BatchEngine {
     spec: EnvSpec,
     param_names: Vec<&'static str>,
     diagnostic_names: Vec<&'static str>,
+    model_state_names: Vec<&'static str>,
     config_toml: String,
     /// The split the config was resolved to, if any.
     split: Option<String>,
@@ -456,6 +457,7 @@ impl BatchEngine {
             spec: engine.spec().clone(),
             param_names: engine.task().param_names().to_vec(),
             diagnostic_names: engine.task().diagnostic_names().to_vec(),
+            model_state_names: engine.task().model_state_names().to_vec(),
             num_threads: engine.num_threads(),
             simd: format!("{:?}", engine.simd_level()),
             engine: Mutex::new(Some(engine)),
@@ -598,6 +600,17 @@ impl BatchEngine {
         let engine = guard.as_mut().expect("checked open");
         let s = slice_mut(&mut a, "out")?;
         let r = call_detached(py, move || engine.diagnostics(s));
+        self.watch(py, r)
+    }
+
+    /// Every env's physics state and held inputs into `out` (float64 (N,
+    /// len(model_state_names))): X, Y, ψ, Vy, r, Vx, δ and the actuator lag factor.
+    fn model_states(&self, py: Python<'_>, out: &Bound<'_, PyAny>) -> PyResult<()> {
+        let mut guard = self.lock()?;
+        let mut a = readwrite::<f64>(out, "out", &[self.num_envs, self.model_state_names.len()])?;
+        let engine = guard.as_mut().expect("checked open");
+        let s = slice_mut(&mut a, "out")?;
+        let r = call_detached(py, move || engine.model_states(s));
         self.watch(py, r)
     }
 
@@ -747,6 +760,10 @@ impl BatchEngine {
     #[getter]
     fn diagnostic_names(&self) -> Vec<&'static str> {
         self.diagnostic_names.clone()
+    }
+    #[getter]
+    fn model_state_names(&self) -> Vec<&'static str> {
+        self.model_state_names.clone()
     }
     /// The evaluation split the config was resolved to (None: the task as written).
     #[getter]

@@ -217,6 +217,7 @@ impl CoreError {
         match self {
             Self::Dynamics(e) => dynamics_kind(e),
             Self::Simulate(SimulateError::Invalid(e)) => dynamics_kind(e),
+            Self::Simulate(SimulateError::InRow { source, .. }) => dynamics_kind(source),
             Self::Simulate(SimulateError::Shape { .. } | SimulateError::BadElement { .. }) => ErrorKind::Input,
             Self::Preset(_) | Self::Config(_) => ErrorKind::Config,
             Self::Batch(e) => batch_kind(e),

@@ -7,6 +7,7 @@ pub mod controllers;
 pub mod dynamics;
 pub mod engine;
 pub mod errors;
+pub mod jacobians;
 pub mod render;
 
 use pyo3::prelude::*;
@@ -17,6 +18,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     dynamics::register(m)?;
+    jacobians::register(m)?;
     engine::register(m)?;
     controllers::register(m)?;
     Ok(())

@@ -86,6 +86,7 @@ impl<T: Real, const N: usize> Mul for Dual<T, N> {
     type Output = Self;
     /// (a·b)' = a'·b + a·b'.
     #[inline]
+    #[allow(clippy::suspicious_arithmetic_impl)] // the product rule adds
     fn mul(self, o: Self) -> Self {
         let (a, b) = (self.re, o.re);
         Self { re: a * b, eps: Self::zip(&self.eps, &o.eps, |da, db| da * b + a * db) }
@@ -96,6 +97,7 @@ impl<T: Real, const N: usize> Div for Dual<T, N> {
     type Output = Self;
     /// (a/b)' = (a' − (a/b)·b')/b.
     #[inline]
+    #[allow(clippy::suspicious_arithmetic_impl)] // the quotient rule subtracts and multiplies
     fn div(self, o: Self) -> Self {
         let q = self.re / o.re;
         let b = o.re;

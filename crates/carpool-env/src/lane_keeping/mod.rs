@@ -56,6 +56,13 @@ pub const PARAM_NAMES: [&str; VEHICLE_FIELDS.len() + EPISODE_FIELDS.len()] = {
     out
 };
 
+/// The columns of [`BlockTask::write_model_state`]: the dynamic model's state (X, Y, ψ
+/// [m, m, rad], Vy [m/s], r [rad/s]), the speed Vx [m/s] and road-wheel angle δ [rad]
+/// held over the last period, and the actuator lag's per-period blend factor α ∈ (0, 1]
+/// (next δ = δ + α·(target − δ)).
+pub const MODEL_STATE_NAMES: [&str; 8] =
+    ["x_m", "y_m", "yaw_rad", "vy_mps", "yaw_rate_radps", "vx_mps", "steer_rad", "lag_alpha"];
+
 /// Names of the diagnostics [`BlockTask::write_diagnostics`] reports, at the state after
 /// the last step with the steering held over it:
 /// * `lateral_accel_mps2`: a_y = V̇y + Vx·r, the lateral acceleration of the CG in the
@@ -66,13 +73,6 @@ pub const PARAM_NAMES: [&str; VEHICLE_FIELDS.len() + EPISODE_FIELDS.len()] = {
 /// * `sideslip_rad`: the body sideslip angle β = atan(Vy / Vx), rad;
 /// * `lateral_error_m`, `heading_error_rad`: e_y and e_ψ of the vehicle on its road,
 ///   free of observation noise.
-/// The columns of [`BlockTask::write_model_state`]: the dynamic model's state (X, Y, ψ
-/// [m, m, rad], Vy [m/s], r [rad/s]), the speed Vx [m/s] and road-wheel angle δ [rad]
-/// held over the last period, and the actuator lag's per-period blend factor α ∈ (0, 1]
-/// (next δ = δ + α·(target − δ)).
-pub const MODEL_STATE_NAMES: [&str; 8] =
-    ["x_m", "y_m", "yaw_rad", "vy_mps", "yaw_rate_radps", "vx_mps", "steer_rad", "lag_alpha"];
-
 pub const DIAGNOSTIC_NAMES: [&str; 6] = [
     "lateral_accel_mps2",
     "front_utilization",

@@ -9,6 +9,7 @@ pub mod dynamics;
 pub mod engine;
 pub mod errors;
 pub mod infos;
+pub mod jacobians;
 pub mod render;
 pub mod task_config;
 
@@ -20,6 +21,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     dynamics::register(m)?;
+    jacobians::register(m)?;
     engine::register(m)?;
     controllers::register(m)?;
     infos::register(m)?;

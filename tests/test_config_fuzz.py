@@ -163,7 +163,9 @@ def mutations(draw) -> dict[str, Any]:
         elif kind < 8 and isinstance(default, (int, float)) and not isinstance(default, bool):
             # A near miss of the default: most are legal, some just past a bound.
             value = type(default)(default * draw(st.sampled_from(NEAR))) if default else draw(st.sampled_from(NEAR))
-        elif kind < 8 and isinstance(default, list):
+        elif kind < 8 and isinstance(default, list) and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in default
+        ):  # a list of numbers (a list of tables, such as presets, gets other values)
             value = [x * draw(st.sampled_from(NEAR)) for x in default][: draw(st.integers(0, 20))]
         else:
             value = draw(values)

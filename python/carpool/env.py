@@ -27,19 +27,19 @@ import numpy.typing as npt
 from gymnasium.utils import seeding
 
 from carpool._core import BUILTIN_TASKS, MAX_EPISODE_STEPS, BatchEngine, builtin_task_config
-from carpool.errors import ClosedError, InputError, InputTypeError, StateError
-from carpool.vector_env import (
+from carpool._render_path import _PathRecorder
+from carpool._vector_args import (
     _INT_PARAMS,
     RENDER_MODES,
-    CoreSpec,
     _check_info_keys,
     _check_render_mode,
     _check_render_options,
     _entropy_seed,
     _new_core,
-    _PathRecorder,
     make_spaces,
 )
+from carpool.errors import ClosedError, InputError, InputTypeError, StateError
+from carpool.vector_env import CoreSpec
 
 __all__ = ["LaneKeepingEnv", "gymnasium_entry_point"]
 

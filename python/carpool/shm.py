@@ -57,8 +57,9 @@ from carpool._shm_errors import (
     ShmProtocolError,
     ShmVersionError,
 )
+from carpool._vector_args import _MODES
 from carpool.errors import InputTypeError
-from carpool.vector_env import _MODES, VectorEnv
+from carpool.vector_env import VectorEnv
 
 __all__ = [
     "NoServerError",

@@ -18,262 +18,40 @@ command in [-1, 1] when ``action.longitudinal`` is set. One step lasts
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 import gymnasium
 import numpy as np
 import numpy.typing as npt
-from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from carpool._core import BatchEngine
-from carpool._engine import Engine, RenderEngine, ViewEngine, check_engine, render_engine, view_engine
+from carpool._engine import Engine, ViewEngine, render_engine, view_engine
+from carpool._render_path import _PathRecorder
+from carpool._vector_args import (
+    _INT_PARAMS,
+    INFO_KEYS,
+    RENDER_MODES,
+    Seed,
+    _autoreset_mode,
+    _check_given_engine,
+    _check_info_keys,
+    _check_render_mode,
+    _check_render_options,
+    _check_seed,
+    _core_mode,
+    _entropy_seed,
+    _new_core,
+    _seed_value,
+    make_spaces,
+)
 from carpool.errors import ClosedError, ConfigError, InputError, InputTypeError, StateError
 
 __all__ = ["INFO_KEYS", "RENDER_MODES", "AutoresetMode", "VectorEnv", "make_spaces"]
 
-#: The render modes of :class:`VectorEnv` and :class:`carpool.LaneKeepingEnv`.
-RENDER_MODES = ["rgb_array"]
 
-#: What ``info_keys`` may request in the infos of ``reset``/``step``.
-#:
-#: * ``"reward_terms"``: a dict of the per-term rewards (float32), keyed by
-#:   :attr:`VectorEnv.reward_terms`; their sum is the reward. Step infos only.
-#: * ``"params"``: a dict of each env's current physical parameters (float64;
-#:   ``preset_index``/``road_index`` int64), keyed like :meth:`VectorEnv.get_params`.
-#:   In every reset and step info.
-#: * ``"status"``: the task's status bits (uint8; ``carpool.STATUS_OFF_LANE`` = 1,
-#:   ``STATUS_NUMERICAL_FAILURE`` = 2, ``STATUS_ROAD_END`` = 4). Step infos only.
-INFO_KEYS = ("reward_terms", "params", "status")
-
-_F32_MAX = float(np.finfo(np.float32).max)
-_INT_PARAMS = ("preset_index", "road_index")
-_MODES = {
-    "next_step": AutoresetMode.NEXT_STEP,
-    "same_step": AutoresetMode.SAME_STEP,
-    "disabled": AutoresetMode.DISABLED,
-}
-
-
-def _autoreset_mode(mode: Any) -> AutoresetMode:
-    if isinstance(mode, AutoresetMode):
-        return mode
-    if isinstance(mode, str):
-        key = mode.strip().lower().replace("-", "_")
-        key = {"nextstep": "next_step", "samestep": "same_step"}.get(key, key)
-        if key in _MODES:
-            return _MODES[key]
-    raise ConfigError(
-        f"autoreset_mode must be a gymnasium.vector.AutoresetMode (or 'next_step', 'same_step', "
-        f"'disabled'), got {mode!r}"
-    )
-
-
-def _core_mode(mode: AutoresetMode) -> str:
-    return {
-        AutoresetMode.NEXT_STEP: "next_step",
-        AutoresetMode.SAME_STEP: "same_step",
-        AutoresetMode.DISABLED: "disabled",
-    }[mode]
-
-
-def make_spaces(core: Engine) -> tuple[spaces.Box, spaces.Box]:
-    """The single-env observation and action spaces of an engine (float32 Boxes).
-
-    Components the task leaves unbounded (±inf) get ±float32-max bounds, so that the
-    spaces are finite (Gymnasium's checker warns on infinite bounds); every finite
-    observation lies inside.
-    """
-    low = np.asarray(core.obs_low, dtype=np.float32)
-    high = np.asarray(core.obs_high, dtype=np.float32)
-    low[np.isneginf(low)] = -_F32_MAX
-    high[np.isposinf(high)] = _F32_MAX
-    obs_space = spaces.Box(low, high, dtype=np.float32)
-    act_space = spaces.Box(
-        np.asarray(core.action_low, dtype=np.float32),
-        np.asarray(core.action_high, dtype=np.float32),
-        dtype=np.float32,
-    )
-    return obs_space, act_space
-
-
-def _check_info_keys(info_keys: Iterable[str] | str | None) -> tuple[str, ...]:
-    if info_keys is None:
-        return ()
-    if isinstance(info_keys, str):
-        info_keys = (info_keys,)
-    keys = tuple(info_keys)
-    bad = [k for k in keys if k not in INFO_KEYS]
-    if bad:
-        raise ConfigError(f"unknown info_keys {bad}; available: {list(INFO_KEYS)}")
-    return keys
-
-
-def _new_core(
-    num_envs: int,
-    config: str | os.PathLike[str] | Mapping[str, Any] | None,
-    overrides: Mapping[str, Any],
-    num_threads: int | None,
-    autoreset: str,
-    env_index_offset: int,
-    split: str | None = None,
-    spin_us: float | tuple[float, float] | None = None,
-) -> BatchEngine:
-    if config is not None and not isinstance(config, (str, os.PathLike, Mapping)):
-        raise InputTypeError(
-            f"config must be None, a task id, a path to a task TOML file or a dict, got {type(config).__name__}"
-        )
-    if isinstance(config, Mapping) and not isinstance(config, dict):
-        config = dict(config)
-    if split is not None and not isinstance(split, str):
-        raise InputTypeError(f"split must be None or a split name (str), got {type(split).__name__} {split!r}")
-    env_index_offset = _check_env_index_offset(env_index_offset)
-    return BatchEngine(
-        num_envs,
-        config=config,
-        overrides=dict(overrides) or None,
-        num_threads=num_threads,
-        autoreset=autoreset,
-        env_index_offset=env_index_offset,
-        split=split,
-        spin_us=spin_us,
-    )
-
-
-class _PathRecorder:
-    """The recent path of one rendered env (a ring of CG positions), and its pictures.
-
-    Only the rendered env is tracked, one pose read per reset/step; a new episode
-    (episode step count going back, another road, or a jump) clears the path.
-    """
-
-    def __init__(self, core: RenderEngine, index: int, length: int, width: int, height: int, view_m: float) -> None:
-        from collections import deque
-
-        self.core = core
-        self.length = int(length)
-        self.size = (int(width), int(height))
-        self.view_m = float(view_m)
-        self._points: Any = deque(maxlen=max(self.length, 1))
-        self._last: tuple[float, float, int, int] | None = None
-        self.index = int(index)
-
-    def set_index(self, index: int) -> None:
-        n = self.core.num_envs
-        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= int(index) < n:
-            raise InputError(f"render index must be an int in [0, {n}), got {index!r}")
-        self.index = int(index)
-        self.clear()
-
-    def clear(self) -> None:
-        self._points.clear()
-        self._last = None
-
-    def record(self) -> None:
-        x, y, _yaw, _steer, vx, road, _s, step = self.core.vehicle_pose(self.index)
-        last = self._last
-        if last is not None:
-            jump = max(10.0, 4.0 * abs(vx) * self.core.dt_s)
-            if step < last[3] or road != last[2] or (x - last[0]) ** 2 + (y - last[1]) ** 2 > jump * jump:
-                self._points.clear()
-        self._last = (x, y, road, step)
-        self._points.append((x, y))
-
-    def frame(self, index: int | None = None) -> np.ndarray:
-        w, h = self.size
-        if index is None or int(index) == self.index:
-            path = np.asarray(self._points, dtype=np.float64).reshape(-1, 2) if self.length > 0 else None
-            return self.core.render(self.index, path, w, h, self.view_m)
-        return self.core.render(int(index), None, w, h, self.view_m)
-
-
-def _check_render_mode(render_mode: str | None) -> None:
-    if render_mode is not None and render_mode not in RENDER_MODES:
-        raise ConfigError(f"render_mode {render_mode!r} is not supported; supported: {[*RENDER_MODES, None]}")
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
-def _check_render_options(size: Any, view_m: Any, path_length: Any) -> None:
-    """The picture options of :class:`VectorEnv` / ``LaneKeepingEnv``, checked up front
-    (the renderer would otherwise fail at the first ``render()``)."""
-    if (
-        not isinstance(size, (tuple, list))
-        or len(size) != 2
-        or not all(_is_int(v) and 1 <= int(v) <= 4096 for v in size)
-    ):
-        raise ConfigError(f"render_size must be (width, height), ints in [1, 4096] px, got {size!r}")
-    if isinstance(view_m, bool) or not isinstance(view_m, (int, float, np.number)) or not 0 < float(view_m) < np.inf:
-        raise ConfigError(f"render_view_m must be a finite number > 0 (m), got {view_m!r}")
-    if not _is_int(path_length) or int(path_length) < 0:
-        raise ConfigError(f"render_path_length must be an int >= 0, got {path_length!r}")
-
-
-def _check_env_index_offset(offset: Any) -> int:
-    if not _is_int(offset):
-        raise InputTypeError(f"env_index_offset must be an int, got {type(offset).__name__} {offset!r}")
-    if not 0 <= int(offset) < 2**64:
-        raise ConfigError(f"env_index_offset must be in [0, 2**64), got {offset}")
-    return int(offset)
-
-
-def _seed_value(seed: Any) -> int:
-    """One seed: an int in [0, 2**64)."""
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-        raise InputTypeError(f"seed must be an int, a list of ints or None, got {type(seed).__name__} {seed!r}")
-    seed = int(seed)
-    if not 0 <= seed < 2**64:
-        raise InputError(f"seed must be in [0, 2**64), got {seed}")
-    return int(seed)
-
-
-#: A checked seed argument: None, an int, or one int/None per env.
-Seed = int | list[int | None] | None
-
-
-def _check_seed(seed: Any, num_envs: int) -> Seed:
-    """The seed argument of ``VectorEnv(seed=...)`` and ``reset(seed=...)``, checked:
-    None, an int in [0, 2**64), or a sequence of ``num_envs`` such ints or None."""
-    if seed is None:
-        return None
-    if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
-        return _seed_value(seed)
-    if isinstance(seed, (Sequence, np.ndarray)) and not isinstance(seed, (str, bytes)):
-        seeds = list(seed)
-        if len(seeds) != num_envs:
-            # Gymnasium's wording (SyncVectorEnv), so that code matching it keeps working.
-            raise InputError(
-                f"If seeds are passed as a list the length must match num_envs={num_envs} but got "
-                f"length={len(seeds)}: seed={seeds!r}"
-            )
-        out: list[int | None] = []
-        for i, v in enumerate(seeds):
-            try:
-                out.append(None if v is None else _seed_value(v))
-            except (InputError, InputTypeError) as e:
-                raise type(e)(f"seed[{i}]: {e}") from None
-        return out
-    raise InputTypeError(
-        f"seed must be an int, a list of {num_envs} ints/None or None, got {type(seed).__name__} {seed!r}"
-    )
-
-
-def _check_given_engine(core: Any, num_envs: Any, mode: AutoresetMode) -> Engine:
-    """An engine passed as ``VectorEnv(_core=...)``: it must be one, and agree with the
-    constructor's ``num_envs`` and ``autoreset_mode``."""
-    engine = check_engine(core)
-    if num_envs != engine.num_envs:
-        raise ConfigError(f"num_envs={num_envs!r} but the engine given as _core has num_envs={engine.num_envs}")
-    if engine.autoreset != _core_mode(mode):
-        raise ConfigError(
-            f"autoreset_mode={_core_mode(mode)!r} but the engine given as _core resets with {engine.autoreset!r}"
-        )
-    return engine
 
 
 class _StepOutputs(NamedTuple):
@@ -287,11 +65,6 @@ class _StepOutputs(NamedTuple):
     terms: np.ndarray | None
     status: np.ndarray | None
     final_obs: np.ndarray | None
-
-
-def _entropy_seed() -> int:
-    """A fresh 64-bit seed from the OS (what an unseeded first reset uses)."""
-    return int(np.random.SeedSequence().generate_state(1, np.uint64)[0])
 
 
 class CoreSpec:

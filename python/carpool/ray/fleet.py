@@ -44,11 +44,12 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from carpool._vector_args import _autoreset_mode, _check_info_keys, _entropy_seed
 from carpool.errors import ClosedError, ConfigError, InputError, InputTypeError, StateError
 from carpool.ray.actor import _EnvActor
 from carpool.ray.faults import ActorFailedError, ActorTimeoutError, FaultEvent, FaultHandling
 from carpool.ray.policies import ConstantPolicy, LinearPolicy
-from carpool.vector_env import VectorEnv, _autoreset_mode, _check_info_keys, _entropy_seed
+from carpool.vector_env import VectorEnv
 
 __all__ = [
     "ActorFailedError",

@@ -34,8 +34,9 @@ from typing import Any
 from gymnasium.vector import AutoresetMode
 
 import carpool  # noqa: F401  (registers carpool's Gymnasium ids in this process)
+from carpool._vector_args import _autoreset_mode
 from carpool.errors import ConfigError
-from carpool.vector_env import VectorEnv, _autoreset_mode
+from carpool.vector_env import VectorEnv
 
 __all__ = ["ENV_ID", "check_env", "configure"]
 

@@ -195,6 +195,26 @@ pub(crate) fn blend(blend_speed_mps: f64) -> LowSpeedBlend {
     LowSpeedBlend { blend_speed_mps, ..LowSpeedBlend::default() }
 }
 
+/// `integrator=`: "rk4" (default, None) or "euler".
+pub(crate) fn integrator_arg(integrator: Option<&Bound<'_, PyAny>>) -> PyResult<Integrator> {
+    Ok(match integrator {
+        None => Integrator::Rk4,
+        Some(i) => Integrator::from_name(&string(i, "integrator")?).map_err(CoreError::from)?,
+    })
+}
+
+/// `substeps=`: an integer in [1, MAX_SUBSTEPS] (default 1, None).
+pub(crate) fn substeps_arg(substeps: Option<&Bound<'_, PyAny>>) -> PyResult<u32> {
+    let Some(s) = substeps else { return Ok(1) };
+    let n = integer(s, "substeps")?;
+    Ok(u32::try_from(n).ok().filter(|&n| (1..=carpool_dynamics::MAX_SUBSTEPS).contains(&n)).ok_or_else(|| {
+        CoreError::Config(format!(
+            "invalid value `substeps` = {n}: must be an integer in [1, {}]",
+            carpool_dynamics::MAX_SUBSTEPS
+        ))
+    })?)
+}
+
 /// The `tire` argument (default linear).
 pub(crate) fn tire_arg(obj: Option<&Bound<'_, PyAny>>) -> Result<TireModel, CoreError> {
     match obj {
@@ -235,22 +255,8 @@ pub fn simulate<'py>(
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let model = Model::from_name(&string(model, "model")?).map_err(CoreError::from)?;
     let (tire, friction) = (tire_arg(tire)?, friction_arg(friction)?);
-    let integrator = match integrator {
-        None => Integrator::Rk4,
-        Some(i) => Integrator::from_name(&string(i, "integrator")?).map_err(CoreError::from)?,
-    };
-    let substeps = match substeps {
-        None => 1,
-        Some(s) => {
-            let n = integer(s, "substeps")?;
-            u32::try_from(n).ok().filter(|&n| (1..=carpool_dynamics::MAX_SUBSTEPS).contains(&n)).ok_or_else(|| {
-                CoreError::Config(format!(
-                    "invalid value `substeps` = {n}: must be an integer in [1, {}]",
-                    carpool_dynamics::MAX_SUBSTEPS
-                ))
-            })?
-        }
-    };
+    let integrator = integrator_arg(integrator)?;
+    let substeps = substeps_arg(substeps)?;
     let dt_s = number(dt_s, "dt_s")?;
     let blend_speed_mps = match blend_speed_mps {
         None => LowSpeedBlend::default().blend_speed_mps,

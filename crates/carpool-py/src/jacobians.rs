@@ -1,16 +1,18 @@
 //! `carpool._core.step` / `step_jacobians`: one period of a batch of vehicles, plain or
 //! with its exact derivatives (`carpool_dynamics::jacobian`). Conversion only.
 
+use carpool_dynamics::VehicleParams;
 use carpool_dynamics::dynamic::LowSpeedBlend;
 use carpool_dynamics::jacobian::{self, Batch, PARAM_NAMES};
 use carpool_dynamics::params::VEHICLE_FIELDS;
 use carpool_dynamics::simulate::{Model, SimulateOptions};
-use carpool_dynamics::{Integrator, VehicleParams};
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 
-use crate::dynamics::{VehicleArg, f64_array, integer, model_name, number, shape_str, string, tire_arg};
+use crate::dynamics::{
+    VehicleArg, f64_array, integrator_arg, model_name, number, shape_str, string, substeps_arg, tire_arg,
+};
 use crate::errors::{CoreError, call_detached};
 
 /// The per-row or shared value of a vehicle key or of `friction`.
@@ -141,22 +143,8 @@ fn request(
 ) -> PyResult<Request> {
     let model = Model::from_name(&string(model, "model")?).map_err(CoreError::from)?;
     let tire = tire_arg(tire)?;
-    let integrator = match integrator {
-        None => Integrator::Rk4,
-        Some(i) => Integrator::from_name(&string(i, "integrator")?).map_err(CoreError::from)?,
-    };
-    let substeps = match substeps {
-        None => 1,
-        Some(s) => {
-            let n = integer(s, "substeps")?;
-            u32::try_from(n).ok().filter(|&n| (1..=carpool_dynamics::MAX_SUBSTEPS).contains(&n)).ok_or_else(|| {
-                CoreError::Config(format!(
-                    "invalid value `substeps` = {n}: must be an integer in [1, {}]",
-                    carpool_dynamics::MAX_SUBSTEPS
-                ))
-            })?
-        }
-    };
+    let integrator = integrator_arg(integrator)?;
+    let substeps = substeps_arg(substeps)?;
     let dt_s = number(dt_s, "dt_s")?;
     let default = LowSpeedBlend::default();
     let blend = LowSpeedBlend {

@@ -1,87 +1,13 @@
-//! The saturating tire as a vehicle-dynamics engineer would check it (`docs/equations.md`
-//! §6): the force curve itself, a slow ramp steer at constant speed (after ISO 4138), the
-//! limit behaviour of an understeering and an oversteering car, and agreement with the
-//! linear tire at small slip.
+//! Vehicles at the handling limit with the saturating tire (`docs/equations.md` §6): a
+//! slow ramp steer at constant speed (after ISO 4138), the limit behaviour of an
+//! understeering and an oversteering car, agreement with the linear tire at small slip,
+//! and the SIMD lanes' forces bit-equal to the scalar ones. The force curve itself is
+//! tested in `tire.rs`.
 
 use carpool_dynamics::dynamic::{Chassis, DynamicState, HeldInput, LowSpeedBlend, Steer, tire_forces_of};
 use carpool_dynamics::simulate::{Model, SimulateOptions, simulate};
-use carpool_dynamics::tire::{
-    FialaAxle, GRAVITY_MPS2, fiala_force_n, fiala_sliding_tan, lateral_force_n, static_axle_loads_n,
-};
+use carpool_dynamics::tire::{FialaAxle, GRAVITY_MPS2};
 use carpool_dynamics::{Integrator, TireModel, VehicleParams, preset};
-
-/// Axles spanning small cars to trucks, wet to dry: (Cα N/rad, Fz N, μ).
-const AXLES: [(f64, f64, f64); 5] = [
-    (160_000.0, 9_097.0, 1.0),
-    (80_000.0, 4_000.0, 0.5),
-    (250_000.0, 20_000.0, 0.9),
-    (60_000.0, 6_000.0, 0.3),
-    (120_000.0, 7_500.0, 0.1),
-];
-
-#[test]
-fn force_curve_has_slope_c_alpha_at_zero() {
-    for (c, fz, mu) in AXLES {
-        // The central difference of Cα·t·(1 − z + z²/3) is Cα·(1 − z(h)) to first order,
-        // z(h) = Cα·h/(3μFz) ≤ 6e-7 here.
-        let h = 1e-8;
-        let slope = (fiala_force_n(h, c, fz, mu) - fiala_force_n(-h, c, fz, mu)) / (2.0 * h);
-        let z = c * h / (3.0 * mu * fz);
-        assert!((slope / c - 1.0).abs() < 2.0 * z + 1e-7, "slope {slope} vs Cα {c}");
-    }
-}
-
-#[test]
-fn force_curve_is_bounded_odd_and_the_published_cubic() {
-    for (c, fz, mu) in AXLES {
-        let t_sl = fiala_sliding_tan(c, fz, mu);
-        for k in 0..=4000 {
-            let alpha = -3.1 + 6.2 * f64::from(k) / 4000.0;
-            let fy = fiala_force_n(alpha, c, fz, mu);
-            assert!(fy.abs() <= mu * fz * (1.0 + 1e-15), "|Fy| = {} > μFz = {} at α = {alpha}", fy.abs(), mu * fz);
-            assert_eq!(fiala_force_n(-alpha, c, fz, mu), -fy, "not odd at α = {alpha}");
-            let t = alpha.tan();
-            if alpha.abs() < core::f64::consts::FRAC_PI_2 && t.abs() < t_sl {
-                // Fiala's cubic as usually published.
-                let cubic =
-                    c * t - c * c / (3.0 * mu * fz) * t.abs() * t + c.powi(3) / (27.0 * mu * mu * fz * fz) * t.powi(3);
-                assert!((fy - cubic).abs() <= 1e-9 * mu * fz, "Fy {fy} vs cubic {cubic} at α = {alpha}");
-            } else {
-                assert_eq!(fy.abs(), mu * fz, "not sliding at α = {alpha}");
-            }
-        }
-    }
-}
-
-#[test]
-fn force_curve_meets_the_limit_continuously_with_zero_slope() {
-    for (c, fz, mu) in AXLES {
-        let t_sl = fiala_sliding_tan(c, fz, mu);
-        let alpha_sl = t_sl.atan();
-        let limit = mu * fz;
-        for eps in [1e-3, 1e-5] {
-            let below = fiala_force_n(alpha_sl - eps, c, fz, mu);
-            let above = fiala_force_n(alpha_sl + eps, c, fz, mu);
-            assert_eq!(above, limit);
-            // The cubic touches the limit with zero slope: the gap is μFz·w³ with the
-            // remaining grip fraction w ≈ ε·(1 + t²)/t, of order ε³ (no ε term).
-            let gap = limit - below;
-            let w = eps * (1.0 + t_sl * t_sl) / t_sl;
-            assert!(gap >= 0.0 && gap < 1.1 * limit * w.powi(3) + 1e-9 * limit, "gap {gap} at ε {eps}");
-            // One-sided slope just below the sliding angle, relative to Cα: ~ 3(ε/α_sl)².
-            let h = eps * 1e-3;
-            let slope = (fiala_force_n(alpha_sl - eps + h, c, fz, mu) - fiala_force_n(alpha_sl - eps - h, c, fz, mu))
-                / (2.0 * h);
-            assert!(slope >= 0.0 && slope / c < 4.0 * (eps / alpha_sl).powi(2) + 1e-6, "slope {slope} at ε {eps}");
-        }
-    }
-}
-
-#[test]
-fn linear_tire_reads_friction_as_a_stiffness_factor() {
-    assert_eq!(lateral_force_n(TireModel::Linear, 0.02, 100_000.0, 1.0, 0.5), 0.5 * 100_000.0 * 0.02);
-    assert_eq!(lateral_force_n(TireModel::Linear, 0.5, 100_000.0, 1.0, 1.0), 50_000.0);
-}
 
 #[test]
 fn lane_group_and_scalar_forces_are_the_same_bits() {
@@ -250,13 +176,4 @@ fn at_small_slip_fiala_agrees_with_linear() {
         let (a, b) = (lin.states.last().unwrap(), fia.states.last().unwrap());
         assert!((a.y_m - b.y_m).abs() < peak_use * a.y_m.abs(), "Y {} vs {}", a.y_m, b.y_m);
     }
-}
-
-/// Static axle loads sum to the weight and split by the CG position.
-#[test]
-fn static_axle_loads_follow_the_cg() {
-    let v = sedan();
-    let (front, rear) = static_axle_loads_n(&v);
-    assert!((front + rear - v.mass_kg * GRAVITY_MPS2).abs() < 1e-9 * front);
-    assert!((front * v.lf_m - rear * v.lr_m).abs() < 1e-9 * front);
 }

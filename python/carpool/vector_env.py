@@ -425,22 +425,21 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         return {name: buf[:, j].copy() for j, name in enumerate(names)}
 
     def _model_config(self) -> dict[str, Any]:
-        """The task's integration settings (parsed once from :meth:`config_toml`)."""
-        cached = getattr(self, "_model_cfg", None)
+        """The task's integration settings, from :meth:`config_toml` (resolved: every key
+        is there), parsed once."""
+        cached: dict[str, Any] | None = getattr(self, "_model_cfg", None)
         if cached is None:
             import tomllib
 
             cfg = tomllib.loads(self._core.config_toml())
-            blend = cfg.get("low_speed_blend", {})
-            action = cfg.get("action", {})
             cached = {
-                "integrator": cfg.get("integrator", "rk4"),
-                "substeps": int(cfg.get("substeps", 1)),
-                "tire": cfg.get("tire", "linear"),
-                "blend_speed_mps": float(blend.get("blend_speed_mps", 3.0)),
-                "relaxation_s": float(blend.get("relaxation_s", 0.05)),
-                "rate_limit_rad": float(action.get("steer_rate_limit_radps", 0.0)) * float(cfg["dt_s"]),
-                "longitudinal": bool(action.get("longitudinal", False)),
+                "integrator": cfg["integrator"],
+                "substeps": int(cfg["substeps"]),
+                "tire": cfg["tire"],
+                "blend_speed_mps": float(cfg["low_speed_blend"]["blend_speed_mps"]),
+                "relaxation_s": float(cfg["low_speed_blend"]["relaxation_s"]),
+                "rate_limit_rad": float(cfg["action"]["steer_rate_limit_radps"]) * float(cfg["dt_s"]),
+                "longitudinal": bool(cfg["action"]["longitudinal"]),
             }
             self._model_cfg = cached
         return cached

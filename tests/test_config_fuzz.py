@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import carpool
@@ -217,6 +217,8 @@ def check_config(overrides: dict[str, Any], steps: int = 4) -> str:
 @settings(max_examples=250, deadline=None, database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(mutations())
+# Found by CI: a bad value a split sets is named by its key under `splits.<name>.set`.
+@example({"splits.extreme.set.randomization.speed.high": 300.0})
 def test_mutated_default_config_is_rejected_or_runs(overrides):
     check_config(overrides)
 

@@ -320,7 +320,7 @@ impl TaskConfig {
         table.remove("splits");
         merge_table(&mut table, &split.set);
         table.insert("splits".to_owned(), toml::Value::Table(toml::Table::new()));
-        Self::from_table(&origin, table)
+        Self::from_table(&origin, table).map_err(|e| e.in_split(name, &split.set))
     }
 
     /// Checks every value the types do not: sizes and physical ranges

@@ -61,6 +61,61 @@ impl EnvError {
     pub(crate) fn preset(origin: &str, key: &str, value: &str, e: PresetError) -> Self {
         Self::Preset { origin: origin.to_owned(), key: key.to_owned(), value: value.to_owned(), source: Box::new(e) }
     }
+
+    /// This error of the task resolved to split `name`, its key named where the split
+    /// sets it (`splits.<name>.set.randomization.speed`) when the split's `set` table
+    /// sets that key or a table or value above it: that is where the value to edit is.
+    /// Keys the split leaves to the task keep their task names.
+    pub(crate) fn in_split(self, name: &str, set: &toml::Table) -> Self {
+        let prefix = format!("splits.{name}.set.");
+        let rename = |key: String| if sets_key(set, &key) { format!("{prefix}{key}") } else { key };
+        match self {
+            Self::InvalidValue { origin, key, value, reason } => {
+                Self::InvalidValue { origin, key: rename(key), value, reason }
+            }
+            Self::Preset { origin, key, value, source } => Self::Preset { origin, key: rename(key), value, source },
+            Self::Road { origin, source } if source.field().is_some_and(|f| sets_key(set, f)) => {
+                Self::Road { origin, source: source.under(&prefix) }
+            }
+            // A deserialization message names its key as "invalid `key`".
+            Self::Config { origin, message } => match message.split_once("invalid `") {
+                Some((head, rest)) => match rest.split_once('`') {
+                    Some((key, tail)) => {
+                        Self::Config { origin, message: format!("{head}invalid `{}`{tail}", rename(key.to_owned())) }
+                    }
+                    None => Self::Config { origin, message },
+                },
+                None => Self::Config { origin, message },
+            },
+            other => other,
+        }
+    }
+}
+
+/// Whether `set` sets the dotted key `key` (`road.spec.segments[2].length_m`): the key
+/// itself, a table holding part of it, or a value above it (set whole).
+fn sets_key(set: &toml::Table, key: &str) -> bool {
+    let mut at = set;
+    let mut segments = key.split('.').peekable();
+    while let Some(segment) = segments.next() {
+        let (name, indices) = segment.split_once('[').map_or((segment, ""), |(n, i)| (n, i));
+        let Some(mut value) = at.get(name) else { return false };
+        for index in indices.split('[').filter(|i| !i.is_empty()) {
+            let Ok(i) = index.trim_end_matches(']').parse::<usize>() else { return true };
+            match value {
+                toml::Value::Array(a) => match a.get(i) {
+                    Some(v) => value = v,
+                    None => return false,
+                },
+                _ => return true,
+            }
+        }
+        match value {
+            toml::Value::Table(t) if segments.peek().is_some() => at = t,
+            _ => return true,
+        }
+    }
+    true
 }
 
 /// Longest value quoted in an error, characters.
@@ -144,4 +199,30 @@ pub(crate) fn de_message(
 /// quotes the line.
 pub(crate) fn syntax_error(origin: &str, e: toml::de::Error) -> EnvError {
     EnvError::Config { origin: origin.to_owned(), message: e.to_string().trim_end().to_owned() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sets_key;
+
+    #[test]
+    fn a_split_sets_a_key_itself_above_or_in_part() {
+        let set: toml::Table = toml::from_str(
+            "speed_mps = 30.0\n[randomization]\nspeed = { high = 1.0 }\n[road.spec]\nsegments = [{ length_m = 1.0 }, 2.0]\n",
+        )
+        .unwrap();
+        for key in [
+            "speed_mps",
+            "randomization.speed",
+            "randomization.speed.high",
+            "road.spec.segments",
+            "road.spec.segments[0].length_m",
+            "road.spec.segments[1].radius_m",
+        ] {
+            assert!(sets_key(&set, key), "{key}");
+        }
+        for key in ["dt_s", "randomization.mass", "randomization.speed.low", "road.spec.segments[2]", "road.kind"] {
+            assert!(!sets_key(&set, key), "{key}");
+        }
+    }
 }

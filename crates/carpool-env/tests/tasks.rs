@@ -83,6 +83,24 @@ fn a_task_without_splits_gets_the_default_ones() {
 }
 
 #[test]
+fn an_error_in_a_value_a_split_sets_names_the_split_key() {
+    let mut text = builtin("carpool/LaneKeepingHard-v0").unwrap().toml.to_owned();
+    // The extreme split's speed range, past the speed limit (a fuzzed case).
+    text.push_str("speed = { dist = \"uniform\", low = 24.0, high = 300.0, relative = false }\n");
+    let e = TaskConfig::from_toml_str("hard.toml", &text).unwrap_err().to_string();
+    assert!(e.contains("split extreme") && e.contains("`splits.extreme.set.randomization.speed`"), "{e}");
+    // A task key the split leaves alone keeps its own name: the task's own check names it
+    // first; through a split (on top of a valid task) the name is the task's too.
+    let cfg = hard();
+    let e = cfg.with_split("hard.toml", "nominal");
+    assert!(e.is_ok(), "{e:?}");
+    let mut bad = cfg.clone();
+    bad.speed_mps = -1.0;
+    let e = bad.with_split("hard.toml", "nominal").unwrap_err().to_string();
+    assert!(e.contains("`speed_mps`") && !e.contains("splits.nominal.set.speed_mps"), "{e}");
+}
+
+#[test]
 fn split_tables_merge_key_by_key_but_distributions_replace() {
     let mut base: toml::Table = toml::from_str(
         "[randomization]\nenabled = false\nmass = { dist = \"normal\", low = 0.5, high = 1.5, std = 0.1 }\n",

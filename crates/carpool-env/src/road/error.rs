@@ -52,6 +52,17 @@ impl RoadError {
         Self::OutOfRange { field: field.into(), value, reason: reason.into() }
     }
 
+    /// The config key this error is about, if it names one.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            Self::NotPositive { field, .. }
+            | Self::OutOfRange { field, .. }
+            | Self::Curvature { field, .. }
+            | Self::Empty { field, .. } => Some(field),
+            _ => None,
+        }
+    }
+
     /// The same error with its field named under `prefix` (`road.spec.` + `ds_m`), for
     /// a road that is part of a larger config.
     pub fn under(self, prefix: &str) -> Self {

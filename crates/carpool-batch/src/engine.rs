@@ -25,7 +25,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
 
 use carpool_dynamics::LANES;
-use carpool_dynamics::simd::{SimdKernel, SimdLevel};
+use carpool_dynamics::simd::SimdLevel;
 use carpool_env::config::NonFiniteAction;
 use carpool_env::rng::{EnvRng, env_stream};
 use carpool_env::{BlockOut, BlockTask, EnvSpec};
@@ -287,11 +287,10 @@ struct StepShard<'a, T: BlockTask> {
     mode: AutoresetMode,
 }
 
-impl<T: BlockTask> SimdKernel for StepShard<'_, T> {
-    type Output = ();
-
-    #[inline(always)]
-    fn run(self) {
+impl<T: BlockTask> StepShard<'_, T> {
+    /// Steps the shard's blocks with the task's code of level `simd`, then does the
+    /// engine's bookkeeping (time limits, autoreset) row by row.
+    fn run(self, simd: SimdLevel) {
         let spec = self.task.spec();
         let (od, ad, nt) = (spec.obs_dim(), spec.action_dim(), spec.n_terms());
         let max_steps = spec.max_episode_steps;
@@ -321,6 +320,7 @@ impl<T: BlockTask> SimdKernel for StepShard<'_, T> {
                 }
             }
             self.task.step_block(
+                simd,
                 block,
                 &mut lanes[l0..l1],
                 &mut rngs[l0..l1],
@@ -378,12 +378,10 @@ struct IntegrateShard<'a, T: BlockTask> {
     blocks: &'a mut [T::Block],
 }
 
-impl<T: BlockTask> SimdKernel for IntegrateShard<'_, T> {
-    type Output = ();
-    #[inline(always)]
-    fn run(self) {
+impl<T: BlockTask> IntegrateShard<'_, T> {
+    fn run(self, simd: SimdLevel) {
         for b in self.blocks.iter_mut() {
-            self.task.integrate_block(b);
+            self.task.integrate_block(simd, b);
         }
     }
 }
@@ -640,14 +638,8 @@ impl<T: BlockTask> Engine<T> {
         let (simd, mode) = (self.simd, self.autoreset);
         let ran = run_shards(&mut self.pool, self.state.parts(), self.chunk_blocks, |env0, shard| {
             let n_shard = shard.lanes.len();
-            simd.run(StepShard {
-                task,
-                shard,
-                env0,
-                actions: &actions[env0 * ad..(env0 + n_shard) * ad],
-                out: rows,
-                mode,
-            });
+            StepShard { task, shard, env0, actions: &actions[env0 * ad..(env0 + n_shard) * ad], out: rows, mode }
+                .run(simd);
         });
         ran.map_err(|message| self.poison("step", message))
     }
@@ -659,7 +651,7 @@ impl<T: BlockTask> Engine<T> {
         let task = &*self.task;
         let simd = self.simd;
         let ran = run_shards(&mut self.pool, self.state.parts(), self.chunk_blocks, |_, shard| {
-            simd.run(IntegrateShard { task, blocks: shard.blocks })
+            IntegrateShard { task, blocks: shard.blocks }.run(simd)
         });
         ran.map_err(|message| self.poison("integrate_only", message))
     }

@@ -7,6 +7,7 @@
 //! resets one env and steps one block, writing into the rows it is given.
 
 use carpool_dynamics::LANES;
+use carpool_dynamics::simd::SimdLevel;
 
 use crate::config::NonFiniteAction;
 use crate::rng::EnvRng;
@@ -61,11 +62,18 @@ pub trait BlockTask: Send + Sync {
     );
 
     /// Steps the first `lanes.len()` lanes of `block` with `actions`
-    /// (`lanes.len() × action_dim`, already checked finite). Lanes whose bit in `skip`
-    /// is set must be left untouched and their rows unwritten (the engine resets them).
-    /// Must be `#[inline(always)]`: it is compiled once per SIMD level.
+    /// (`lanes.len() × action_dim`, already checked finite), with the vector code of
+    /// level `simd` (the engine's, at most the CPU's). Lanes whose bit in `skip` is set
+    /// must be left untouched and their rows unwritten (the engine resets them).
+    ///
+    /// Compile the level's code in the task's crate: implement this (not inlined) as
+    /// `simd.run(kernel)` over a [`SimdKernel`](carpool_dynamics::simd::SimdKernel) whose
+    /// `run` inlines the step. Every crate that runs the engine then calls that one copy;
+    /// inlined into the engine instead, the whole step would be compiled again, per level,
+    /// in every binary and test that uses it.
     fn step_block(
         &self,
+        simd: SimdLevel,
         block: &mut Self::Block,
         lanes: &mut [Self::Lane],
         rngs: &mut [EnvRng],
@@ -75,8 +83,9 @@ pub trait BlockTask: Send + Sync {
     );
 
     /// The bare physics of one control period for every lane of `block`, with steering
-    /// held (for benchmarks that separate physics from the task around it).
-    fn integrate_block(&self, block: &mut Self::Block);
+    /// held (for benchmarks that separate physics from the task around it), at level
+    /// `simd` (compiled as [`BlockTask::step_block`] is).
+    fn integrate_block(&self, simd: SimdLevel, block: &mut Self::Block);
 
     /// What the engine does with a non-finite action (default: reject the step).
     fn non_finite_actions(&self) -> NonFiniteAction {

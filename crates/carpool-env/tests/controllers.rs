@@ -2,6 +2,7 @@
 //! the default generated roads; the LQR settles on a constant-radius arc; the Riccati
 //! solution and discretization are right; normalization does not change the actions.
 
+use carpool_dynamics::simd::SimdLevel;
 use carpool_dynamics::{LANES, preset};
 use carpool_env::controllers::{
     CONTROLLER_NAMES, Controller, ControllerError, ControllerKind, GainBound, LqrGains, NamedGains, PurePursuitGains,
@@ -57,6 +58,7 @@ fn drive(task: &LaneKeeping, ctl: &Controller, blocks: usize, steps: usize, seed
                 }
             }
             task.step_block(
+                SimdLevel::detect(),
                 &mut bl[b],
                 &mut lanes[r.clone()],
                 &mut rngs[r.clone()],

@@ -5,6 +5,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds, StepBuffers};
+use carpool_dynamics::simd::SimdLevel;
 use carpool_env::config::NonFiniteAction;
 use carpool_env::rng::EnvRng;
 use carpool_env::{BlockOut, BlockTask, EnvSpec, LaneKeeping, TaskConfig};
@@ -144,9 +145,9 @@ impl BlockTask for PanicTask {
         assert!(!self.panic_on_reset.load(Ordering::Relaxed), "injected panic in reset_lane");
         self.inner.reset_lane(block, index, lane, rng, obs);
     }
-    #[inline(always)]
     fn step_block(
         &self,
+        simd: SimdLevel,
         block: &mut Self::Block,
         lanes: &mut [Self::Lane],
         rngs: &mut [EnvRng],
@@ -154,11 +155,11 @@ impl BlockTask for PanicTask {
         skip: u8,
         out: BlockOut<'_>,
     ) {
-        self.inner.step_block(block, lanes, rngs, actions, skip, out);
+        self.inner.step_block(simd, block, lanes, rngs, actions, skip, out);
         assert!(!actions.contains(&PANIC_ACTION), "injected panic in step_block");
     }
-    fn integrate_block(&self, block: &mut Self::Block) {
-        self.inner.integrate_block(block);
+    fn integrate_block(&self, simd: SimdLevel, block: &mut Self::Block) {
+        self.inner.integrate_block(simd, block);
     }
     fn non_finite_actions(&self) -> NonFiniteAction {
         self.inner.non_finite_actions()

@@ -26,7 +26,7 @@ PY_TARGET_DIR := target-py
 # the Rust rayon pool.
 TEST_ENV := OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 
-.PHONY: venv build build-cli build-py test test-fast demo train benchmark leaderboard bench fmt lint lint-py clean distclean
+.PHONY: venv build build-cli build-py build-tests test test-fast demo train benchmark leaderboard bench fmt lint lint-py clean distclean
 
 venv: $(STAMP)
 .venv: $(STAMP)
@@ -37,28 +37,41 @@ $(STAMP): requirements-dev.txt pyproject.toml
 	$(VPY) -m pip install -r requirements-dev.txt
 	touch $@
 
-build: build-cli build-py
+# The CLI (target/) and the extension (target-py/) build side by side under make's
+# jobserver (the `+` passes it on, so cargo and maturin's cargo share its two jobs): each
+# build spends minutes in single crates that keep one core busy, and the other fills it.
+build: $(STAMP)
+	+$(MAKE) -j2 build-cli build-py
 
 build-cli:
-	cargo build --release -p carpool-cli
+	+cargo build --release -p carpool-cli
 
 # `maturin develop` installs carpool into the venv (editable: python/ is on
 # the path, the compiled _core lands in python/carpool/).
 build-py: $(STAMP)
-	VIRTUAL_ENV=$(CURDIR)/$(VENV) CARGO_TARGET_DIR=$(PY_TARGET_DIR) \
+	+VIRTUAL_ENV=$(CURDIR)/$(VENV) CARGO_TARGET_DIR=$(PY_TARGET_DIR) \
 		$(VENV)/bin/maturin develop --release
 
-# Release: the physics tests are heavy; this also reuses target/release from
-# build-cli. Rust first, then Python; either failing fails the target.
-test: $(STAMP) build
+# Release: the physics tests are heavy. `cargo test` builds the `carpool` binary too
+# (the CLI's tests run it), with the features the tests' dev-dependencies unify, so a
+# separate build-cli here would compile the carpool crates once more for nothing; the
+# Python tests run that binary. The test build and the extension build side by side (see
+# build). Rust first, then Python; either failing fails the target.
+test: $(STAMP)
+	+$(MAKE) -j2 build-py build-tests
 	cargo test --workspace --release
 	$(TEST_ENV) $(VPY) -m pytest -q tests
 
 # For the edit-test loop: skips the tests marked `slow` in pyproject.toml (each takes
 # tens of seconds: Ray clusters, RLlib); `make test` still runs them.
-test-fast: $(STAMP) build
+test-fast: $(STAMP)
+	+$(MAKE) -j2 build-py build-tests
 	cargo test --workspace --release
 	$(TEST_ENV) $(VPY) -m pytest -q -m "not slow" tests
+
+# The Rust tests and the binaries they run, compiled (not run).
+build-tests:
+	+cargo test --workspace --release --no-run
 
 demo: $(STAMP) build
 	$(TEST_ENV) $(VPY) python/examples/demo.py

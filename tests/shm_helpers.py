@@ -34,10 +34,13 @@ def unique(tag: str) -> str:
 class Server:
     """A `carpool serve` process; killed on exit."""
 
-    def __init__(self, service: str, n: int, *extra: str, timeout_s: float = 20.0) -> None:
+    def __init__(
+        self, service: str, n: int, *extra: str, timeout_s: float = 20.0, command: list[str] | None = None
+    ) -> None:
+        """``command`` runs the command line (default: the checkout's binary)."""
         self.service = service
         self.proc = subprocess.Popen(
-            [str(CARPOOL), "serve", "--service", service, "--num-envs", str(n), "--threads", "2", *extra],
+            [*(command or [str(CARPOOL)]), "serve", "--service", service, "--num-envs", str(n), "--threads", "2", *extra],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,

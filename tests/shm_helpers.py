@@ -40,7 +40,8 @@ class Server:
         """``command`` runs the command line (default: the checkout's binary)."""
         self.service = service
         self.proc = subprocess.Popen(
-            [*(command or [str(CARPOOL)]), "serve", "--service", service, "--num-envs", str(n), "--threads", "2", *extra],
+            [*(command or [str(CARPOOL)]), "serve", "--service", service, "--num-envs", str(n), "--threads", "2"]
+            + list(extra),
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,

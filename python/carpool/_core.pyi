@@ -342,3 +342,8 @@ class Controller:
 
 def recycle_info_dicts(pool: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """A new list of empty dicts, reusing those of ``pool`` nothing else references."""
+
+def cli_main(argv: list[str]) -> int:
+    """Runs the ``carpool`` command line on ``argv`` (the program name first), printing
+    to the process's stdout and stderr, with the GIL released; returns the exit status
+    (``carpool/__main__.py``)."""

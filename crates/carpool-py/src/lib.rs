@@ -4,6 +4,7 @@
 //! map their typed errors to Python exceptions ([`errors`]). No physics here.
 
 pub mod args;
+pub mod cli;
 pub mod controllers;
 pub mod dynamics;
 pub mod engine;
@@ -25,5 +26,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     engine::register(m)?;
     controllers::register(m)?;
     infos::register(m)?;
+    cli::register(m)?;
     Ok(())
 }

@@ -1,7 +1,10 @@
-"""Rendering: rgb_array pictures of the single env and of a chosen env of the vector env,
-the path they draw, errors, and Gymnasium's RecordVideo."""
+"""Rendering: rgb_array pictures of the single env and of the vector env's envs (one
+frame per env, as Gymnasium's vector envs give them, and a mosaic), the path they draw,
+errors, and Gymnasium's RecordVideo (single and vector)."""
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import gymnasium
 import numpy as np
@@ -40,7 +43,7 @@ def test_vector_env_renders_the_chosen_env_and_vehicle_pixels_move() -> None:
                             randomization={"enabled": False})
     assert env.metadata["render_modes"] == ["rgb_array"] and env.render_index == 2
     env.reset(seed=1)
-    a = env.render()
+    a = env.render(index=2)
     assert a.shape == (400, 400, 3) and a.dtype == np.uint8
     other = env.render(index=0)
     assert other.shape == a.shape and not np.array_equal(a, other)
@@ -51,13 +54,13 @@ def test_vector_env_renders_the_chosen_env_and_vehicle_pixels_move() -> None:
         env.step(np.zeros((4, 1), np.float32))
     x1, y1 = core.vehicle_pose(2)[:2]
     assert np.hypot(x1 - x0, y1 - y0) > 30
-    b = env.render()
+    b = env.render()[2]
     # Rendered around the vehicle: the body stays near the centre, the road changes.
     ys, xs = np.nonzero(_vehicle_mask(b))
     assert abs(xs.mean() - 200) < 20 and abs(ys.mean() - 200) < 20
     assert not np.array_equal(a, b)
     env.render_index = 1
-    assert env.render().shape == (400, 400, 3)
+    assert env.render(index=1).shape == (400, 400, 3)
     with pytest.raises(ValueError, match="render index"):
         env.render_index = 4
     env.close()
@@ -103,6 +106,67 @@ def test_record_video_writes_a_file(tmp_path) -> None:
     while not done:
         _, _, term, trunc, _ = env.step(np.array([0.0], np.float32))
         done = term or trunc
+    env.close()
+    files = list(tmp_path.glob("*.mp4"))
+    assert files and files[0].stat().st_size > 1000
+
+
+def test_vector_render_gives_one_frame_per_env_drawn_when_indexed() -> None:
+    n = 6
+    env = carpool.VectorEnv(n, seed=0, render_mode="rgb_array", render_size=(120, 80))
+    env.reset(seed=2)
+    for _ in range(5):
+        env.step(np.zeros((n, 1), np.float32))
+    frames = env.render()
+    assert isinstance(frames, Sequence) and len(frames) == n
+    for i in range(n):
+        assert frames[i].shape == (80, 120, 3) and frames[i].dtype == np.uint8
+        np.testing.assert_array_equal(frames[i], env.render(index=i))
+    np.testing.assert_array_equal(frames[-1], frames[n - 1])
+    assert not np.array_equal(frames[0], frames[1]), "two randomized envs drawn the same"
+    stacked = np.asarray(frames)
+    assert stacked.shape == (n, 80, 120, 3) and stacked.dtype == np.uint8
+    np.testing.assert_array_equal(stacked[3], frames[3])
+    assert [f.shape for f in frames[1:3]] == [(80, 120, 3)] * 2
+    with pytest.raises(IndexError, match="frame index"):
+        frames[n]
+    with pytest.raises(IndexError, match="frame index"):
+        frames[True]
+    env.close()
+
+
+def test_render_mosaic_tiles_the_first_envs() -> None:
+    env = carpool.VectorEnv(5, seed=0, render_mode="rgb_array", render_size=(64, 48))
+    env.reset(seed=0)
+    m = env.render_mosaic(4, cols=2)
+    assert m.shape == (96, 128, 3)
+    frames = env.render()
+    np.testing.assert_array_equal(m[:48, :64], frames[0])
+    np.testing.assert_array_equal(m[48:, 64:], frames[3])
+    # Default: the smallest square grid, black where the last row is short.
+    m = env.render_mosaic(5)
+    assert m.shape == (2 * 48, 3 * 64, 3)
+    assert not m[48:, 128:].any()
+    assert env.render_mosaic(100).shape == m.shape, "count is capped at num_envs"
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(carpool.InputError, match="count"):
+            env.render_mosaic(bad)
+    with pytest.raises(carpool.InputError, match="cols"):
+        env.render_mosaic(4, cols=0)
+    env.close()
+    assert carpool.VectorEnv(2).render_mosaic() is None
+
+
+def test_gymnasium_vector_record_video_writes_a_file(tmp_path) -> None:
+    pytest.importorskip("moviepy")
+    from gymnasium.wrappers.vector import RecordVideo
+
+    n = 4
+    env = carpool.VectorEnv(n, seed=0, render_mode="rgb_array", render_size=(96, 96))
+    env = RecordVideo(env, str(tmp_path), episode_trigger=lambda k: True, video_length=20, disable_logger=True)
+    env.reset(seed=0)
+    for _ in range(25):
+        env.step(np.zeros((n, 1), np.float32))
     env.close()
     files = list(tmp_path.glob("*.mp4"))
     assert files and files[0].stat().st_size > 1000

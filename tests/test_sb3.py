@@ -275,3 +275,18 @@ def test_evaluate_policy_without_monitor_warns_like_sb3():
     model = PPO("MlpPolicy", CarpoolVecEnv(2, seed=0), n_steps=8, batch_size=8, device="cpu")
     with pytest.warns(UserWarning, match="Monitor"):
         evaluate_policy(model, CarpoolVecEnv(2, seed=0, **SHORT), n_eval_episodes=2)
+
+
+def test_get_images_and_render_tile_every_envs_picture():
+    venv = carpool.VectorEnv(4, render_mode="rgb_array", render_size=(64, 48),
+                             autoreset_mode=carpool.AutoresetMode.SAME_STEP)
+    env = CarpoolVecEnv(venv)
+    env.reset()
+    images = env.get_images()
+    assert len(images) == 4 and all(im.shape == (48, 64, 3) for im in images)
+    np.testing.assert_array_equal(images[2], venv.render(index=2))
+    assert env.render(mode="rgb_array").shape == (96, 128, 3)  # SB3 tiles them 2 x 2
+    env.close()
+    plain = CarpoolVecEnv(carpool.VectorEnv(2, autoreset_mode=carpool.AutoresetMode.SAME_STEP))
+    assert plain.get_images() == [None, None]
+    plain.close()

@@ -1,10 +1,13 @@
-"""The recent path of one rendered env, for the pictures of :class:`carpool.VectorEnv` and
-:class:`carpool.LaneKeepingEnv`.
+"""The pictures of :class:`carpool.VectorEnv` and :class:`carpool.LaneKeepingEnv`: the
+recent path of the rendered env, every env's frame as Gymnasium's vector envs return
+them, and a mosaic of several.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import math
+from collections.abc import Sequence
+from typing import Any, overload
 
 import numpy as np
 
@@ -57,3 +60,60 @@ class _PathRecorder:
             path = np.asarray(self._points, dtype=np.float64).reshape(-1, 2) if self.length > 0 else None
             return self.core.render(self.index, path, w, h, self.view_m)
         return self.core.render(int(index), None, w, h, self.view_m)
+
+
+class RenderFrames(Sequence[np.ndarray]):
+    """The frames of every env of a :class:`carpool.VectorEnv`, as Gymnasium's vector
+    envs return them from ``render()``: frame ``i`` is env ``i``'s picture (uint8
+    (H, W, 3)), the :attr:`~carpool.VectorEnv.render_index` env's with its recent path.
+
+    Lazy: a frame is drawn when it is indexed (so ``frames[0]`` of 4096 envs draws one),
+    at the state of the env at that moment; ``np.asarray(frames)`` draws them all into one
+    (N, H, W, 3) array. Gymnasium's vector ``HumanRendering`` and ``RecordVideo`` take it
+    as they take a tuple of frames.
+    """
+
+    def __init__(self, recorder: _PathRecorder) -> None:
+        self._recorder = recorder
+
+    def __len__(self) -> int:
+        return int(self._recorder.core.num_envs)
+
+    @overload
+    def __getitem__(self, index: int) -> np.ndarray: ...
+    @overload
+    def __getitem__(self, index: slice) -> list[np.ndarray]: ...
+    def __getitem__(self, index: int | slice) -> np.ndarray | list[np.ndarray]:
+        if isinstance(index, slice):
+            return [self._recorder.frame(i) for i in range(*index.indices(len(self)))]
+        n = len(self)
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not -n <= int(index) < n:
+            raise IndexError(f"frame index must be an int in [-{n}, {n}), got {index!r}")
+        return self._recorder.frame(int(index) % n)
+
+    def __array__(self, dtype: Any = None, copy: bool | None = None) -> np.ndarray:
+        w, h = self._recorder.size
+        out = np.empty((len(self), h, w, 3), np.uint8)
+        for i in range(len(self)):
+            out[i] = self._recorder.frame(i)
+        return out if dtype is None else out.astype(dtype, copy=False)
+
+
+def mosaic(frames: Sequence[np.ndarray], cols: int | None = None) -> np.ndarray:
+    """``frames`` (each uint8 (H, W, 3), all one size) tiled row by row into one picture
+    of ``cols`` columns (default: the smallest square grid), black where the last row is
+    short."""
+    if len(frames) == 0:
+        raise InputError("a mosaic needs at least one frame")
+    n = len(frames)
+    cols = math.ceil(math.sqrt(n)) if cols is None else cols
+    if isinstance(cols, bool) or not isinstance(cols, (int, np.integer)) or cols < 1:
+        raise InputError(f"mosaic cols must be an int >= 1, got {cols!r}")
+    cols = min(int(cols), n)
+    rows = math.ceil(n / cols)
+    h, w, c = frames[0].shape
+    out = np.zeros((rows * h, cols * w, c), np.uint8)
+    for k in range(n):
+        r, q = divmod(k, cols)
+        out[r * h : (r + 1) * h, q * w : (q + 1) * w] = frames[k]
+    return out

@@ -216,7 +216,12 @@ class CarpoolVecEnv(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        return [None for _ in range(self.num_envs)]
+        """Each env's picture (see :meth:`carpool.VectorEnv.render`; drawn when indexed)
+        with ``render_mode="rgb_array"``, else a None per env."""
+        frames = self.venv.render()
+        if frames is None or isinstance(frames, np.ndarray):
+            return [None for _ in range(self.num_envs)]
+        return frames
 
     def get_params(self) -> dict[str, np.ndarray]:
         """Each env's physical parameters (see :meth:`carpool.VectorEnv.get_params`)."""

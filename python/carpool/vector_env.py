@@ -29,7 +29,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from carpool._engine import Engine, ViewEngine, render_engine, view_engine
-from carpool._render_path import _PathRecorder
+from carpool._render_path import RenderFrames, _PathRecorder, mosaic
 from carpool._vector_args import (
     _INT_PARAMS,
     INFO_KEYS,
@@ -124,10 +124,11 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             stable-baselines3). False: the engine writes into the same preallocated
             buffers every step, so the arrays returned by one step are **overwritten
             by the next** (copy them yourself if you keep them); fastest.
-        render_mode: None, or ``"rgb_array"``: :meth:`render` returns a top-down picture
-            (uint8 (H, W, 3)) of env :attr:`render_index`: road, lane edges, the vehicle
-            at its heading with its front wheels steered, and its recent path.
-        render_index: The env that :meth:`render` draws (default 0; settable).
+        render_mode: None, or ``"rgb_array"``: :meth:`render` returns one top-down
+            picture (uint8 (H, W, 3)) per env, as Gymnasium's vector envs do (drawn when
+            indexed): road, lane edges, the vehicle at its heading with its front wheels
+            steered; :meth:`render_mosaic` tiles the first k into one image.
+        render_index: The env whose recent path the pictures draw (default 0; settable).
         render_size: ``(width, height)`` of the picture, px (default (400, 400)).
         render_view_m: Width of the view around the vehicle, m (default 60).
         render_path_length: Positions kept of the rendered env's recent path (default 200).
@@ -748,14 +749,38 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             raise ConfigError(f"render_index needs render_mode='rgb_array', got render_mode={self.render_mode!r}")
         self._recorder.set_index(index)
 
-    def render(self, index: int | None = None) -> np.ndarray | None:  # type: ignore[override]  # index: extra, optional
-        """With ``render_mode="rgb_array"``: a top-down picture (uint8 (H, W, 3)) of env
-        :attr:`render_index` with its recent path, or of env ``index`` (without a path,
-        unless it is the rendered one). None when ``render_mode`` is None."""
+    def render(self, index: int | None = None) -> RenderFrames | np.ndarray | None:  # type: ignore[override]  # index: extra
+        """Pictures of the envs, with ``render_mode="rgb_array"`` (None otherwise).
+
+        Args:
+            index: None for every env's frame, or one env's index for its frame alone.
+
+        Returns:
+            With ``index`` None, one frame per env as Gymnasium's vector envs return them
+            (so its vector ``HumanRendering`` and ``RecordVideo`` work): a lazy
+            :class:`~carpool._render_path.RenderFrames` sequence of ``num_envs`` top-down
+            pictures (uint8 (H, W, 3)), each drawn when indexed. With ``index``, env
+            ``index``'s picture. Only env :attr:`render_index` is drawn with its recent
+            path (the others' are not recorded).
+        """
         if self._recorder is None:
             return None
         self._check_open("render")
+        if index is None:
+            return RenderFrames(self._recorder)
         return self._recorder.frame(index)
+
+    def render_mosaic(self, count: int = 16, cols: int | None = None) -> np.ndarray | None:
+        """The pictures of the first ``count`` envs (at most ``num_envs``) tiled row by row
+        into one uint8 image, ``cols`` wide (default: the smallest square grid); None
+        when ``render_mode`` is None. For a video of many vehicles side by side."""
+        if self._recorder is None:
+            return None
+        self._check_open("render_mosaic")
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+            raise InputError(f"render_mosaic count must be an int >= 1, got {count!r}")
+        frames = RenderFrames(self._recorder)
+        return mosaic(frames[: min(int(count), self.num_envs)], cols)
 
     def close_extras(self, **kwargs: Any) -> None:
         """Drops the engine and its threads."""

@@ -1,6 +1,7 @@
 """carpool's demo (``make demo``): train a PPO agent briefly on randomized vehicles,
 evaluate it beside the LQR baseline, print the figures and the engine's throughput, and
-write a plot and a short video to ``out/demo/``.
+write a plot, a short video and a video of 16 randomized vehicles side by side to
+``out/demo/``.
 
     python python/examples/demo.py [--minutes 2.5] [--out out/demo]
 """
@@ -50,6 +51,21 @@ def throughput(num_envs: int = 4096, steps: int = 200) -> dict[str, float]:
     return out
 
 
+def fleet_video(model, vecnorm, path: Path, num_envs: int = 16, steps: int = 200, seed: int = 11) -> Path:
+    """A video of the agent driving `num_envs` randomized vehicles side by side (a 4 x 4
+    mosaic of their pictures, `VectorEnv.render_mosaic`)."""
+    env = carpool.VectorEnv(num_envs, render_mode="rgb_array", render_size=(200, 200), render_view_m=50.0)
+    obs, _ = env.reset(seed=seed)
+    frames = [env.render_mosaic(num_envs)]
+    for _ in range(steps):
+        a, _ = model.predict(vecnorm.normalize_obs(obs), deterministic=True)
+        obs, *_ = env.step(a.astype(np.float32))
+        frames.append(env.render_mosaic(num_envs))
+    fps = env.metadata["render_fps"]
+    env.close()
+    return write_video(frames, fps, path)
+
+
 def video(model, vecnorm, path: Path, steps: int = 300, seed: int = 7) -> Path:
     """A short top-down video of the agent on the SUV (held out), mp4 (gif if mp4 fails)."""
     env = carpool.LaneKeepingEnv(render_mode="rgb_array", vehicle="suv", randomization={"enabled": False})
@@ -63,6 +79,11 @@ def video(model, vecnorm, path: Path, steps: int = 300, seed: int = 7) -> Path:
             break
     fps = env.metadata["render_fps"]
     env.close()
+    return write_video(frames, fps, path)
+
+
+def write_video(frames: list[np.ndarray], fps: int, path: Path) -> Path:
+    """`frames` as an mp4 at `path` (a gif beside it if mp4 fails); returns the file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
         from moviepy import ImageSequenceClip
@@ -110,11 +131,12 @@ def main() -> int:
     train_ppo.plot(out / "plot.png", tr["history"], train_ppo.trajectories(tr["model"], tr["vecnorm"]),
                    f"PPO on {tr['env_id']} ({tr['timesteps']} steps)")
     vid = video(tr["model"], tr["vecnorm"], out / "video.mp4")
+    fleet = fleet_video(tr["model"], tr["vecnorm"], out / "fleet.mp4")
     (out / "results.json").write_text(json.dumps(
         {"throughput": tp, "timesteps": tr["timesteps"], "train_seconds": tr["train_s"], "history": tr["history"],
          "evaluation": rows}, indent=2))
     (out / "results.md").write_text(md)
-    print(f"wrote {out / 'plot.png'}, {vid}, {out / 'results.json'} ({time.perf_counter() - t0:.0f} s)")
+    print(f"wrote {out / 'plot.png'}, {vid}, {fleet}, {out / 'results.json'} ({time.perf_counter() - t0:.0f} s)")
     return 0
 
 

@@ -1,6 +1,6 @@
 """carpool: batch-rollout RL environments for lateral vehicle dynamics."""
 
-from carpool import controllers, dynamics
+from carpool import controllers, dynamics, sysid
 from carpool._core import (
     PARAM_NAMES,
     STATUS_NUMERICAL_FAILURE,
@@ -51,5 +51,6 @@ __all__ = [
     "evaluate",
     "load_vehicle",
     "register_envs",
+    "sysid",
     "vehicles",
 ]

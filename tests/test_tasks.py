@@ -200,3 +200,28 @@ def test_controllers_start_from_the_tasks_tuned_gains():
         assert carpool.controllers.make("lqr", plain).gains["r_steer"] == 50.0
     finally:
         plain.close()
+
+
+@pytest.mark.timeout(300)
+def test_benchmark_scores_any_sb3_algorithm(tmp_path):
+    sb3 = pytest.importorskip("stable_baselines3")
+    from carpool.benchmark import load_sb3_policy, sb3_algorithm
+    from carpool.sb3 import CarpoolVecEnv
+
+    venv = CarpoolVecEnv(carpool.VectorEnv(2, config=HARD, autoreset_mode=carpool.AutoresetMode.SAME_STEP))
+    for algo in ("SAC", "TD3", "PPO", "A2C"):
+        kw = {"buffer_size": 100} if algo in ("SAC", "TD3") else {"n_steps": 8}
+        if algo == "PPO":
+            kw["batch_size"] = 8
+        path = tmp_path / algo / "model.zip"
+        getattr(sb3, algo)("MlpPolicy", venv, **kw).save(path)
+        assert sb3_algorithm(path) is getattr(sb3, algo)
+        model, norm = load_sb3_policy(path)
+        assert type(model).__name__ == algo and norm is None
+    venv.close()
+    doc = run_benchmark(policies=["zero"], models=[("sac", str(tmp_path / "SAC" / "model.zip"))],
+                        splits=["nominal"], episodes=4, progress=False)
+    assert set(doc["results"][HARD]["nominal"]) == {"zero", "sac"}
+    (tmp_path / "junk.zip").write_bytes(b"not a zip")
+    with pytest.raises(carpool.ConfigError, match="not a stable-baselines3 model file"):
+        sb3_algorithm(tmp_path / "junk.zip")

@@ -52,6 +52,7 @@ __all__ = [
     "main",
     "markdown_table",
     "run_benchmark",
+    "sb3_algorithm",
 ]
 
 DEFAULT_EPISODES = 256
@@ -87,12 +88,49 @@ def _controller(name: str) -> PolicyFactory:
     return lambda env: carpool.controllers.make(name, env)
 
 
-def load_sb3_policy(path: str | os.PathLike[str], algo: str = "PPO") -> tuple[Any, Any]:
+def sb3_algorithm(path: str | os.PathLike[str]) -> type[Any]:
+    """The stable-baselines3 (or sb3-contrib) algorithm class that saved the model file
+    ``path``, read from the file's own record of its policy class
+    (``stable_baselines3.sac.policies`` → ``stable_baselines3.SAC``)."""
+    import importlib
+    import json
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = json.loads(z.read("data"))
+        module = str(data["policy_class"]["__module__"])
+    except (OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile) as e:
+        raise ConfigError(f"{str(path)!r} is not a stable-baselines3 model file: {e}") from e
+    package, _, rest = module.partition(".")
+    algo = rest.partition(".")[0]
+    if package not in ("stable_baselines3", "sb3_contrib") or not algo:
+        raise ConfigError(f"{str(path)!r} was saved by {module!r}, not a stable-baselines3 algorithm")
+    if algo == "common":
+        # The on-policy algorithms share their policy module: PPO saves its clip range.
+        kind = rest.split(".")[1] if rest.count(".") >= 1 else ""
+        algo = {"recurrent": "recurrentppo", "maskable": "maskableppo"}.get(kind, "")
+        if package == "stable_baselines3":
+            algo = "ppo" if "clip_range" in data else "a2c"
+    try:
+        mod = importlib.import_module(package)
+    except ImportError as e:
+        raise ConfigError(f"{str(path)!r} needs {package} (not installed)") from e
+    for name in getattr(mod, "__all__", dir(mod)):
+        if name.lower() == algo.replace("_", ""):
+            return getattr(mod, name)  # type: ignore[no-any-return]
+    raise ConfigError(f"{str(path)!r}: no algorithm of {package} matches {algo!r}")
+
+
+def load_sb3_policy(path: str | os.PathLike[str], algo: str | None = None) -> tuple[Any, Any]:
     """A stable-baselines3 model from ``path`` (``model.zip``) and its observation
     normalization (``vecnormalize.pkl`` in the same folder, or None).
 
-    The normalization is read back as a plain ``VecNormalize`` of the statistics only
-    (no env), used by :func:`carpool.evaluate` through its ``normalize_obs``.
+    ``algo`` names the algorithm class (``"PPO"``, ``"SAC"``, ...); by default it is
+    read from the file (:func:`sb3_algorithm`), so any stable-baselines3 (or
+    sb3-contrib) model loads. The normalization is read back as a plain ``VecNormalize``
+    of the statistics only (no env), used by :func:`carpool.evaluate` through its
+    ``normalize_obs``.
     """
     import pickle
 
@@ -101,9 +139,10 @@ def load_sb3_policy(path: str | os.PathLike[str], algo: str = "PPO") -> tuple[An
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"model file {str(path)!r} does not exist")
-    cls = getattr(stable_baselines3, algo, None)
-    if cls is None:
+    named = None if algo is None else getattr(stable_baselines3, algo, None)
+    if algo is not None and named is None:
         raise ConfigError(f"unknown stable-baselines3 algorithm {algo!r}")
+    cls = sb3_algorithm(path) if named is None else named
     model = cls.load(str(path), device="cpu")
     norm = None
     stats = path.with_name("vecnormalize.pkl")
@@ -298,7 +337,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--splits", nargs="+", default=["train", "nominal", "extreme"], help="splits (default: all three)")
     p.add_argument("--policies", nargs="+", default=list(DEFAULT_POLICIES), help="zero and controller names")
     p.add_argument("--model", action="append", default=[], type=_parse_model, metavar="NAME=PATH",
-                   help="a stable-baselines3 PPO model file (repeatable)")
+                   help="a stable-baselines3 model file, any algorithm (repeatable)")
     p.add_argument("--episodes", type=int, default=DEFAULT_EPISODES, help="episodes per split (default 256)")
     p.add_argument("--threads", type=int, default=None, help="engine threads (default: one per core)")
     p.add_argument("--out", default="out/benchmark", help="output folder (default out/benchmark)")

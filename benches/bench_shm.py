@@ -1,7 +1,7 @@
 """Round-trip step latency and throughput over shared memory, next to the in-process
 ``carpool.VectorEnv`` in the same run.
 
-    .venv/bin/python benches/bench_shm.py [--threads 2] [--quick] [--json out.json]
+    .venv/bin/python benches/bench_shm.py [--threads 2] [--quick] [--spin-us 50] [--floor] [--json out.json]
 
 Needs ``target/release/carpool`` and ``target/release/carpool-shm-tool``
 (``cargo build --release -p carpool-cli -p carpool-shm``). For each N a fresh
@@ -17,6 +17,7 @@ import argparse
 import json
 import os
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -36,9 +37,10 @@ def steps_for(n: int, quick: bool) -> int:
     return max(10, base // 4) if quick else base
 
 
-def start_server(service: str, n: int, threads: int) -> subprocess.Popen:
+def start_server(service: str, n: int, threads: int, spin_us: int = 0) -> subprocess.Popen:
     p = subprocess.Popen(
-        [str(CARPOOL), "serve", "--service", service, "--num-envs", str(n), "--threads", str(threads), "--quiet"],
+        [str(CARPOOL), "serve", "--service", service, "--num-envs", str(n), "--threads", str(threads), "--quiet",
+         "--spin-us", str(spin_us)],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
@@ -87,17 +89,22 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="*", default=[1, 1024, 4096, 65536])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--spin-us", type=int, default=0,
+                    help="busy-poll budget of the server and both clients, µs (default 0: block at once)")
+    ap.add_argument("--floor", action="store_true",
+                    help="also a bare iceoryx2 request/reply of the same sizes (benches/bench_shm_floor.py)")
     args = ap.parse_args()
     rows = []
     for n in args.sizes:
         steps = steps_for(n, args.quick)
         service = f"carpool-bench/{os.getpid()}/{n}"
-        srv = start_server(service, n, args.threads)
+        srv = start_server(service, n, args.threads, args.spin_us)
         try:
-            out = subprocess.run([str(TOOL), "bench", service, str(steps)], capture_output=True, text=True, timeout=600)
+            out = subprocess.run([str(TOOL), "bench", service, str(steps), str(steps // 10 + 10), str(args.spin_us)],
+                                 capture_output=True, text=True, timeout=600)
             rust = json.loads(out.stdout.strip().splitlines()[-1])
             rows.append({"client": "rust-shm", "num_envs": n, **{k: rust[k] for k in ("median_us", "p99_us", "env_steps_per_s")}})
-            env = shm.connect(service, timeout_s=10)
+            env = shm.connect(service, timeout_s=10, spin_us=args.spin_us)
             rows.append({"client": "python-shm", "num_envs": n, **time_env(env, n, steps)})
             env.close()
         finally:
@@ -106,15 +113,24 @@ def main() -> None:
         env = carpool.VectorEnv(n, num_threads=args.threads)
         rows.append({"client": "in-process", "num_envs": n, **time_env(env, n, steps)})
         env.close()
+        if args.floor:
+            out = subprocess.run(
+                [sys.executable, str(ROOT / "benches" / "bench_shm_floor.py"), "--num-envs", str(n), "--steps", str(steps),
+                 "--spin-us", str(args.spin_us)], capture_output=True, text=True, timeout=600,
+            )
+            floor = json.loads(out.stdout.strip().splitlines()[-1])
+            floor["env_steps_per_s"] = float("nan")
+            rows.append(floor)
     print(f"| client | N | median µs | p99 µs | env-steps/s | vs in-process |")
     print("|---|---|---|---|---|---|")
     inproc = {r["num_envs"]: r["env_steps_per_s"] for r in rows if r["client"] == "in-process"}
     for r in rows:
-        rel = r["env_steps_per_s"] / inproc[r["num_envs"]]
-        print(
-            f"| {r['client']} | {r['num_envs']} | {r['median_us']:.1f} | {r['p99_us']:.1f} | "
-            f"{r['env_steps_per_s']:.3g} | {rel:.0%} |"
-        )
+        rate = r["env_steps_per_s"]
+        # The floor's rows carry no env steps: latency only.
+        through = "—" if rate != rate else f"{rate:.3g} | {rate / inproc[r['num_envs']]:.0%}"
+        if through == "—":
+            through = "— | —"
+        print(f"| {r['client']} | {r['num_envs']} | {r['median_us']:.1f} | {r['p99_us']:.1f} | {through} |")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
 

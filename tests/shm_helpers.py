@@ -116,7 +116,9 @@ class RawClient:
     """A protocol client that sends whatever it is told: any header fields, any payload
     bytes, any number of requests before reading replies."""
 
-    def __init__(self, service: str, timeout_s: float = 10.0) -> None:
+    def __init__(self, service: str, timeout_s: float = 10.0, max_blocks: int = 1) -> None:
+        """``max_blocks``: the largest request (64-byte blocks) the publisher starts with;
+        larger ones grow it (iceoryx2's PowerOfTwo strategy)."""
         names = L.service_names(service)
         self.node = iox2.NodeBuilder.new().signal_handling_mode(iox2.SignalHandlingMode.Disabled).create(
             iox2.ServiceType.Ipc
@@ -151,7 +153,7 @@ class RawClient:
         self._services = (req, resp, to_server, to_client)
         self.pub = (
             req.publisher_builder()
-            .initial_max_slice_len(1)
+            .initial_max_slice_len(max_blocks)
             .allocation_strategy(iox2.AllocationStrategy.PowerOfTwo)
             .max_loaned_samples(1)
             .backpressure_strategy(iox2.BackpressureStrategy.DiscardData)

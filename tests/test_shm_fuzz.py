@@ -93,7 +93,10 @@ def frames(draw: st.DrawFn) -> tuple[dict[str, int], bytes, int | None]:
 @pytest.mark.timeout(400)
 def test_fuzzed_requests_each_get_exactly_one_reply_and_the_server_survives() -> None:
     with Server(unique("fuzz"), N) as srv:
-        raw = RawClient(srv.service)
+        # Room for the largest fuzzed request (40 blocks) from the start: growing the
+        # publisher's segment mid-run made a later 1-block loan fail now and then with
+        # iceoryx2's OutOfMemory (a client-side limit of iceoryx2 0.10, not the server's).
+        raw = RawClient(srv.service, max_blocks=64)
         try:
             assert raw.send(RawClient.header(L.CMD_GET_SPEC, OWN_SESSION, 1)) == 1
             assert raw.receive(REPLY_BOUND_S).header.status == L.STATUS_OK

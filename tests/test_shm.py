@@ -234,7 +234,7 @@ def test_no_server_raises_within_timeout() -> None:
 
 CLIENT_LOOP = """
 import sys, numpy as np, carpool.shm as shm
-env = shm.connect(sys.argv[1], timeout_s=10)
+env = shm.connect(sys.argv[1], timeout_s=10, spin_us=float(sys.argv[2]))
 env.reset(seed=0)
 a = np.zeros((env.num_envs, 1), np.float32)
 print("stepping", flush=True)
@@ -243,11 +243,13 @@ while True:
 """
 
 
-def test_client_killed_mid_step_server_serves_next() -> None:
+# Busy-poll (spin) on both sides or none: a watching side must notice the fault too.
+@pytest.mark.parametrize("spin_us", [0, 50])
+def test_client_killed_mid_step_server_serves_next(spin_us: int) -> None:
     n = 512
-    with Server(unique("killc"), n) as srv:
+    with Server(unique("killc"), n, "--spin-us", str(spin_us)) as srv:
         client = subprocess.Popen(
-            [sys.executable, "-c", CLIENT_LOOP, srv.service], stdout=subprocess.PIPE, text=True
+            [sys.executable, "-c", CLIENT_LOOP, srv.service, str(spin_us)], stdout=subprocess.PIPE, text=True
         )
         try:
             assert client.stdout is not None
@@ -263,7 +265,7 @@ def test_client_killed_mid_step_server_serves_next() -> None:
         t0 = time.monotonic()
         while True:
             try:
-                env = shm.connect(srv.service, timeout_s=5)
+                env = shm.connect(srv.service, timeout_s=5, spin_us=spin_us)
                 break
             except shm.ServerBusyError:
                 assert time.monotonic() - t0 < 10, "dead client never cleaned up"
@@ -277,12 +279,13 @@ def test_client_killed_mid_step_server_serves_next() -> None:
         assert srv.proc.poll() is None
 
 
-def test_server_killed_client_raises_then_restart_serves() -> None:
+@pytest.mark.parametrize("spin_us", [0, 50])
+def test_server_killed_client_raises_then_restart_serves(spin_us: int) -> None:
     service = unique("kills")
     n = 64
-    srv = Server(service, n)
+    srv = Server(service, n, "--spin-us", str(spin_us))
     try:
-        env = shm.connect(service, timeout_s=10, reply_timeout_s=20)
+        env = shm.connect(service, timeout_s=10, reply_timeout_s=20, spin_us=spin_us)
         env.reset(seed=0)
         srv.kill(signal.SIGKILL)
         t0 = time.monotonic()
@@ -292,8 +295,8 @@ def test_server_killed_client_raises_then_restart_serves() -> None:
         env.close()
     finally:
         srv.kill()
-    with Server(service, n) as srv2:
-        env = shm.connect(service, timeout_s=10)
+    with Server(service, n, "--spin-us", str(spin_us)) as srv2:
+        env = shm.connect(service, timeout_s=10, spin_us=spin_us)
         env.reset(seed=0)
         env.step(np.zeros((n, 1), np.float32))
         env.close()

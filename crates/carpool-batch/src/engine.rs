@@ -14,24 +14,23 @@
 //! Why this is sound (the reasoning `unsafe` relies on): the engine never moves its own
 //! buffers out during a call (no `mem::take`: the scratch buffers are borrowed in place),
 //! so every pointer a call hands to the threads points into memory that lives, unmoved,
-//! for the whole call; those pointers are locals of the call ([`RawParts`] and [`Rows`]
+//! for the whole call; those pointers are locals of the call (`RawParts` and `Rows` of `shard.rs`
 //! borrow what they point into for their lifetime), so none survives it; and the pool
 //! returns (or re-raises) only after every thread has finished with the call. What a
 //! panic leaves behind is plain data in a half-updated state (a logic problem, not a
 //! memory one), which the poison keeps from being used.
 
-use std::marker::PhantomData;
-use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
 
 use carpool_dynamics::LANES;
 use carpool_dynamics::simd::SimdLevel;
 use carpool_env::config::NonFiniteAction;
-use carpool_env::rng::{EnvRng, env_stream};
-use carpool_env::{BlockOut, BlockTask, EnvSpec};
+use carpool_env::rng::env_stream;
+use carpool_env::{BlockTask, EnvSpec};
 
 use crate::buffers::check_len;
-use crate::pool::{ShardPool, panic_message};
+use crate::pool::ShardPool;
+use crate::shard::{EnvState, IntegrateShard, OutRows, Rows, StepShard, run_shards};
 use crate::{AutoresetMode, BatchError, Seeds, SpinBudget, StepBuffers};
 
 /// How an engine is set up.
@@ -99,15 +98,6 @@ pub struct Engine<T: BlockTask> {
     poison: Option<Poison>,
 }
 
-/// The per-env arrays that the parallel sections cut into shards.
-struct EnvState<T: BlockTask> {
-    blocks: Vec<T::Block>,
-    lanes: Vec<T::Lane>,
-    rngs: Vec<EnvRng>,
-    steps: Vec<u32>,
-    pending_reset: Vec<bool>,
-}
-
 /// What poisoned the engine, and which envs have not been reset since.
 #[derive(Debug)]
 struct Poison {
@@ -147,271 +137,6 @@ impl<T: BlockTask> std::fmt::Debug for Engine<T> {
             .field("poisoned", &self.poison.is_some())
             .finish_non_exhaustive()
     }
-}
-
-/// A buffer borrowed mutably for `'a`, whose rows the worker threads write in parallel:
-/// each parallel task forms slices only over its own rows, so no two tasks alias. The
-/// borrow keeps the buffer alive and untouched by anyone else while any copy exists.
-struct Rows<'a, P> {
-    ptr: *mut P,
-    len: usize,
-    _borrow: PhantomData<&'a mut [P]>,
-}
-
-impl<P> Clone for Rows<'_, P> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-impl<P> Copy for Rows<'_, P> {}
-
-// SAFETY: a `Rows` hands out `&mut` to disjoint rows, to whichever thread calls `slice`:
-// that moves exclusive access to `P` values between threads, which is sound exactly when
-// `P: Send` (as for `&mut [P]: Send`). Sharing a `&Rows` between threads gives each
-// thread nothing but the same exclusive, disjoint access, never a `&P` that another
-// thread also holds, so `Sync` needs `P: Send` too and not `P: Sync` (as for
-// `Mutex<P>: Sync`).
-unsafe impl<P: Send> Send for Rows<'_, P> {}
-// SAFETY: see above.
-unsafe impl<P: Send> Sync for Rows<'_, P> {}
-
-impl<'a, P> Rows<'a, P> {
-    fn new(buf: &'a mut [P]) -> Self {
-        Self { ptr: buf.as_mut_ptr(), len: buf.len(), _borrow: PhantomData }
-    }
-
-    /// Rows `[start, start + len)`, checked to lie in the buffer (a bug panics here
-    /// instead of writing out of bounds).
-    ///
-    /// # Safety
-    /// No other live reference may overlap `[start, start + len)` while the slice lives.
-    #[inline(always)]
-    unsafe fn slice(self, start: usize, len: usize) -> &'a mut [P] {
-        assert!(start <= self.len && len <= self.len - start, "rows out of bounds");
-        // SAFETY: in bounds (checked above) of a buffer borrowed mutably for 'a;
-        // exclusive by the caller's contract.
-        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(start), len) }
-    }
-}
-
-/// Every output buffer of one step.
-#[derive(Clone, Copy)]
-struct OutRows<'a> {
-    obs: Rows<'a, f32>,
-    reward: Rows<'a, f32>,
-    terms: Rows<'a, f32>,
-    terminated: Rows<'a, bool>,
-    truncated: Rows<'a, bool>,
-    status: Rows<'a, u8>,
-    final_obs: Option<Rows<'a, f32>>,
-}
-
-/// The engine's per-env arrays as raw parts, borrowed mutably from [`EnvState`] for
-/// `'a` and cut into shards by [`RawParts::shard`]: the one place shard boundaries are
-/// computed, whether one thread runs them or several claim them.
-struct RawParts<'a, T: BlockTask> {
-    blocks: *mut T::Block,
-    n_blocks: usize,
-    lanes: *mut T::Lane,
-    rngs: *mut EnvRng,
-    steps: *mut u32,
-    pending_reset: *mut bool,
-    /// Envs (the length of every per-env array).
-    n: usize,
-    _borrow: PhantomData<&'a mut EnvState<T>>,
-}
-
-// SAFETY: the parts are only turned into slices by `shard`, whose contract keeps them
-// disjoint, between threads too, so a thread only ever gets exclusive access to its
-// shard's values: that needs them `Send`, which blocks and lanes are by `BlockTask`'s
-// bounds (and `EnvRng`, `u32`, `bool` are).
-unsafe impl<T: BlockTask> Sync for RawParts<'_, T> {}
-
-impl<T: BlockTask> EnvState<T> {
-    /// Every array, borrowed mutably for as long as the parts live.
-    fn parts(&mut self) -> RawParts<'_, T> {
-        RawParts {
-            blocks: self.blocks.as_mut_ptr(),
-            n_blocks: self.blocks.len(),
-            lanes: self.lanes.as_mut_ptr(),
-            rngs: self.rngs.as_mut_ptr(),
-            steps: self.steps.as_mut_ptr(),
-            pending_reset: self.pending_reset.as_mut_ptr(),
-            n: self.lanes.len(),
-            _borrow: PhantomData,
-        }
-    }
-}
-
-impl<'a, T: BlockTask> RawParts<'a, T> {
-    /// Shard `c`, of `cb` blocks and `cl` = `cb`·LANES envs (the last one clipped).
-    ///
-    /// # Safety
-    /// No other live reference may overlap shard `c`'s ranges (each shard index taken by
-    /// one thread at a time).
-    unsafe fn shard(&self, c: usize, cb: usize, cl: usize) -> Shard<'a, T> {
-        let (b0, b1) = (c * cb, ((c + 1) * cb).min(self.n_blocks));
-        let (l0, l1) = (c * cl, ((c + 1) * cl).min(self.n));
-        assert!(b0 < b1 && l0 < l1, "shard {c} out of range");
-        // SAFETY: in bounds by the clipping and the check above, of arrays borrowed
-        // mutably for 'a; disjoint by the caller's contract.
-        unsafe {
-            Shard {
-                blocks: std::slice::from_raw_parts_mut(self.blocks.add(b0), b1 - b0),
-                lanes: std::slice::from_raw_parts_mut(self.lanes.add(l0), l1 - l0),
-                rngs: std::slice::from_raw_parts_mut(self.rngs.add(l0), l1 - l0),
-                steps: std::slice::from_raw_parts_mut(self.steps.add(l0), l1 - l0),
-                pending_reset: std::slice::from_raw_parts_mut(self.pending_reset.add(l0), l1 - l0),
-            }
-        }
-    }
-}
-
-/// One parallel task's share of the engine's state.
-struct Shard<'a, T: BlockTask> {
-    blocks: &'a mut [T::Block],
-    lanes: &'a mut [T::Lane],
-    rngs: &'a mut [EnvRng],
-    steps: &'a mut [u32],
-    pending_reset: &'a mut [bool],
-}
-
-/// Steps one shard: compiled once per SIMD level.
-struct StepShard<'a, T: BlockTask> {
-    task: &'a T,
-    shard: Shard<'a, T>,
-    /// Global row of the shard's first env.
-    env0: usize,
-    actions: &'a [f32],
-    out: OutRows<'a>,
-    mode: AutoresetMode,
-}
-
-impl<T: BlockTask> StepShard<'_, T> {
-    /// Steps the shard's blocks with the task's code of level `simd`, then does the
-    /// engine's bookkeeping (time limits, autoreset) row by row.
-    fn run(self, simd: SimdLevel) {
-        let spec = self.task.spec();
-        let (od, ad, nt) = (spec.obs_dim(), spec.action_dim(), spec.n_terms());
-        let max_steps = spec.max_episode_steps;
-        let Shard { blocks, lanes, rngs, steps, pending_reset } = self.shard;
-        let n = lanes.len();
-        for (bi, block) in blocks.iter_mut().enumerate() {
-            let (l0, l1) = (bi * LANES, ((bi + 1) * LANES).min(n));
-            let rows = l1 - l0;
-            let g0 = self.env0 + l0;
-            // SAFETY: rows [g0, g0 + rows) belong to this shard alone.
-            let (obs, reward, terms, terminated, truncated, status) = unsafe {
-                (
-                    self.out.obs.slice(g0 * od, rows * od),
-                    self.out.reward.slice(g0, rows),
-                    self.out.terms.slice(g0 * nt, rows * nt),
-                    self.out.terminated.slice(g0, rows),
-                    self.out.truncated.slice(g0, rows),
-                    self.out.status.slice(g0, rows),
-                )
-            };
-            let mut skip = 0u8;
-            if self.mode == AutoresetMode::NextStep {
-                for k in 0..rows {
-                    if pending_reset[l0 + k] {
-                        skip |= 1 << k;
-                    }
-                }
-            }
-            self.task.step_block(
-                simd,
-                block,
-                &mut lanes[l0..l1],
-                &mut rngs[l0..l1],
-                &self.actions[l0 * ad..l1 * ad],
-                skip,
-                BlockOut {
-                    obs: &mut *obs,
-                    reward: &mut *reward,
-                    terms: &mut *terms,
-                    terminated: &mut *terminated,
-                    truncated: &mut *truncated,
-                    status: &mut *status,
-                },
-            );
-            for k in 0..rows {
-                let j = l0 + k;
-                let obs_row = &mut obs[k * od..(k + 1) * od];
-                if skip & (1 << k) != 0 {
-                    self.task.reset_lane(block, k, &mut lanes[j], &mut rngs[j], obs_row);
-                    reward[k] = 0.0;
-                    terms[k * nt..(k + 1) * nt].fill(0.0);
-                    terminated[k] = false;
-                    truncated[k] = false;
-                    status[k] = 0;
-                    steps[j] = 0;
-                    pending_reset[j] = false;
-                    continue;
-                }
-                // The time limit is the engine's, not the task's.
-                steps[j] += 1;
-                if !terminated[k] && steps[j] >= max_steps {
-                    truncated[k] = true;
-                }
-                let done = terminated[k] || truncated[k];
-                match self.mode {
-                    AutoresetMode::NextStep => pending_reset[j] = done,
-                    AutoresetMode::SameStep if done => {
-                        if let Some(fin) = self.out.final_obs {
-                            // SAFETY: this env's row, in this shard.
-                            unsafe { fin.slice((g0 + k) * od, od) }.copy_from_slice(obs_row);
-                        }
-                        self.task.reset_lane(block, k, &mut lanes[j], &mut rngs[j], obs_row);
-                        steps[j] = 0;
-                    }
-                    _ => {}
-                }
-            }
-        }
-    }
-}
-
-/// Integrates one shard's physics only (the bare-dynamics baseline of the benches).
-struct IntegrateShard<'a, T: BlockTask> {
-    task: &'a T,
-    blocks: &'a mut [T::Block],
-}
-
-impl<T: BlockTask> IntegrateShard<'_, T> {
-    fn run(self, simd: SimdLevel) {
-        for b in self.blocks.iter_mut() {
-            self.task.integrate_block(simd, b);
-        }
-    }
-}
-
-/// Runs `f` over the shards of `parts` (`cb` blocks each), in parallel when there is a
-/// pool. Shards are the same whatever the thread count, so results do not depend on it.
-/// A panic in any shard comes back as its message, after every thread has finished with
-/// the call (the pool's contract; on this thread trivially).
-fn run_shards<T, F>(pool: &mut Option<ShardPool>, parts: RawParts<'_, T>, cb: usize, f: F) -> Result<(), String>
-where
-    T: BlockTask,
-    F: Fn(usize, Shard<'_, T>) + Sync,
-{
-    let cl = cb * LANES;
-    let shards = parts.n_blocks.div_ceil(cb);
-    let job = |c: usize| {
-        // SAFETY: each shard index is run once (by the pool's contract, or by the loop
-        // below), and shard c's ranges (blocks [c·cb, (c+1)·cb), lanes [c·cl, (c+1)·cl),
-        // clipped) are disjoint from every other shard's; `parts` borrows the arrays
-        // mutably for the whole call.
-        f(c * cl, unsafe { parts.shard(c, cb, cl) });
-    };
-    // Unwind safety: what a panic leaves half-done is plain data, and the caller poisons
-    // the engine on `Err` so that it is not used (see the module docs).
-    catch_unwind(AssertUnwindSafe(|| match pool {
-        Some(pool) if shards > 1 => pool.run(shards, &job),
-        // One shard, or no pool: run here, with no hand-off.
-        _ => (0..shards).for_each(job),
-    }))
-    .map_err(|e| panic_message(&*e))
 }
 
 impl<T: BlockTask> Engine<T> {

@@ -16,6 +16,7 @@ pub mod engine;
 pub mod error;
 mod pool;
 pub mod seeding;
+mod shard;
 pub mod spin;
 
 pub use autoreset::AutoresetMode;

@@ -226,6 +226,8 @@ def test_mutated_default_config_is_rejected_or_runs(overrides):
 @pytest.mark.timeout(600)
 @settings(max_examples=60, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(sorted(p.name for p in TASKS.glob("*.toml"))), mutations())
+# Found by make test: a split override on a task without splits changes the default split.
+@example("lane_keeping_nominal.toml", {"splits.nominal.eval_seed": 0})
 def test_mutated_shipped_task_files_are_rejected_or_run(name, overrides):
     config = tomllib.loads((TASKS / name).read_text())
     try:

@@ -122,3 +122,15 @@ pub fn merge_table(base: &mut toml::Table, over: &toml::Table) {
         }
     }
 }
+
+/// Merges the overrides `over` into the task table `base` ([`merge_table`]); overrides of
+/// `splits.*` on a task that writes no splits apply to the default splits it gets
+/// ([`default_splits`]), so `splits.nominal.eval_seed = 7` changes one seed instead of
+/// leaving a task with the nominal split alone.
+pub fn merge_overrides(base: &mut toml::Table, over: &toml::Table) {
+    if over.contains_key("splits") && !base.contains_key("splits") {
+        let defaults = toml::Value::try_from(default_splits()).expect("the default splits serialize");
+        base.insert("splits".to_owned(), defaults);
+    }
+    merge_table(base, over);
+}

@@ -5,7 +5,7 @@ use carpool_dynamics::TireModel;
 use carpool_env::block_task::BlockTask;
 use carpool_env::randomization::{DistKind, ParamDist};
 use carpool_env::rng::env_stream;
-use carpool_env::splits::{REQUIRED_SPLITS, default_splits, merge_table};
+use carpool_env::splits::{REQUIRED_SPLITS, default_splits, merge_overrides, merge_table};
 use carpool_env::tasks::{BUILTIN_TASKS, builtin};
 use carpool_env::{LaneKeeping, TaskConfig};
 
@@ -209,4 +209,23 @@ fn bad_controller_tables_name_the_key_and_value() {
         let err = TaskConfig::from_toml_str("t.toml", toml).unwrap_err().to_string();
         assert!(err.contains("t.toml") && err.contains(key) && err.contains(value), "{toml:?}: {err}");
     }
+}
+
+#[test]
+fn overriding_a_split_of_a_task_without_splits_changes_the_default_split() {
+    // Found by the config fuzz test: `splits.nominal.eval_seed = 0` on a task that writes
+    // no splits left it with the nominal split alone ("splits.train missing").
+    let mut task: toml::Table = toml::from_str("speed_mps = 15.0").unwrap();
+    let over: toml::Table = toml::from_str("[splits.nominal]\neval_seed = 0").unwrap();
+    merge_overrides(&mut task, &over);
+    let cfg = TaskConfig::from_table("inline", task).unwrap();
+    let mut want = default_splits();
+    want.get_mut("nominal").unwrap().eval_seed = 0;
+    assert_eq!(cfg.splits, want);
+    // A task that writes its splits keeps them as written, the override on top.
+    let mut hard = hard().to_table();
+    merge_overrides(&mut hard, &over);
+    let cfg = TaskConfig::from_table("hard", hard).unwrap();
+    assert_eq!(cfg.splits["nominal"].eval_seed, 0);
+    assert_eq!(cfg.splits["train"], self::hard().splits["train"]);
 }

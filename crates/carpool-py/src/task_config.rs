@@ -96,7 +96,7 @@ pub(crate) fn apply_override(table: &mut toml::Table, key: &str, value: &Bound<'
 /// The task config and the overrides to set on top of it: `(origin, config table,
 /// overrides table)`. The config is a built-in task id, a path, a dict, TOML text or the
 /// default; the overrides, a dict of dotted keys or nested dicts, become one table
-/// merged later by [`carpool_env::splits::merge_table`].
+/// merged later by [`carpool_env::splits::merge_overrides`].
 pub(crate) fn resolve_config(
     config: Option<&Bound<'_, PyAny>>,
     toml_text: Option<&str>,
@@ -172,10 +172,10 @@ pub(crate) fn build_config(
     over: &toml::Table,
     split: Option<&str>,
 ) -> Result<(TaskConfig, std::collections::BTreeMap<String, carpool_env::splits::Split>), CoreError> {
-    use carpool_env::splits::merge_table;
+    use carpool_env::splits::merge_overrides;
     match split {
         None => {
-            merge_table(&mut table, over);
+            merge_overrides(&mut table, over);
             let cfg = TaskConfig::from_table(origin, table)?;
             let splits = cfg.splits.clone();
             Ok((cfg, splits))
@@ -183,7 +183,7 @@ pub(crate) fn build_config(
         Some(name) => {
             let task = TaskConfig::from_table(origin, table)?;
             let mut resolved = task.with_split(origin, name)?.to_table();
-            merge_table(&mut resolved, over);
+            merge_overrides(&mut resolved, over);
             Ok((TaskConfig::from_table(&format!("{origin}, split {name}"), resolved)?, task.splits))
         }
     }

@@ -227,6 +227,11 @@ class BatchEngine:
         """Every env's physics state and held inputs into ``out`` (float64
         (N, len(model_state_names))): X, Y, ψ, Vy, r, Vx, δ, actuator lag factor."""
 
+    def next_inputs(self, actions: npt.NDArray[np.float32], out: npt.NDArray[np.float64]) -> None:
+        """The model inputs every env's next step would hold for ``actions`` (float32
+        (N, action_dim), finite) into ``out`` (float64 (N, len(next_input_names))): Vx,
+        the road-wheel angle after the actuator, and its derivative by action[0]."""
+
     def render(
         self,
         index: int,
@@ -300,6 +305,8 @@ class BatchEngine:
     def diagnostic_names(self) -> list[str]: ...
     @property
     def model_state_names(self) -> list[str]: ...
+    @property
+    def next_input_names(self) -> list[str]: ...
     @property
     def split(self) -> str | None:
         """The split the task was resolved to (None: the task as written)."""

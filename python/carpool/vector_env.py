@@ -439,7 +439,6 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
                 "tire": cfg["tire"],
                 "blend_speed_mps": float(cfg["low_speed_blend"]["blend_speed_mps"]),
                 "relaxation_s": float(cfg["low_speed_blend"]["relaxation_s"]),
-                "rate_limit_rad": float(cfg["action"]["steer_rate_limit_radps"]) * float(cfg["dt_s"]),
                 "longitudinal": bool(cfg["action"]["longitudinal"]),
             }
             self._model_cfg = cached
@@ -481,7 +480,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
 
         self._check_open("jacobians")
         names = list(getattr(self._core, "model_state_names", ()))
-        if not names:
+        if not names or not hasattr(self._core, "next_inputs"):
             raise InputError(f"this env's engine ({type(self._core).__name__}) does not report its model state")
         cfg = self._model_config()
         if cfg["longitudinal"]:
@@ -496,19 +495,12 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         getattr(self._core, "model_states")(buf)  # noqa: B009 -- optional engine member
         col = {name: buf[:, j] for j, name in enumerate(names)}
         params = self._params_dict()
-        prev, lag, max_steer = col["steer_rad"], col["lag_alpha"], params["max_steer_rad"]
-        # The engine's action pipeline (lane_keeping step): the same IEEE operations.
-        cmd = np.clip(a[:, 0].astype(np.float64), -1.0, 1.0)
-        target = cmd * max_steer
-        slope = np.where(np.abs(a[:, 0].astype(np.float64)) < 1.0, max_steer, 0.0)
-        r = cfg["rate_limit_rad"]
-        if r > 0.0:
-            lo, hi = prev - r, prev + r
-            slope = np.where((lo < target) & (target < hi), slope, 0.0)
-            target = np.minimum(np.maximum(target, lo), hi)
-        steer = prev + lag * (target - prev)
+        # The inputs the next step holds, from the engine's own actuator code (scale,
+        # rate limit, lag: the same bits as the step).
+        nxt = np.empty((self.num_envs, 3), np.float64)
+        getattr(self._core, "next_inputs")(a, nxt)  # noqa: B009 -- optional engine member
         x = np.stack([col[k] for k in ("x_m", "y_m", "yaw_rad", "vy_mps", "yaw_rate_radps")], axis=1)
-        u = np.stack([col["vx_mps"], steer], axis=1)
+        u = nxt[:, :2].copy()
         linear_tire = cfg["tire"] == "linear"
         vehicle: dict[str, Any] = {k: params[k] for k in dynamics.VEHICLE_KEYS}
         out = dynamics.step_jacobians(
@@ -528,7 +520,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             # Computed at factor 1 on the drawn stiffnesses c = c0·f: ∂/∂f = (∂/∂1)/f.
             out["dparams"]["friction"] = out["dparams"]["friction"] / params["friction"][:, None]
         out["x"], out["u"] = x, u
-        out["dsteer_daction"] = lag * slope
+        out["dsteer_daction"] = nxt[:, 2].copy()
         out["will_reset"] = self._pending.copy()
         return out
 

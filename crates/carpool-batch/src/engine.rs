@@ -384,40 +384,60 @@ impl<T: BlockTask> Engine<T> {
     /// Every env's diagnostics of its current state, `N × diagnostic_names().len()`,
     /// row-major (see [`BlockTask::write_diagnostics`]).
     pub fn diagnostics(&self, out: &mut [f64]) -> Result<(), BatchError> {
-        self.refuse_if_poisoned("diagnostics")?;
-        let nd = self.task.diagnostic_names().len();
-        check_len("diagnostics", out.len(), self.num_envs * nd)?;
-        if nd == 0 {
-            return Ok(());
-        }
-        for (i, (lane, row)) in self.state.lanes.iter().zip(out.chunks_exact_mut(nd)).enumerate() {
-            self.task.write_diagnostics(&self.state.blocks[i / LANES], i % LANES, lane, row);
-        }
-        Ok(())
+        let width = self.task.diagnostic_names().len();
+        self.env_rows("diagnostics", width, out, |_, block, k, lane, row| {
+            self.task.write_diagnostics(block, k, lane, row)
+        })
     }
 
     /// Every env's physics state and held inputs, `N × model_state_names().len()`,
     /// row-major (see [`BlockTask::write_model_state`]).
     pub fn model_states(&self, out: &mut [f64]) -> Result<(), BatchError> {
-        self.refuse_if_poisoned("model_states")?;
-        let nm = self.task.model_state_names().len();
-        check_len("model_states", out.len(), self.num_envs * nm)?;
-        if nm == 0 {
-            return Ok(());
-        }
-        for (i, (lane, row)) in self.state.lanes.iter().zip(out.chunks_exact_mut(nm)).enumerate() {
-            self.task.write_model_state(&self.state.blocks[i / LANES], i % LANES, lane, row);
-        }
-        Ok(())
+        let width = self.task.model_state_names().len();
+        self.env_rows("model_states", width, out, |_, block, k, lane, row| {
+            self.task.write_model_state(block, k, lane, row)
+        })
     }
 
     /// Every env's current parameters, `N × param_names().len()`, row-major.
     pub fn params(&self, out: &mut [f64]) -> Result<(), BatchError> {
-        self.refuse_if_poisoned("params")?;
-        let np = self.task.param_names().len();
-        check_len("params", out.len(), self.num_envs * np)?;
-        for (i, (lane, row)) in self.state.lanes.iter().zip(out.chunks_exact_mut(np)).enumerate() {
-            self.task.write_params(&self.state.blocks[i / LANES], i % LANES, lane, row);
+        let width = self.task.param_names().len();
+        self.env_rows("params", width, out, |_, block, k, lane, row| self.task.write_params(block, k, lane, row))
+    }
+
+    /// The model inputs every env's next step would hold for `actions` (`N ×
+    /// action_dim`, finite), `N × next_input_names().len()`, row-major (see
+    /// [`BlockTask::write_next_input`]); the engine is unchanged.
+    pub fn next_inputs(&self, actions: &[f32], out: &mut [f64]) -> Result<(), BatchError> {
+        let (n, ad) = (self.num_envs, self.task.spec().action_dim());
+        if actions.len() != n * ad {
+            return Err(BatchError::ActionShape { num_envs: n, action_dim: ad, expected: n * ad, got: actions.len() });
+        }
+        if let Some(i) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(BatchError::NonFiniteAction { env: i / ad, component: i % ad, value: actions[i] });
+        }
+        let width = self.task.next_input_names().len();
+        self.env_rows("next_inputs", width, out, |i, block, k, lane, row| {
+            self.task.write_next_input(block, k, lane, &actions[i * ad..(i + 1) * ad], row)
+        })
+    }
+
+    /// Writes row i of `out` (`width` values per env) by `write(i, block, lane index in
+    /// the block, lane, row)` for every env: the one loop of the per-env queries.
+    fn env_rows(
+        &self,
+        what: &'static str,
+        width: usize,
+        out: &mut [f64],
+        write: impl Fn(usize, &T::Block, usize, &T::Lane, &mut [f64]),
+    ) -> Result<(), BatchError> {
+        self.refuse_if_poisoned(what)?;
+        check_len(what, out.len(), self.num_envs * width)?;
+        if width == 0 {
+            return Ok(());
+        }
+        for (i, (lane, row)) in self.state.lanes.iter().zip(out.chunks_exact_mut(width)).enumerate() {
+            write(i, &self.state.blocks[i / LANES], i % LANES, lane, row);
         }
         Ok(())
     }

@@ -158,3 +158,41 @@ actuator_lag_s = { dist = "uniform", low = 0.05, high = 0.2, relative = false }
     let noisy = (0..n).filter(|i| f64::from(obs[i * od + 5]) != speeds[*i] as f32 as f64).count();
     assert!(noisy > n * 9 / 10, "{noisy} of {n} observations carry noise");
 }
+
+#[test]
+fn next_inputs_give_the_steer_the_step_then_holds_bit_for_bit() {
+    // The hard task: rate limit and actuator lag on; large commands clip.
+    let cfg = carpool_env::tasks::builtin("carpool/LaneKeepingHard-v0").unwrap().config().unwrap();
+    let t = task(cfg);
+    let spec = t.spec().clone();
+    let n = 21;
+    let names = t.next_input_names().to_vec();
+    assert_eq!(names, ["vx_mps", "steer_rad", "dsteer_daction"]);
+    let states = t.model_state_names().to_vec();
+    let steer_col = states.iter().position(|s| *s == "steer_rad").unwrap();
+    let mut e = engine(&t, n, 2, AutoresetMode::NextStep);
+    let mut out = Outputs::new(n, spec.obs_dim(), spec.n_terms());
+    e.reset(Seeds::Base(3), None, &mut out.obs).unwrap();
+    let (mut next, mut after) = (vec![0.0; n * 3], vec![0.0; n * states.len()]);
+    let mut clipped = 0;
+    // NEXT_STEP autoreset: an env that ended last step is reset by this one instead.
+    let mut ended = vec![false; n];
+    for step in 0..40 {
+        let a: Vec<f32> = (0..n).map(|i| 1.5 * common::action(i, step) * if i % 3 == 0 { 4.0 } else { 1.0 }).collect();
+        e.next_inputs(&a, &mut next).unwrap();
+        e.step(&a, out.buffers()).unwrap();
+        e.model_states(&mut after).unwrap();
+        for i in 0..n {
+            let was_reset = std::mem::replace(&mut ended[i], out.terminated[i] || out.truncated[i]);
+            if was_reset {
+                continue;
+            }
+            assert_eq!(next[i * 3 + 1].to_bits(), after[i * states.len() + steer_col].to_bits(), "env {i} step {step}");
+            clipped += usize::from(next[i * 3 + 2] == 0.0);
+        }
+    }
+    assert!(clipped > 0, "some commands clip (derivative 0)");
+    let bad = vec![f32::NAN; n];
+    assert!(e.next_inputs(&bad, &mut next).is_err());
+    assert!(e.next_inputs(&bad[..3], &mut next).is_err());
+}

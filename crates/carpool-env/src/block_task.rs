@@ -115,6 +115,26 @@ pub trait BlockTask: Send + Sync {
     /// Writes lane `index`'s physics state and held inputs, in
     /// [`BlockTask::model_state_names`] order. Off the step path.
     fn write_model_state(&self, _block: &Self::Block, _index: usize, _lane: &Self::Lane, _out: &mut [f64]) {}
+
+    /// Names of the columns [`BlockTask::write_next_input`] reports (none by default).
+    fn next_input_names(&self) -> &[&'static str] {
+        &[]
+    }
+
+    /// Writes the model inputs lane `index`'s next step would hold for `action` (one
+    /// env's `action_dim` values, finite), and what chains their derivatives to the
+    /// action, in [`BlockTask::next_input_names`] order; changes nothing. With the same
+    /// arithmetic as the step, so that a model-based learner differentiates the step the
+    /// engine takes. Off the step path.
+    fn write_next_input(
+        &self,
+        _block: &Self::Block,
+        _index: usize,
+        _lane: &Self::Lane,
+        _action: &[f32],
+        _out: &mut [f64],
+    ) {
+    }
 }
 
 const _: () = assert!(LANES <= 8, "skip masks are u8");

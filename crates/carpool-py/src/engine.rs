@@ -32,6 +32,7 @@ pub struct BatchEngine {
     param_names: Vec<&'static str>,
     diagnostic_names: Vec<&'static str>,
     model_state_names: Vec<&'static str>,
+    next_input_names: Vec<&'static str>,
     config_toml: String,
     /// The split the config was resolved to, if any.
     split: Option<String>,
@@ -84,6 +85,20 @@ impl BatchEngine {
     /// Marks the engine broken when `r` is an `InternalError` that the engine did not
     /// report itself: a panic caught at the boundary. (An engine that caught a panic in
     /// its parallel work has poisoned itself, and says how to recover.)
+    /// One of the per-env queries (`N × width` float64 rows into `out`), with the GIL
+    /// released: the one way the query methods reach the engine.
+    fn env_rows<F>(&self, py: Python<'_>, out: &Bound<'_, PyAny>, width: usize, query: F) -> PyResult<()>
+    where
+        F: FnOnce(&Engine<LaneKeeping>, &mut [f64]) -> Result<(), carpool_batch::BatchError> + Send,
+    {
+        let mut guard = self.lock()?;
+        let mut a = readwrite::<f64>(out, "out", &[self.num_envs, width])?;
+        let engine = guard.as_mut().expect("checked open");
+        let s = slice_mut(&mut a, "out")?;
+        let r = call_detached(py, move || query(engine, s));
+        self.watch(py, guard.as_ref(), r)
+    }
+
     fn watch<T>(&self, py: Python<'_>, engine: Option<&Engine<LaneKeeping>>, r: PyResult<T>) -> PyResult<T> {
         if let Err(e) = &r
             && ErrorKind::Internal.type_object(py).is_ok_and(|t| e.is_instance(py, t))
@@ -185,6 +200,7 @@ impl BatchEngine {
             param_names: engine.task().param_names().to_vec(),
             diagnostic_names: engine.task().diagnostic_names().to_vec(),
             model_state_names: engine.task().model_state_names().to_vec(),
+            next_input_names: engine.task().next_input_names().to_vec(),
             num_threads: engine.num_threads(),
             simd: format!("{:?}", engine.simd_level()),
             engine: Mutex::new(Some(engine)),
@@ -312,34 +328,30 @@ impl BatchEngine {
 
     /// Every env's current physical parameters into `out` (float64 (N, len(param_names))).
     fn params(&self, py: Python<'_>, out: &Bound<'_, PyAny>) -> PyResult<()> {
-        let mut guard = self.lock()?;
-        let mut a = readwrite::<f64>(out, "out", &[self.num_envs, self.param_names.len()])?;
-        let engine = guard.as_mut().expect("checked open");
-        let s = slice_mut(&mut a, "out")?;
-        let r = call_detached(py, move || engine.params(s));
-        self.watch(py, guard.as_ref(), r)
+        self.env_rows(py, out, self.param_names.len(), |engine, s| engine.params(s))
     }
 
     /// Every env's diagnostics of its current state into `out` (float64 (N,
     /// len(diagnostic_names))): lateral acceleration, axle grip use, sideslip.
     fn diagnostics(&self, py: Python<'_>, out: &Bound<'_, PyAny>) -> PyResult<()> {
-        let mut guard = self.lock()?;
-        let mut a = readwrite::<f64>(out, "out", &[self.num_envs, self.diagnostic_names.len()])?;
-        let engine = guard.as_mut().expect("checked open");
-        let s = slice_mut(&mut a, "out")?;
-        let r = call_detached(py, move || engine.diagnostics(s));
-        self.watch(py, guard.as_ref(), r)
+        self.env_rows(py, out, self.diagnostic_names.len(), |engine, s| engine.diagnostics(s))
     }
 
     /// Every env's physics state and held inputs into `out` (float64 (N,
     /// len(model_state_names))): X, Y, ψ, Vy, r, Vx, δ and the actuator lag factor.
     fn model_states(&self, py: Python<'_>, out: &Bound<'_, PyAny>) -> PyResult<()> {
-        let mut guard = self.lock()?;
-        let mut a = readwrite::<f64>(out, "out", &[self.num_envs, self.model_state_names.len()])?;
-        let engine = guard.as_mut().expect("checked open");
-        let s = slice_mut(&mut a, "out")?;
-        let r = call_detached(py, move || engine.model_states(s));
-        self.watch(py, guard.as_ref(), r)
+        self.env_rows(py, out, self.model_state_names.len(), |engine, s| engine.model_states(s))
+    }
+
+    /// The model inputs every env's next step would hold for `actions` (float32 (N,
+    /// action_dim), finite) into `out` (float64 (N, len(next_input_names))): Vx [m/s], the
+    /// road-wheel angle δ [rad] after the actuator (scale, rate limit, lag) and
+    /// ∂δ/∂action[0]. Changes nothing.
+    fn next_inputs(&self, py: Python<'_>, actions: &Bound<'_, PyAny>, out: &Bound<'_, PyAny>) -> PyResult<()> {
+        let actions = readonly::<f32>(actions, "actions", &[self.num_envs, self.spec.action_dim()])?;
+        let actions =
+            actions.as_slice().map_err(|_| PyErr::from(CoreError::Input("`actions` must be C-contiguous".into())))?;
+        self.env_rows(py, out, self.next_input_names.len(), move |engine, s| engine.next_inputs(actions, s))
     }
 
     /// Steps taken in each env's current episode into `out` (uint32 (N,)).
@@ -507,6 +519,12 @@ impl BatchEngine {
     #[getter]
     fn model_state_names(&self) -> Vec<&'static str> {
         self.model_state_names.clone()
+    }
+
+    /// Columns of `next_inputs`.
+    #[getter]
+    fn next_input_names(&self) -> Vec<&'static str> {
+        self.next_input_names.clone()
     }
     /// The evaluation split the config was resolved to (None: the task as written).
     #[getter]

@@ -18,7 +18,7 @@ use std::sync::Arc;
 use carpool_dynamics::dynamic::{DynamicState, HeldInput, Steer, derivative_of, tire_forces_of};
 use carpool_dynamics::params::VEHICLE_FIELDS;
 use carpool_dynamics::simd::SimdLevel;
-use carpool_dynamics::{F64x8, VehicleParams, preset};
+use carpool_dynamics::{F64x8, Real, VehicleParams, preset};
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 
@@ -61,6 +61,12 @@ pub const PARAM_NAMES: [&str; VEHICLE_FIELDS.len() + EPISODE_FIELDS.len()] = {
 /// (next δ = δ + α·(target − δ)).
 pub const MODEL_STATE_NAMES: [&str; 8] =
     ["x_m", "y_m", "yaw_rad", "vy_mps", "yaw_rate_radps", "vx_mps", "steer_rad", "lag_alpha"];
+
+/// The columns of [`BlockTask::write_next_input`]: the dynamic model's inputs the next
+/// step holds, Vx [m/s] and the road-wheel angle δ [rad] after the actuator (scale, rate
+/// limit, lag), and `dsteer_daction` = ∂δ/∂action[0] [rad] (α·max_steer_rad inside the
+/// limits, 0 where the command or the rate limit clips it).
+pub const NEXT_INPUT_NAMES: [&str; 3] = ["vx_mps", "steer_rad", "dsteer_daction"];
 
 /// Names of the diagnostics [`BlockTask::write_diagnostics`] reports, at the state after
 /// the last step with the steering held over it:
@@ -502,6 +508,22 @@ impl BlockTask for LaneKeeping {
             v.steer_rad.lane(i),
             block.lag_alpha.lane(i),
         ]);
+    }
+
+    fn next_input_names(&self) -> &[&'static str] {
+        &NEXT_INPUT_NAMES
+    }
+
+    fn write_next_input(&self, block: &LaneBlock, i: usize, _lane: &LaneState, action: &[f32], out: &mut [f64]) {
+        let v = &block.vehicles;
+        let (prev, max, alpha) = (v.steer_rad.lane(i), block.max_steer_rad.lane(i), block.lag_alpha.lane(i));
+        let raw = f64::from(action[0]);
+        let command = Real::clamp(raw, -1.0, 1.0);
+        let rate = self.rate_limit_rad_per_period;
+        let steer = step::held_steer(command, prev, max, alpha, rate);
+        let target = command * max;
+        let free = raw.abs() < 1.0 && (rate <= 0.0 || (prev - rate < target && target < prev + rate));
+        out[..NEXT_INPUT_NAMES.len()].copy_from_slice(&[v.vx_mps.lane(i), steer, if free { alpha * max } else { 0.0 }]);
     }
 
     fn write_diagnostics(&self, block: &LaneBlock, i: usize, _lane: &LaneState, out: &mut [f64]) {

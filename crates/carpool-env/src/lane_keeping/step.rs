@@ -71,12 +71,14 @@ impl LaneKeeping {
         let keep = Mask8::from_bits(skip | !((1u16 << n) - 1) as u8);
         let b = &mut block.vehicles;
         let prev_steer = b.steer_rad;
-        let mut target = command(actions, adim, n, 0) * block.max_steer_rad;
-        if self.rate_limit_rad_per_period > 0.0 {
-            let r = F64x8::splat(self.rate_limit_rad_per_period);
-            target = target.clamp(prev_steer - r, prev_steer + r);
-        }
-        b.steer_rad = F64x8::select(keep, prev_steer, prev_steer + block.lag_alpha * (target - prev_steer));
+        let steer = held_steer(
+            command(actions, adim, n, 0),
+            prev_steer,
+            block.max_steer_rad,
+            block.lag_alpha,
+            self.rate_limit_rad_per_period,
+        );
+        b.steer_rad = F64x8::select(keep, prev_steer, steer);
         if adim > 1 {
             let accel = command(actions, adim, n, 1) * F64x8::splat(self.config.action.max_accel_mps2);
             b.accel_mps2 = F64x8::select(keep, b.accel_mps2, accel);
@@ -193,4 +195,21 @@ fn write_terms(out: &mut [f32], terms: &[f64; 5], reward: &mut f32) {
         sum += *t;
     }
     *reward = sum as f32;
+}
+
+/// The actuator: the road-wheel angle held over the next period for the steering
+/// command `command` (in [−1, 1]), from the angle `prev` held over the last one: scaled
+/// by `max_steer`, limited to ±`rate_limit` (rad per period, when positive) around
+/// `prev`, then blended by the first-order lag (`lag_alpha` = 1 − exp(−dt/lag)). One
+/// code for a step's lane group and for one env's next input
+/// ([`BlockTask::write_next_input`](crate::block_task::BlockTask::write_next_input)), so
+/// both give the same bits.
+#[inline(always)]
+pub(super) fn held_steer<T: Real>(command: T, prev: T, max_steer: T, lag_alpha: T, rate_limit: f64) -> T {
+    let mut target = command * max_steer;
+    if rate_limit > 0.0 {
+        let r = T::splat(rate_limit);
+        target = target.clamp(prev - r, prev + r);
+    }
+    prev + lag_alpha * (target - prev)
 }

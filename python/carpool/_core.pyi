@@ -143,8 +143,15 @@ DIAGNOSTIC_NAMES: Final[list[str]]
 BUILTIN_TASKS: Final[list[tuple[str, str]]]
 MAX_EPISODE_STEPS: Final[int]
 
-def builtin_task_config(id: str) -> str:
-    """The built-in task ``id`` as resolved TOML, without building it."""
+def resolve_task_config(
+    config: str | os.PathLike[str] | dict[str, Any] | None = None,
+    toml: str | None = None,
+    split: str | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> str:
+    """The task config as :class:`BatchEngine` would run it (arguments as there), as
+    resolved TOML text: every key, the splits, the split applied, the overrides on top;
+    validated, not built (cheap)."""
 """``(task id, file in the repository)`` of every built-in task."""
 REQUIRED_SPLITS: Final[list[str]]
 """The evaluation splits every task defines."""

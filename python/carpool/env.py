@@ -26,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium.utils import seeding
 
-from carpool._core import BUILTIN_TASKS, MAX_EPISODE_STEPS, BatchEngine, builtin_task_config
+from carpool._core import MAX_EPISODE_STEPS, BatchEngine, resolve_task_config
 from carpool._render_path import _PathRecorder
 from carpool._vector_args import (
     _INT_PARAMS,
@@ -223,12 +223,5 @@ def gymnasium_entry_point(**kwargs: Any) -> LaneKeepingEnv:
 
 def _task_max_episode_steps(config: Any, split: str | None) -> int:
     """The ``max_episode_steps`` of the task ``config`` (resolved to ``split``)."""
-    if isinstance(config, str) and config in dict(BUILTIN_TASKS):
-        task = tomllib.loads(builtin_task_config(config))  # cheap: nothing is built
-    else:
-        task = tomllib.loads(BatchEngine(1, config=config, num_threads=1).config_toml())
-    steps = task["max_episode_steps"]
-    if split is not None:
-        # A split may set its own limit; an unknown split is the env's error to raise.
-        steps = task.get("splits", {}).get(split, {}).get("set", {}).get("max_episode_steps", steps)
-    return int(steps)
+    # Resolved (the split applied: it may set its own limit), not built: cheap.
+    return int(tomllib.loads(resolve_task_config(config, split=split))["max_episode_steps"])

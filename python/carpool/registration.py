@@ -38,7 +38,7 @@ import tomllib
 
 import gymnasium
 
-from carpool._core import BUILTIN_TASKS, builtin_task_config
+from carpool._core import BUILTIN_TASKS, resolve_task_config
 
 __all__ = ["ENV_IDS", "TASK_FILES", "register_envs"]
 
@@ -58,6 +58,6 @@ def register_envs() -> None:
             id=env_id,
             entry_point="carpool.env:gymnasium_entry_point",
             vector_entry_point="carpool.vector_env:VectorEnv",
-            max_episode_steps=int(tomllib.loads(builtin_task_config(env_id))["max_episode_steps"]),
+            max_episode_steps=int(tomllib.loads(resolve_task_config(env_id))["max_episode_steps"]),
             kwargs=dict(kwargs),
         )

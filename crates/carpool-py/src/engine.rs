@@ -556,17 +556,6 @@ impl BatchEngine {
     }
 }
 
-/// `builtin_task_config(id)`: the built-in task `id` as resolved TOML (every key, with its
-/// splits), without building it; `ConfigError` naming the id when there is none.
-#[pyfunction]
-fn builtin_task_config(id: &str) -> PyResult<String> {
-    let task = carpool_env::tasks::builtin(id).ok_or_else(|| {
-        let known: Vec<&str> = carpool_env::tasks::BUILTIN_TASKS.iter().map(|t| t.id).collect();
-        CoreError::Config(format!("no built-in task {id:?}; built-in: {}", known.join(", ")))
-    })?;
-    Ok(task.config().map_err(CoreError::from)?.to_toml_string())
-}
-
 /// Status bits of the lane-keeping task.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<BatchEngine>()?;
@@ -579,7 +568,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let tasks: Vec<(&str, &str)> = carpool_env::tasks::BUILTIN_TASKS.iter().map(|t| (t.id, t.file)).collect();
     m.add("BUILTIN_TASKS", tasks)?;
     m.add("MAX_EPISODE_STEPS", carpool_env::limits::MAX_EPISODE_STEPS)?;
-    m.add_function(wrap_pyfunction!(builtin_task_config, m)?)?;
+    m.add_function(wrap_pyfunction!(crate::task_config::resolve_task_config, m)?)?;
     m.add("REQUIRED_SPLITS", carpool_env::splits::REQUIRED_SPLITS.to_vec())?;
     Ok(())
 }

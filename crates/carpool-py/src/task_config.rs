@@ -9,7 +9,7 @@ use carpool_env::{EnvError, TaskConfig};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
-use crate::errors::CoreError;
+use crate::errors::{CoreError, call_detached};
 
 pub(crate) fn describe(obj: &Bound<'_, PyAny>) -> String {
     let repr = obj.repr().map(|r| r.to_string()).unwrap_or_else(|_| "<unrepresentable>".to_owned());
@@ -187,4 +187,24 @@ pub(crate) fn build_config(
             Ok((TaskConfig::from_table(&format!("{origin}, split {name}"), resolved)?, task.splits))
         }
     }
+}
+
+/// `resolve_task_config(config=None, toml=None, split=None, overrides=None)`: the task
+/// config as the engine would run it, resolved TOML text (every key, its splits, the
+/// split applied and the overrides on top), validated but not built (no road, no
+/// vehicle presets loaded): cheap. The arguments are those of `BatchEngine`; errors are
+/// the same `ConfigError`s.
+#[pyfunction]
+#[pyo3(signature = (config=None, toml=None, split=None, overrides=None))]
+pub(crate) fn resolve_task_config(
+    py: Python<'_>,
+    config: Option<&Bound<'_, PyAny>>,
+    toml: Option<&str>,
+    split: Option<String>,
+    overrides: Option<&Bound<'_, PyAny>>,
+) -> PyResult<String> {
+    let (origin, table, over) = resolve_config(config, toml, overrides)?;
+    call_detached(py, move || -> Result<_, CoreError> {
+        Ok(build_config(&origin, table, &over, split.as_deref())?.0.to_toml_string())
+    })
 }

@@ -92,7 +92,8 @@ def main() -> None:
     ap.add_argument("--spin-us", type=int, default=0,
                     help="busy-poll budget of the server and both clients, µs (default 0: block at once)")
     ap.add_argument("--floor", action="store_true",
-                    help="also a bare iceoryx2 request/reply of the same sizes (benches/bench_shm_floor.py)")
+                    help="also a bare iceoryx2 request/reply of the same sizes, from Rust "
+                         "(carpool-shm-tool floor) and from Python (benches/bench_shm_floor.py)")
     args = ap.parse_args()
     rows = []
     for n in args.sizes:
@@ -119,8 +120,12 @@ def main() -> None:
                  "--spin-us", str(args.spin_us)], capture_output=True, text=True, timeout=600,
             )
             floor = json.loads(out.stdout.strip().splitlines()[-1])
-            floor["env_steps_per_s"] = float("nan")
-            rows.append(floor)
+            out = subprocess.run([str(TOOL), "floor", str(n), str(steps), str(args.spin_us)],
+                                 capture_output=True, text=True, timeout=600)
+            rust_floor = json.loads(out.stdout.strip().splitlines()[-1])
+            for row in (rust_floor, floor):
+                row["env_steps_per_s"] = float("nan")
+                rows.append(row)
     print(f"| client | N | median µs | p99 µs | env-steps/s | vs in-process |")
     print("|---|---|---|---|---|---|")
     inproc = {r["num_envs"]: r["env_steps_per_s"] for r in rows if r["client"] == "in-process"}

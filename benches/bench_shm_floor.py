@@ -7,7 +7,7 @@ no carpool code: the echo side replies at once with an uninitialized sample.
 
 Prints one JSON line: median and p99 round trip, µs. ``benches/bench_shm.py`` runs it
 beside carpool's clients (``--floor``). Both sides are Python, as the Python client of
-``carpool.shm`` is; a Rust floor is not measured here. With ``--spin-us`` both sides
+``carpool.shm`` is; ``carpool-shm-tool floor`` is the same from Rust. With ``--spin-us`` both sides
 poll for the next message that long before they block on the event, as
 ``carpool serve --spin-us`` and ``carpool.shm.connect(spin_us=)`` do.
 """

@@ -131,10 +131,8 @@ def main() -> None:
     inproc = {r["num_envs"]: r["env_steps_per_s"] for r in rows if r["client"] == "in-process"}
     for r in rows:
         rate = r["env_steps_per_s"]
-        # The floor's rows carry no env steps: latency only.
-        through = "—" if rate != rate else f"{rate:.3g} | {rate / inproc[r['num_envs']]:.0%}"
-        if through == "—":
-            through = "— | —"
+        # The floor's rows carry no env steps (NaN): latency only.
+        through = "— | —" if np.isnan(rate) else f"{rate:.3g} | {rate / inproc[r['num_envs']]:.0%}"
         print(f"| {r['client']} | {r['num_envs']} | {r['median_us']:.1f} | {r['p99_us']:.1f} | {through} |")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))

@@ -154,7 +154,9 @@ def test_render_mosaic_tiles_the_first_envs() -> None:
     with pytest.raises(carpool.InputError, match="cols"):
         env.render_mosaic(4, cols=0)
     env.close()
-    assert carpool.VectorEnv(2).render_mosaic() is None
+    plain = carpool.VectorEnv(2)
+    assert plain.render_mosaic() is None
+    plain.close()
 
 
 def test_gymnasium_vector_record_video_writes_a_file(tmp_path) -> None:

@@ -95,8 +95,9 @@ def _as_logs(states: npt.ArrayLike, inputs: npt.ArrayLike, model: str) -> tuple[
     except (TypeError, ValueError) as e:
         raise InputError(f"states and inputs must be arrays of numbers: {e}") from e
     batched = x.ndim == 3
-    if x.ndim == 2:
-        x, u = x[None], u[None] if u.ndim == 2 else u
+    if not batched:
+        x = x[None]
+        u = u[None] if u.ndim == 2 else u  # a wrong shape is reported below
     if x.ndim != 3 or x.shape[2] != ns:
         raise InputError(f"states must have shape (T+1, {ns}) or (B, T+1, {ns}) for {model!r}, got {np.shape(states)}")
     want = (x.shape[0], x.shape[1] - 1, ni)
@@ -184,7 +185,10 @@ def fit(
     x_all, u_all, batched = _as_logs(states, inputs, model)
     b, t, ns = x_all.shape[0], x_all.shape[1] - 1, x_all.shape[2]
     k = len(names)
-    use = np.ones((b, t), np.bool_) if mask is None else np.broadcast_to(np.asarray(mask, np.bool_), (b, t))
+    try:
+        use = np.ones((b, t), np.bool_) if mask is None else np.broadcast_to(np.asarray(mask, np.bool_), (b, t))
+    except ValueError as e:
+        raise InputError(f"mask must have shape ({t},) or ({b}, {t}), got {np.asarray(mask).shape}") from e
     used = use.sum(axis=1)
     if np.any(used < max(10, 2 * k)):
         worst = int(np.argmin(used))
@@ -217,43 +221,56 @@ def fit(
 
     scale = np.stack([np.abs(current(n)) + 1e-12 for n in names], axis=1)  # (B, k): relative steps
 
-    def predict(values: np.ndarray, jacobians: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        """Weighted residuals (B, T·ns) at per-log parameter values (B, k), and their
-        Jacobian (B, T·ns, k) in the relative parametrization."""
-        v = dict(veh)
-        f = mu
+    # The rows every prediction shares (the known parameters, one row per transition),
+    # built once; a prediction sets only the fitted ones.
+    fixed_rows: dict[str, Any] = {
+        "vehicle": {key: np.repeat(a, t) for key, a in veh.items()},
+        "friction": np.repeat(mu, t),
+    }
+    kw: dict[str, Any] = {
+        "integrator": integrator,
+        "substeps": substeps,
+        "tire": tire,
+        "blend_speed_mps": blend_speed_mps,
+        "relaxation_s": relaxation_s,
+    }
+    mask_rows = rows_used[:, None]
+
+    def args(values: np.ndarray) -> tuple[dict[str, Any], np.ndarray]:
+        """The vehicle rows and friction rows at per-log parameter values (B, k)."""
+        vehicle = dict(fixed_rows["vehicle"])
+        friction = fixed_rows["friction"]
         for j, name in enumerate(names):
             if name == "friction":
-                f = values[:, j]
+                friction = np.repeat(values[:, j], t)
             else:
-                v[name] = values[:, j]
-        rows: dict[str, Any] = {key: np.repeat(a, t) for key, a in v.items()}
-        kw: dict[str, Any] = {
-            "integrator": integrator,
-            "substeps": substeps,
-            "tire": tire,
-            "friction": np.repeat(f, t),
-            "blend_speed_mps": blend_speed_mps,
-            "relaxation_s": relaxation_s,
-        }
-        if jacobians:
-            out = dynamics.step_jacobians(model, rows, xr, ur, dt_s, **kw)
-            xn = out["x_next"]
-        else:
-            xn, out = dynamics.step(model, rows, xr, ur, dt_s, **kw), None
-        r = ((xn - target) * w) * rows_used[:, None]
-        res = r.reshape(b, t * ns)
-        if out is None:
-            return res, None
-        jac = np.stack([out["dparams"][name] * w * rows_used[:, None] for name in names], axis=-1)
-        return res, jac.reshape(b, t * ns, k) * scale[:, None, :]
+                vehicle[name] = np.repeat(values[:, j], t)
+        return vehicle, friction
+
+    def residuals(xn: np.ndarray) -> np.ndarray:
+        """Weighted one-step errors (B, T·ns) of the predictions ``xn``."""
+        res: np.ndarray = (((xn - target) * w) * mask_rows).reshape(b, t * ns)
+        return res
+
+    def cost_at(values: np.ndarray) -> np.ndarray:
+        vehicle, friction = args(values)
+        res = residuals(dynamics.step(model, vehicle, xr, ur, dt_s, friction=friction, **kw))
+        cost: np.ndarray = 0.5 * np.einsum("bi,bi->b", res, res)
+        return cost
+
+    def linearize(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The residuals (B, T·ns) and their Jacobian (B, T·ns, k) in the relative
+        parametrization."""
+        vehicle, friction = args(values)
+        out = dynamics.step_jacobians(model, vehicle, xr, ur, dt_s, friction=friction, **kw)
+        jac = np.stack([out["dparams"][name] * w * mask_rows for name in names], axis=-1)
+        return residuals(out["x_next"]), jac.reshape(b, t * ns, k) * scale[:, None, :]
 
     p = np.stack([current(n) for n in names], axis=1).astype(np.float64)
     lam = np.full(b, 1e-3)
     iterations = np.zeros(b, np.int64)
     converged = np.zeros(b, np.bool_)
-    res, jac = predict(p, True)
-    assert jac is not None
+    res, jac = linearize(p)
     cost = 0.5 * np.einsum("bi,bi->b", res, res)
     _check_identifiable(jac, names, batched)
     for _ in range(max_iterations):
@@ -268,8 +285,7 @@ def fit(
         trial = p + delta * scale
         ok = np.all(trial > 0, axis=1) & active
         trial = np.where(ok[:, None], trial, p)
-        res_t, _ = predict(trial, False)
-        cost_t = 0.5 * np.einsum("bi,bi->b", res_t, res_t)
+        cost_t = cost_at(trial)
         better = ok & (cost_t < cost)
         iterations += active
         drop = np.where(better, (cost - cost_t) / np.maximum(cost, 1e-300), 0.0)
@@ -279,8 +295,7 @@ def fit(
         p = np.where(better[:, None], trial, p)
         lam = np.where(better, np.maximum(lam / 3.0, 1e-12), lam * 4.0)
         if better.any():
-            res, jac = predict(p, True)
-            assert jac is not None
+            res, jac = linearize(p)
             cost = 0.5 * np.einsum("bi,bi->b", res, res)
     a = np.einsum("bik,bil->bkl", jac, jac)
     m = used * ns

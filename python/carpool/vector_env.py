@@ -480,7 +480,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
 
         self._check_open("jacobians")
         names = list(getattr(self._core, "model_state_names", ()))
-        if not names or not hasattr(self._core, "next_inputs"):
+        if not names or not hasattr(self._core, "next_input_names"):
             raise InputError(f"this env's engine ({type(self._core).__name__}) does not report its model state")
         cfg = self._model_config()
         if cfg["longitudinal"]:
@@ -497,10 +497,12 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         params = self._params_dict()
         # The inputs the next step holds, from the engine's own actuator code (scale,
         # rate limit, lag: the same bits as the step).
-        nxt = np.empty((self.num_envs, 3), np.float64)
+        nxt_names = list(getattr(self._core, "next_input_names"))  # noqa: B009 -- optional engine member
+        nxt = np.empty((self.num_envs, len(nxt_names)), np.float64)
         getattr(self._core, "next_inputs")(a, nxt)  # noqa: B009 -- optional engine member
+        nxt_col = {name: nxt[:, j] for j, name in enumerate(nxt_names)}
         x = np.stack([col[k] for k in ("x_m", "y_m", "yaw_rad", "vy_mps", "yaw_rate_radps")], axis=1)
-        u = nxt[:, :2].copy()
+        u = np.stack([nxt_col["vx_mps"], nxt_col["steer_rad"]], axis=1)
         linear_tire = cfg["tire"] == "linear"
         vehicle: dict[str, Any] = {k: params[k] for k in dynamics.VEHICLE_KEYS}
         out = dynamics.step_jacobians(
@@ -520,7 +522,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             # Computed at factor 1 on the drawn stiffnesses c = c0·f: ∂/∂f = (∂/∂1)/f.
             out["dparams"]["friction"] = out["dparams"]["friction"] / params["friction"][:, None]
         out["x"], out["u"] = x, u
-        out["dsteer_daction"] = nxt[:, 2].copy()
+        out["dsteer_daction"] = nxt_col["dsteer_daction"].copy()
         out["will_reset"] = self._pending.copy()
         return out
 

@@ -314,9 +314,7 @@ impl<T: BlockTask> Engine<T> {
         let n = self.num_envs;
         let spec = self.task.spec();
         let (od, ad, nt) = (spec.obs_dim(), spec.action_dim(), spec.n_terms());
-        if actions.len() != n * ad {
-            return Err(BatchError::ActionShape { num_envs: n, action_dim: ad, expected: n * ad, got: actions.len() });
-        }
+        let first_bad = self.first_non_finite_action(actions)?;
         check_len("obs", out.obs.len(), n * od)?;
         check_len("reward", out.reward.len(), n)?;
         check_len("terminated", out.terminated.len(), n)?;
@@ -334,7 +332,7 @@ impl<T: BlockTask> Engine<T> {
             }
             _ => {}
         }
-        let actions: &[f32] = match actions.iter().position(|a| !a.is_finite()) {
+        let actions: &[f32] = match first_bad {
             None => actions,
             Some(i) => match self.non_finite {
                 NonFiniteAction::Error => {
@@ -409,17 +407,24 @@ impl<T: BlockTask> Engine<T> {
     /// action_dim`, finite), `N × next_input_names().len()`, row-major (see
     /// [`BlockTask::write_next_input`]); the engine is unchanged.
     pub fn next_inputs(&self, actions: &[f32], out: &mut [f64]) -> Result<(), BatchError> {
-        let (n, ad) = (self.num_envs, self.task.spec().action_dim());
-        if actions.len() != n * ad {
-            return Err(BatchError::ActionShape { num_envs: n, action_dim: ad, expected: n * ad, got: actions.len() });
-        }
-        if let Some(i) = actions.iter().position(|a| !a.is_finite()) {
+        let ad = self.task.spec().action_dim();
+        if let Some(i) = self.first_non_finite_action(actions)? {
             return Err(BatchError::NonFiniteAction { env: i / ad, component: i % ad, value: actions[i] });
         }
         let width = self.task.next_input_names().len();
         self.env_rows("next_inputs", width, out, |i, block, k, lane, row| {
             self.task.write_next_input(block, k, lane, &actions[i * ad..(i + 1) * ad], row)
         })
+    }
+
+    /// Checks that `actions` holds `N × action_dim` values; the index of the first
+    /// non-finite one, if any (what to do with it is the caller's policy).
+    fn first_non_finite_action(&self, actions: &[f32]) -> Result<Option<usize>, BatchError> {
+        let (n, ad) = (self.num_envs, self.task.spec().action_dim());
+        if actions.len() != n * ad {
+            return Err(BatchError::ActionShape { num_envs: n, action_dim: ad, expected: n * ad, got: actions.len() });
+        }
+        Ok(actions.iter().position(|a| !a.is_finite()))
     }
 
     /// Writes row i of `out` (`width` values per env) by `write(i, block, lane index in

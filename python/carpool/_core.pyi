@@ -216,11 +216,21 @@ class BatchEngine:
         terms_out: _F32 | None = None,
         status_out: npt.NDArray[np.uint8] | None = None,
         final_obs_out: _F32 | None = None,
+        first_env: int = 0,
+        env_count: int | None = None,
     ) -> None:
         """One control period of ``dt_s`` s for every env. ``actions`` float32
         (N, action_dim), finite; outputs: obs (N, obs_dim), reward (N,), flags (N,),
         reward terms (N, n_terms), status bits uint8 (N,), final observations
-        (N, obs_dim; required in same_step mode, only rows of ended envs written)."""
+        (N, obs_dim; required in same_step mode, only rows of ended envs written).
+        ``first_env``, ``env_count``: step only envs [first_env, first_env + env_count)
+        (default: to the last); every array then has env_count rows; the range starts
+        at a multiple of 8 and ends at one or at N; the other envs are untouched."""
+
+    def check_actions(self, actions: _F32, first_env: int = 0, env_count: int | None = None) -> None:
+        """Raises what :meth:`step` would for ``actions`` (float32 (env_count,
+        action_dim)) and the env range (shape, range, NaN under the error policy, a
+        poisoned engine), without stepping."""
 
     def params(self, out: npt.NDArray[np.float64]) -> None:
         """Every env's current physical parameters into ``out`` (float64

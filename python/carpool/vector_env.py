@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -28,7 +28,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from carpool._async_steps import AsyncSteps, async_engine, check_batch_size
 from carpool._engine import Engine, ViewEngine, render_engine, view_engine
+from carpool._env_jacobians import env_jacobians, model_config
 from carpool._render_path import RenderFrames, _PathRecorder, mosaic
 from carpool._vector_args import (
     _INT_PARAMS,
@@ -36,6 +38,7 @@ from carpool._vector_args import (
     RENDER_MODES,
     Seed,
     _autoreset_mode,
+    _check_actions,
     _check_given_engine,
     _check_info_keys,
     _check_render_mode,
@@ -47,24 +50,10 @@ from carpool._vector_args import (
     _seed_value,
     make_spaces,
 )
+from carpool._vector_infos import StepInfos, StepOutputs
 from carpool.errors import ClosedError, ConfigError, InputError, InputTypeError, StateError
 
 __all__ = ["INFO_KEYS", "RENDER_MODES", "AutoresetMode", "VectorEnv", "make_spaces"]
-
-
-
-
-class _StepOutputs(NamedTuple):
-    """One step's outputs as :meth:`VectorEnv.step` sees them; the info sources (terms,
-    status, final_obs) are None when not requested / not in same_step mode."""
-
-    obs: np.ndarray
-    reward: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-    terms: np.ndarray | None
-    status: np.ndarray | None
-    final_obs: np.ndarray | None
 
 
 class CoreSpec:
@@ -148,6 +137,10 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             [0, 10000] (0: sleep at once, best when other busy processes or engines
             share the cores; rounded to whole µs). Results do not depend on it; with
             ``num_threads=1`` it is unused.
+        batch_size: B, the envs :meth:`recv` returns at a time in asynchronous
+            stepping (EnvPool's ``batch_size``; see Asynchronous stepping below): a
+            multiple of 8 that divides ``num_envs``, or ``num_envs`` (None, the
+            default). :meth:`step` steps every env whatever B.
         **overrides: Config keys set on top of ``config``: dotted paths such as
             ``**{"reward.lateral": 2.0}``, plain keys such as ``speed_mps=15.0``, or
             nested dicts such as ``reward={"lateral": 2.0}`` (merged key by key; a dict
@@ -173,6 +166,21 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
 
     Rewards are float32 (N,); terminations and truncations bool (N,). The engine
     truncates episodes at ``max_episode_steps`` itself (``truncations`` True).
+
+    Asynchronous stepping (EnvPool's interface): the envs form N / B fixed groups of
+    B = ``batch_size`` consecutive envs. :meth:`async_reset` resets every env and
+    readies every group; :meth:`recv` returns the next group's ``(obs, rewards,
+    terminations, truncations, infos)`` (B rows; ``infos["env_id"]`` its env ids);
+    :meth:`send` starts that group's step and returns at once: the engine steps it (GIL
+    released, on the engine's threads) while the caller computes the next group's
+    actions. Every env's trajectory is the same bits as under :meth:`step` with the same
+    per-env actions. In-process engines only (not over shared memory)::
+
+        env = carpool.VectorEnv(4096, batch_size=2048, seed=0)
+        env.async_reset()
+        for _ in range(1000):
+            obs, rew, term, trunc, info = env.recv()
+            env.send(policy(obs), info["env_id"])
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012 -- Gymnasium declares it so (an instance may replace it)
@@ -197,6 +205,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         render_path_length: int = 200,
         split: str | None = None,
         spin_us: float | tuple[float, float] | None = None,
+        batch_size: int | None = None,
         _core: Engine | None = None,
         **overrides: Any,
     ) -> None:
@@ -243,7 +252,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         self._terms_buf = np.zeros((n, len(self._term_names)), np.float32) if own and self._want_terms else None
         self._status_buf = np.zeros(n, np.uint8) if own and self._want_status else None
         self._params_buf = np.zeros((n, len(self._param_names)), np.float64) if "params" in want else None
-        self._params_prev: dict[str, np.ndarray] | None = None
+        self._infos = StepInfos(self._term_names, self._params_dict if self._params_buf is not None else None)
         # Envs whose last step ended (NEXT_STEP: the engine resets them at the next step).
         self._pending = np.zeros(n, np.bool_)
         self._was_reset = False
@@ -253,6 +262,14 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             drawer = render_engine(self._core)
             self._recorder = _PathRecorder(drawer, 0, render_path_length, *render_size, render_view_m)
             self._recorder.set_index(render_index)
+        self.batch_size = check_batch_size(batch_size, n)
+        # Asynchronous stepping: made at once when B < N (so a bad engine or info key
+        # raises here), else at the first async call.
+        self._async: AsyncSteps | None = None
+        if self.batch_size < n:
+            self._async = self._new_async_steps()
+        # Whether self._obs is an array no caller holds (recv may write rows into it).
+        self._obs_private = False
 
     # ------------------------------------------------------------------ spec
     @property
@@ -310,8 +327,13 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         return self._core
 
     def _check_open(self, what: str) -> None:
+        """Refuses ``what`` on a closed env; otherwise waits until no asynchronous step
+        is in flight (the calls that read or reset the envs' state run on a quiet engine;
+        results in flight are kept for :meth:`recv`)."""
         if self.closed:
             raise ClosedError(f"{what}() called on a closed carpool.VectorEnv")
+        if self._async is not None:
+            self._async.wait()
 
     @staticmethod
     def _seed_value(seed: Any) -> int:
@@ -345,29 +367,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         return np.ascontiguousarray(mask)
 
     def _actions(self, actions: Any) -> np.ndarray:
-        a = actions
-        if type(a) is np.ndarray and a.dtype == np.float32:
-            if a.shape != self._act_shape:
-                raise InputError(f"actions must have shape {self._act_shape}, got {a.shape}")
-            return a  # the engine checks C order and finiteness
-        if isinstance(a, np.ndarray):
-            if not a.flags.c_contiguous:
-                raise InputError(
-                    "actions must be a C-contiguous array; got a non-contiguous view, "
-                    "pass numpy.ascontiguousarray(actions)"
-                )
-        else:
-            try:
-                a = np.asarray(a)
-            except Exception as e:  # ragged lists and the like
-                raise InputError(f"actions could not be converted to an array: {e}") from e
-        if a.dtype.kind != "f":
-            raise InputTypeError(
-                f"actions must be a float array (float32; float64 is converted), got dtype {a.dtype}"
-            )
-        if a.shape != self._act_shape:
-            raise InputError(f"actions must have shape {self._act_shape}, got {a.shape}")
-        return np.ascontiguousarray(a, dtype=np.float32)
+        return _check_actions(actions, self._act_shape)
 
     def _params_dict(self) -> dict[str, np.ndarray]:
         buf = self._params_buf if self._params_buf is not None else np.empty((self.num_envs, len(self._param_names)))
@@ -377,15 +377,6 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             col = buf[:, j]
             out[name] = col.astype(np.int64) if name in _INT_PARAMS else col.copy()
         return out
-
-    @staticmethod
-    def _masked(values: Mapping[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
-        """A nested info dict: each value with its own copy of ``mask``."""
-        d: dict[str, Any] = {}
-        for k, v in values.items():
-            d[k] = v
-            d["_" + k] = mask.copy()
-        return d
 
     # ------------------------------------------------------------------- API
     def get_params(self) -> dict[str, np.ndarray]:
@@ -426,22 +417,11 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         return {name: buf[:, j].copy() for j, name in enumerate(names)}
 
     def _model_config(self) -> dict[str, Any]:
-        """The task's integration settings, from :meth:`config_toml` (resolved: every key
-        is there), parsed once."""
+        """The task's integration settings (see :func:`carpool._env_jacobians.model_config`),
+        parsed once."""
         cached: dict[str, Any] | None = getattr(self, "_model_cfg", None)
         if cached is None:
-            import tomllib
-
-            cfg = tomllib.loads(self._core.config_toml())
-            cached = {
-                "integrator": cfg["integrator"],
-                "substeps": int(cfg["substeps"]),
-                "tire": cfg["tire"],
-                "blend_speed_mps": float(cfg["low_speed_blend"]["blend_speed_mps"]),
-                "relaxation_s": float(cfg["low_speed_blend"]["relaxation_s"]),
-                "longitudinal": bool(cfg["action"]["longitudinal"]),
-            }
-            self._model_cfg = cached
+            cached = self._model_cfg = model_config(self._core.config_toml())
         return cached
 
     def jacobians(self, actions: npt.ArrayLike) -> dict[str, Any]:
@@ -476,53 +456,9 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             (as :func:`carpool.dynamics.step_jacobians`), ``dsteer_daction`` (N,), and
             ``will_reset`` (bool (N,)).
         """
-        from carpool import dynamics
-
         self._check_open("jacobians")
-        names = list(getattr(self._core, "model_state_names", ()))
-        if not names or not hasattr(self._core, "next_input_names"):
-            raise InputError(f"this env's engine ({type(self._core).__name__}) does not report its model state")
-        cfg = self._model_config()
-        if cfg["longitudinal"]:
-            raise ConfigError(
-                "jacobians() needs a task without action.longitudinal (Vx changes inside the period there)"
-            )
         a = self._actions(actions)
-        if not np.all(np.isfinite(a)):
-            bad = np.argwhere(~np.isfinite(a))[0]
-            raise InputError(f"actions[{bad[0]}, {bad[1]}] = {a[tuple(bad)]} is not finite")
-        buf = np.empty((self.num_envs, len(names)), np.float64)
-        getattr(self._core, "model_states")(buf)  # noqa: B009 -- optional engine member
-        col = {name: buf[:, j] for j, name in enumerate(names)}
-        params = self._params_dict()
-        # The inputs the next step holds, from the engine's own actuator code (scale,
-        # rate limit, lag: the same bits as the step).
-        nxt_names = list(getattr(self._core, "next_input_names"))  # noqa: B009 -- optional engine member
-        nxt = np.empty((self.num_envs, len(nxt_names)), np.float64)
-        getattr(self._core, "next_inputs")(a, nxt)  # noqa: B009 -- optional engine member
-        nxt_col = {name: nxt[:, j] for j, name in enumerate(nxt_names)}
-        x = np.stack([col[k] for k in ("x_m", "y_m", "yaw_rad", "vy_mps", "yaw_rate_radps")], axis=1)
-        u = np.stack([nxt_col["vx_mps"], nxt_col["steer_rad"]], axis=1)
-        linear_tire = cfg["tire"] == "linear"
-        vehicle: dict[str, Any] = {k: params[k] for k in dynamics.VEHICLE_KEYS}
-        out = dynamics.step_jacobians(
-            "dynamic",
-            vehicle,
-            x,
-            u,
-            self.dt_s,
-            integrator=cfg["integrator"],
-            substeps=cfg["substeps"],
-            tire=cfg["tire"],
-            friction=1.0 if linear_tire else params["friction"],
-            blend_speed_mps=cfg["blend_speed_mps"],
-            relaxation_s=cfg["relaxation_s"],
-        )
-        if linear_tire:
-            # Computed at factor 1 on the drawn stiffnesses c = c0·f: ∂/∂f = (∂/∂1)/f.
-            out["dparams"]["friction"] = out["dparams"]["friction"] / params["friction"][:, None]
-        out["x"], out["u"] = x, u
-        out["dsteer_daction"] = nxt_col["dsteer_daction"].copy()
+        out = env_jacobians(self._core, self._model_config(), a, self._params_dict(), self.dt_s)
         out["will_reset"] = self._pending.copy()
         return out
 
@@ -539,6 +475,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         the OS), an int, or a list of N ints/None (see the class docs).
         """
         self._check_open("reset")
+        self._refuse_if_outstanding("reset", "or async_reset() to start over")
         mask = self._reset_mask(options)
         if not self._obs.flags.writeable:
             # With copy=False, the last step's obs is a read-only view a ViewEngine owns:
@@ -581,24 +518,14 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             self._pending[mask] = False
         self._was_reset = True
         self._obs = obs
+        self._obs_private = False
 
-        infos: dict[str, Any] = {}
-        if self._params_buf is not None:
-            params = self._params_dict()
-            rmask = np.ones(n, np.bool_) if mask is None else mask.copy()
-            if mask is not None:
-                for v in params.values():
-                    v[~mask] = 0
-            infos["params"] = self._masked(params, rmask)
-            infos["_params"] = rmask
-            self._params_prev = self._params_dict()
+        infos = self._infos.reset(n, mask)
         if self._recorder is not None:
             self._recorder.record()
         return obs, infos
 
-    def step(
-        self, actions: npt.ArrayLike
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(self, actions: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Steps every env with ``actions`` (float32 (N, action_dim), C order, finite).
 
         Returns ``(obs (N, obs_dim) float32, rewards (N,) float32, terminations (N,)
@@ -610,9 +537,11 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             raise ClosedError("step() called on a closed carpool.VectorEnv")
         if not self._was_reset:
             raise StateError("call reset() before step() on a carpool.VectorEnv")
+        self._refuse_if_outstanding("step")
         out = self._step_outputs(self._actions(actions))
         obs, rew, term, trunc = out.obs, out.reward, out.terminated, out.truncated
         self._obs = obs
+        self._obs_private = False
         n = self.num_envs
         mode = self.autoreset_mode
         if mode == AutoresetMode.NEXT_STEP:
@@ -625,17 +554,17 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         if mode == AutoresetMode.SAME_STEP:
             done = term | trunc
             if done.any():
-                infos = self._same_step_infos(done, out)
+                infos = self._infos.same_step(done, out)
             elif self._info_keys:
-                infos = self._step_infos(np.ones(n, np.bool_), out)
+                infos = self._infos.step(np.ones(n, np.bool_), out)
         elif self._info_keys:
             stepped = ~was_reset if was_reset is not None else np.ones(n, np.bool_)
-            infos = self._step_infos(stepped, out)
+            infos = self._infos.step(stepped, out)
         if self._recorder is not None:
             self._recorder.record()
         return obs, rew, term, trunc, infos
 
-    def _step_outputs(self, a: np.ndarray) -> _StepOutputs:
+    def _step_outputs(self, a: np.ndarray) -> StepOutputs:
         """Runs the engine on checked actions. obs, rewards and flags are fresh arrays
         when ``copy``, else the reused buffers (or, with a ViewEngine, its read-only
         views); the info sources are the buffers or views, read by the info helpers."""
@@ -645,7 +574,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             obs, rew, term, trunc = v.obs, v.reward, v.terminated, v.truncated
             if self.copy:
                 obs, rew, term, trunc = obs.copy(), rew.copy(), term.copy(), trunc.copy()
-            return _StepOutputs(
+            return StepOutputs(
                 obs,
                 rew,
                 term,
@@ -662,74 +591,129 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         else:
             obs, rew, term, trunc = self._obs, self._rew, self._term, self._trunc
         self._core.step(a, obs, rew, term, trunc, self._terms_buf, self._status_buf, self._final_obs)
-        return _StepOutputs(obs, rew, term, trunc, self._terms_buf, self._status_buf, self._final_obs)
+        return StepOutputs(obs, rew, term, trunc, self._terms_buf, self._status_buf, self._final_obs)
 
-    # ---------------------------------------------------------------- infos
-    def _step_values(self, rows: np.ndarray, out: _StepOutputs) -> dict[str, Any]:
-        """The step-only info values (reward terms, status), zero outside ``rows``."""
-        vals: dict[str, Any] = {}
-        if out.terms is not None:
-            t = out.terms
-            terms = {}
-            for j, name in enumerate(self._term_names):
-                col = t[:, j].copy()
-                col[~rows] = 0
-                terms[name] = col
-            vals["reward_terms"] = terms
-        if out.status is not None:
-            st = out.status.copy()
-            st[~rows] = 0
-            vals["status"] = st
-        return vals
+    # ----------------------------------------------------------------- async
+    def _new_async_steps(self) -> AsyncSteps:
+        return AsyncSteps(
+            async_engine(self._core, self._info_keys),
+            self.batch_size,
+            want_terms=self._want_terms,
+            want_status=self._want_status,
+            same_step=self.autoreset_mode == AutoresetMode.SAME_STEP,
+        )
 
-    def _add(self, infos: dict[str, Any], vals: Mapping[str, Any], mask: np.ndarray) -> None:
-        for k, v in vals.items():
-            infos[k] = self._masked(v, mask) if isinstance(v, dict) else v
-            infos["_" + k] = mask.copy()
+    def _async_steps(self, what: str) -> AsyncSteps:
+        if self.closed:
+            raise ClosedError(f"{what}() called on a closed carpool.VectorEnv")
+        if self._async is None:
+            self._async = self._new_async_steps()
+        return self._async
 
-    def _step_infos(self, stepped: np.ndarray, out: _StepOutputs) -> dict[str, Any]:
+    def _refuse_if_outstanding(self, what: str, hint: str = "") -> None:
+        if self._async is not None and self._async.outstanding():
+            k = self._async.outstanding()
+            raise StateError(
+                f"{what}() while {k} group(s) of batch_size={self.batch_size} envs have steps in flight or results "
+                f"waiting: recv() them first{', ' + hint if hint else ''}; nothing was changed"
+            )
+
+    def async_reset(self, *, seed: int | Sequence[int | None] | None = None) -> None:
+        """Resets every env and readies every group (EnvPool's ``async_reset``).
+
+        Args:
+            seed: As :meth:`reset`'s (None: continue each env's stream; the first reset
+                uses the constructor's seed).
+
+        Returns:
+            None. The next :meth:`recv` calls return each group's first observations,
+            group 0 first (rewards 0, flags False, ``infos["env_id"]``). Steps in
+            flight are waited for and every result not yet received is dropped.
+        """
+        steps = self._async_steps("async_reset")
+        steps.discard()
+        obs, _ = self.reset(seed=seed)
+        steps.ready_all(obs)
+
+    def send(self, actions: npt.ArrayLike, env_ids: npt.ArrayLike | None = None) -> None:
+        """Starts the step of one group of envs and returns at once (EnvPool's ``send``).
+
+        Args:
+            actions: float32 (B, action_dim) (float64 is converted), finite (unless the
+                task's ``action.non_finite`` is ``"zero"``); row k is env
+                ``env_ids[k]``'s action. Copied: the array may be reused at once.
+            env_ids: The B ids of one group, each once, in any order (as
+                ``infos["env_id"]`` of :meth:`recv` gives them); None: every env, when
+                ``batch_size`` is ``num_envs``.
+
+        Raises:
+            InputError / InputTypeError: bad shapes or dtypes, an id out of range or
+                repeated, ids of more than one group, a NaN action (naming the env and
+                component). StateError: the group has a step in flight or results not
+                yet received, or no reset was done. Nothing is sent then.
+        """
+        steps = self._async_steps("send")
+        if not self._was_reset:
+            raise StateError("call async_reset() (or reset()) before send() on a carpool.VectorEnv")
+        if env_ids is None:
+            if self.batch_size != self.num_envs:
+                raise InputError(
+                    f"send() needs env_ids when batch_size={self.batch_size} < num_envs={self.num_envs}: the ids "
+                    f"of the group, as recv() returned them in infos['env_id']"
+                )
+            env_ids = np.arange(self.num_envs)
+        g, order = steps.group_of(env_ids)
+        a = _check_actions(actions, (self.batch_size, self._act_shape[1]))
+        if order is not None:
+            a = np.ascontiguousarray(a[order])
+        steps.send(g, a)
+
+    def recv(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """The results of the group sent (or readied) longest ago, once its step is done
+        (EnvPool's ``recv``; waits for it with the GIL released).
+
+        Returns:
+            ``(obs (B, obs_dim) float32, rewards (B,) float32, terminations (B,) bool,
+            truncations (B,) bool, infos)``: row k is env ``infos["env_id"][k]``'s
+            (int32 (B,), ascending). ``infos`` holds the :attr:`info_keys` of those
+            envs in the masked layout of :meth:`step` (B rows), and in SAME_STEP mode
+            their final observations. New arrays, unless ``copy=False`` (then the
+            group's buffers, overwritten by its next step).
+
+        Raises:
+            StateError: nothing was sent or readied. A step that failed in the engine
+                raises its error here.
+        """
+        steps = self._async_steps("recv")
+        r = steps.recv(self.copy)
+        envs = steps.group_envs(r.group)
+        rows = slice(envs.start, envs.stop)
+        b = len(envs)
+        out = StepOutputs(r.obs, r.reward, r.terminated, r.truncated, r.terms, r.status, r.final_obs)
+        mode = self.autoreset_mode
         infos: dict[str, Any] = {}
-        self._add(infos, self._step_values(stepped, out), stepped)
-        if self._params_buf is not None:
-            # Params are in every step and reset info: all envs report them.
-            params = self._params_dict()
-            self._add(infos, {"params": params}, np.ones(self.num_envs, np.bool_))
-            self._params_prev = params
-        return infos
-
-    def _same_step_infos(self, done: np.ndarray, out: _StepOutputs) -> dict[str, Any]:
-        n = self.num_envs
-        infos: dict[str, Any] = {}
-        idx = np.flatnonzero(done)
-        final_obs = np.empty(n, dtype=object)
-        fin = out.final_obs
-        assert fin is not None
-        for i in idx:
-            final_obs[i] = fin[i].copy()
-        # Layout of SyncVectorEnv: final_obs, final_info (the last step's info of the
-        # envs that ended), then the step info of the others / reset info of the ended.
-        infos["final_obs"] = final_obs
-        infos["_final_obs"] = done.copy()
-        final_info: dict[str, Any] = {}
-        self._add(final_info, self._step_values(done, out), done)
-        alive = ~done
-        top: dict[str, Any] = {}
-        self._add(top, self._step_values(alive, out), alive)
-        if self._params_buf is not None:
-            params = self._params_dict()  # ended envs: the new episode's
-            prev = self._params_prev if self._params_prev is not None else params
-            old = {}
-            for k, v in prev.items():
-                o = np.zeros_like(v)
-                o[done] = v[done]
-                old[k] = o
-            self._add(final_info, {"params": old}, done)
-            self._add(top, {"params": params}, np.ones(n, np.bool_))
-            self._params_prev = params
-        infos["final_info"] = final_info
-        infos["_final_info"] = done.copy()
-        infos.update(top)
-        return infos
+        if r.stepped and mode == AutoresetMode.SAME_STEP:
+            done = r.terminated | r.truncated
+            if done.any():
+                infos = self._infos.same_step(done, out)
+            elif self._info_keys:
+                infos = self._infos.step(np.ones(b, np.bool_), out)
+        elif r.stepped and self._info_keys:
+            stepped = ~self._pending[rows] if mode == AutoresetMode.NEXT_STEP else np.ones(b, np.bool_)
+            infos = self._infos.step(stepped, out)
+        if mode == AutoresetMode.NEXT_STEP:
+            np.logical_or(r.terminated, r.truncated, out=self._pending[rows])
+        infos["env_id"] = np.arange(envs.start, envs.stop, dtype=np.int32)
+        infos["_env_id"] = np.ones(b, np.bool_)
+        # Keep the last observation of every env (a masked reset keeps the others').
+        if not self._obs_private:
+            self._obs = self._obs.copy()
+            self._obs_private = True
+        self._obs[rows] = r.obs
+        if self._recorder is not None and self._recorder.index in envs:
+            steps.wait()
+            self._recorder.record()
+        return r.obs, r.reward, r.terminated, r.truncated, infos
 
     # ---------------------------------------------------------------- misc
     @property
@@ -780,6 +764,9 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         """Drops the engine and its threads."""
         # Gymnasium 1.2's VectorEnv.__del__ closes envs whose __init__ raised before
         # the engine existed.
+        steps = getattr(self, "_async", None)
+        if steps is not None:
+            steps.close()
         core = getattr(self, "_core", None)
         if core is not None:
             core.close()

@@ -20,6 +20,7 @@
 //! panic leaves behind is plain data in a half-updated state (a logic problem, not a
 //! memory one), which the poison keeps from being used.
 
+use std::ops::Range;
 use std::sync::Arc;
 
 use carpool_dynamics::LANES;
@@ -310,11 +311,23 @@ impl<T: BlockTask> Engine<T> {
     /// Rejected calls (shapes, non-finite actions under the `error` policy, a poisoned
     /// engine) change nothing.
     pub fn step(&mut self, actions: &[f32], out: StepBuffers<'_>) -> Result<(), BatchError> {
+        self.step_envs(0..self.num_envs, actions, out)
+    }
+
+    /// Steps the envs of `envs` alone (the others keep their state, untouched): row k of
+    /// `actions` (`envs.len() × action_dim`) and of every buffer of `out` (`envs.len()`
+    /// rows) is env `envs.start + k`'s. The range must start on a SIMD block (a multiple
+    /// of [`LANES`]) and end on one or at N, since a block of envs is stepped whole; an
+    /// env's trajectory is the same bits whichever ranges step it (each lane is its own).
+    /// This is what asynchronous stepping of a group of envs runs. Rejected calls change
+    /// nothing.
+    pub fn step_envs(&mut self, envs: Range<usize>, actions: &[f32], out: StepBuffers<'_>) -> Result<(), BatchError> {
         self.refuse_if_poisoned("step")?;
-        let n = self.num_envs;
+        check_env_range(self.num_envs, &envs)?;
+        let n = envs.len();
         let spec = self.task.spec();
         let (od, ad, nt) = (spec.obs_dim(), spec.action_dim(), spec.n_terms());
-        let first_bad = self.first_non_finite_action(actions)?;
+        let first_bad = self.first_non_finite_action_of(n, actions)?;
         check_len("obs", out.obs.len(), n * od)?;
         check_len("reward", out.reward.len(), n)?;
         check_len("terminated", out.terminated.len(), n)?;
@@ -336,13 +349,18 @@ impl<T: BlockTask> Engine<T> {
             None => actions,
             Some(i) => match self.non_finite {
                 NonFiniteAction::Error => {
-                    return Err(BatchError::NonFiniteAction { env: i / ad, component: i % ad, value: actions[i] });
+                    return Err(BatchError::NonFiniteAction {
+                        env: envs.start + i / ad,
+                        component: i % ad,
+                        value: actions[i],
+                    });
                 }
                 NonFiniteAction::Zero => {
-                    for (z, a) in self.zeroed_actions.iter_mut().zip(actions) {
+                    let zeroed = &mut self.zeroed_actions[..n * ad];
+                    for (z, a) in zeroed.iter_mut().zip(actions) {
                         *z = if a.is_finite() { *a } else { 0.0 };
                     }
-                    &self.zeroed_actions
+                    zeroed
                 }
             },
         };
@@ -351,20 +369,26 @@ impl<T: BlockTask> Engine<T> {
         let rows = OutRows {
             obs: Rows::new(out.obs),
             reward: Rows::new(out.reward),
-            terms: Rows::new(out.terms.unwrap_or(&mut self.terms)),
+            terms: Rows::new(out.terms.unwrap_or(&mut self.terms[envs.start * nt..envs.end * nt])),
             terminated: Rows::new(out.terminated),
             truncated: Rows::new(out.truncated),
-            status: Rows::new(out.status.unwrap_or(&mut self.status)),
+            status: Rows::new(out.status.unwrap_or(&mut self.status[envs.clone()])),
             final_obs: out.final_obs.map(Rows::new),
         };
         let task = &*self.task;
         let (simd, mode) = (self.simd, self.autoreset);
-        let ran = run_shards(&mut self.pool, self.state.parts(), self.chunk_blocks, |env0, shard| {
+        // Shard env indices (`env0`) count from the range's first env, as the rows do.
+        let ran = run_shards(&mut self.pool, self.state.parts_of(envs), self.chunk_blocks, |env0, shard| {
             let n_shard = shard.lanes.len();
             StepShard { task, shard, env0, actions: &actions[env0 * ad..(env0 + n_shard) * ad], out: rows, mode }
                 .run(simd);
         });
         ran.map_err(|message| self.poison("step", message))
+    }
+
+    /// What a non-finite action does in this engine's steps.
+    pub fn non_finite_policy(&self) -> NonFiniteAction {
+        self.non_finite
     }
 
     /// One control period of bare physics for every env (steering held, no road, no
@@ -420,7 +444,12 @@ impl<T: BlockTask> Engine<T> {
     /// Checks that `actions` holds `N × action_dim` values; the index of the first
     /// non-finite one, if any (what to do with it is the caller's policy).
     fn first_non_finite_action(&self, actions: &[f32]) -> Result<Option<usize>, BatchError> {
-        let (n, ad) = (self.num_envs, self.task.spec().action_dim());
+        self.first_non_finite_action_of(self.num_envs, actions)
+    }
+
+    /// The same for the actions of `n` envs.
+    fn first_non_finite_action_of(&self, n: usize, actions: &[f32]) -> Result<Option<usize>, BatchError> {
+        let ad = self.task.spec().action_dim();
         if actions.len() != n * ad {
             return Err(BatchError::ActionShape { num_envs: n, action_dim: ad, expected: n * ad, got: actions.len() });
         }
@@ -458,5 +487,43 @@ impl<T: BlockTask> Engine<T> {
             assert!(!envs.contains(&env), "deliberate panic in the shard of env {env} (envs {envs:?})");
         });
         ran.map_err(|message| self.poison("panic_in_shard_for_tests", message))
+    }
+}
+
+/// Checks a range of envs of an engine of `num_envs` envs for [`Engine::step_envs`]: not
+/// empty, within the engine, starting on a SIMD block and ending on one or at the last env.
+pub fn check_env_range(num_envs: usize, envs: &Range<usize>) -> Result<(), BatchError> {
+    let bad = |reason| Err(BatchError::EnvRange { start: envs.start, end: envs.end, num_envs, reason });
+    if envs.start >= envs.end || envs.end > num_envs {
+        return bad("must be a non-empty range within the engine's envs");
+    }
+    if !envs.start.is_multiple_of(LANES) || (!envs.end.is_multiple_of(LANES) && envs.end != num_envs) {
+        return bad("must start at a multiple of 8 (a SIMD block) and end at one or at num_envs");
+    }
+    Ok(())
+}
+
+/// Checks `actions` for a step of the envs of `envs` (of an engine of `num_envs` envs,
+/// `action_dim` components per action, non-finite actions handled by `policy`) as
+/// [`Engine::step_envs`] checks them, without the engine: for a caller that must refuse
+/// bad input before it hands the step to another thread, while the engine may be busy
+/// with another range.
+pub fn check_step_actions(
+    num_envs: usize,
+    action_dim: usize,
+    policy: NonFiniteAction,
+    envs: Range<usize>,
+    actions: &[f32],
+) -> Result<(), BatchError> {
+    check_env_range(num_envs, &envs)?;
+    let (n, ad) = (envs.len(), action_dim);
+    if actions.len() != n * ad {
+        return Err(BatchError::ActionShape { num_envs: n, action_dim: ad, expected: n * ad, got: actions.len() });
+    }
+    match actions.iter().position(|a| !a.is_finite()) {
+        Some(i) if policy == NonFiniteAction::Error => {
+            Err(BatchError::NonFiniteAction { env: envs.start + i / ad, component: i % ad, value: actions[i] })
+        }
+        _ => Ok(()),
     }
 }

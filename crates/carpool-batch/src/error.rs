@@ -19,6 +19,9 @@ pub enum BatchError {
     /// A list of per-env seeds or a mask of the wrong length.
     #[error("`{name}` must have {expected} entries (one per env), got {got}")]
     PerEnvLength { name: &'static str, expected: usize, got: usize },
+    /// A range of envs that a partial step cannot take.
+    #[error("env range {start}..{end} of an engine of {num_envs} envs {reason}")]
+    EnvRange { start: usize, end: usize, num_envs: usize, reason: &'static str },
     /// An invalid engine setting.
     #[error("invalid engine setting `{name}` = {value}: {reason}")]
     InvalidSetting { name: &'static str, value: String, reason: &'static str },

@@ -21,7 +21,7 @@ pub mod spin;
 
 pub use autoreset::AutoresetMode;
 pub use buffers::StepBuffers;
-pub use engine::{Engine, EngineConfig};
+pub use engine::{Engine, EngineConfig, check_env_range, check_step_actions};
 pub use error::BatchError;
 pub use seeding::Seeds;
 pub use spin::SpinBudget;

@@ -104,14 +104,27 @@ unsafe impl<T: BlockTask> Sync for RawParts<'_, T> {}
 impl<T: BlockTask> EnvState<T> {
     /// Every array, borrowed mutably for as long as the parts live.
     pub(crate) fn parts(&mut self) -> RawParts<'_, T> {
+        let n = self.lanes.len();
+        self.parts_of(0..n)
+    }
+
+    /// The arrays of the envs of `envs` alone (a range that starts on a block, and ends
+    /// on one or at the last env), borrowed mutably for as long as the parts live: their
+    /// shards count envs from `envs.start`.
+    pub(crate) fn parts_of(&mut self, envs: std::ops::Range<usize>) -> RawParts<'_, T> {
+        assert!(
+            envs.start.is_multiple_of(LANES) && envs.start < envs.end && envs.end <= self.lanes.len(),
+            "bad env range"
+        );
+        let blocks = &mut self.blocks[envs.start / LANES..envs.end.div_ceil(LANES)];
         RawParts {
-            blocks: self.blocks.as_mut_ptr(),
-            n_blocks: self.blocks.len(),
-            lanes: self.lanes.as_mut_ptr(),
-            rngs: self.rngs.as_mut_ptr(),
-            steps: self.steps.as_mut_ptr(),
-            pending_reset: self.pending_reset.as_mut_ptr(),
-            n: self.lanes.len(),
+            blocks: blocks.as_mut_ptr(),
+            n_blocks: blocks.len(),
+            lanes: self.lanes[envs.clone()].as_mut_ptr(),
+            rngs: self.rngs[envs.clone()].as_mut_ptr(),
+            steps: self.steps[envs.clone()].as_mut_ptr(),
+            pending_reset: self.pending_reset[envs.clone()].as_mut_ptr(),
+            n: envs.len(),
             _borrow: PhantomData,
         }
     }

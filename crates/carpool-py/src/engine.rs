@@ -11,7 +11,8 @@
 
 use std::sync::{Arc, Mutex, TryLockError};
 
-use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds, SpinBudget, StepBuffers};
+use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds, SpinBudget, StepBuffers, check_step_actions};
+use carpool_env::config::NonFiniteAction;
 use carpool_env::{BlockTask, EnvSpec, LaneKeeping};
 use numpy::PyUntypedArray;
 use pyo3::prelude::*;
@@ -44,6 +45,8 @@ pub struct BatchEngine {
     env_index_offset: u64,
     simd: String,
     spin: SpinBudget,
+    /// What a non-finite action does (the engine's policy, read here without its lock).
+    non_finite: NonFiniteAction,
     /// Set when a panic was caught here at the boundary, outside the engine's own
     /// parallel work: what it interrupted is unknown, so the engine is refused for good.
     /// (A panic inside the engine's parallel work poisons the engine itself, which a
@@ -107,6 +110,20 @@ impl BatchEngine {
             self.broken.store(true, std::sync::atomic::Ordering::Relaxed);
         }
         r
+    }
+
+    /// The envs `[first_env, first_env + env_count)` (default: to the last env), checked
+    /// to lie in the engine (the engine checks their alignment).
+    fn env_range(&self, first_env: usize, env_count: Option<usize>) -> PyResult<std::ops::Range<usize>> {
+        let n = self.num_envs;
+        let count = env_count.unwrap_or(n.saturating_sub(first_env));
+        match first_env.checked_add(count) {
+            Some(end) if count > 0 && end <= n => Ok(first_env..end),
+            _ => Err(CoreError::Input(format!(
+                "envs [{first_env}, {first_env} + {count}) are not a non-empty range of this engine's {n} envs"
+            ))
+            .into()),
+        }
     }
 
     fn obs_shape(&self) -> [usize; 2] {
@@ -203,6 +220,7 @@ impl BatchEngine {
             next_input_names: engine.task().next_input_names().to_vec(),
             num_threads: engine.num_threads(),
             simd: format!("{:?}", engine.simd_level()),
+            non_finite: engine.non_finite_policy(),
             engine: Mutex::new(Some(engine)),
             config_toml,
             split,
@@ -284,7 +302,12 @@ impl BatchEngine {
     /// request reward terms (float32 (N, n_terms)), status bits (uint8 (N,)), and in
     /// same_step mode (required there) final observations (float32 (N, obs_dim), only
     /// the rows of envs that ended are written). A rejected call changes nothing.
-    #[pyo3(signature = (actions, obs_out, reward_out, terminated_out, truncated_out, terms_out=None, status_out=None, final_obs_out=None))]
+    ///
+    /// `first_env`, `env_count`: step only the envs `[first_env, first_env + env_count)`
+    /// (default: from `first_env` to the last); every array then has `env_count` rows
+    /// (row k is env `first_env + k`'s), and the other envs are untouched. The range
+    /// starts at a multiple of 8 (a SIMD block) and ends at one or at N.
+    #[pyo3(signature = (actions, obs_out, reward_out, terminated_out, truncated_out, terms_out=None, status_out=None, final_obs_out=None, first_env=0, env_count=None))]
     fn step(
         &self,
         py: Python<'_>,
@@ -296,20 +319,24 @@ impl BatchEngine {
         terms_out: Option<&Bound<'_, PyAny>>,
         status_out: Option<&Bound<'_, PyAny>>,
         final_obs_out: Option<&Bound<'_, PyAny>>,
+        first_env: usize,
+        env_count: Option<usize>,
     ) -> PyResult<()> {
-        let n = self.num_envs;
+        let envs = self.env_range(first_env, env_count)?;
+        let n = envs.len();
         let spec = &self.spec;
+        let od = spec.obs_dim();
         // Lock first: a second thread learns that the engine is busy before its
         // arrays are checked (their borrows could collide with the running call's).
         let mut guard = self.lock()?;
         let actions = readonly::<f32>(actions, "actions", &[n, spec.action_dim()])?;
-        let mut obs = readwrite::<f32>(obs_out, "obs_out", &self.obs_shape())?;
+        let mut obs = readwrite::<f32>(obs_out, "obs_out", &[n, od])?;
         let mut reward = readwrite::<f32>(reward_out, "reward_out", &[n])?;
         let mut term = readwrite::<bool>(terminated_out, "terminated_out", &[n])?;
         let mut trunc = readwrite::<bool>(truncated_out, "truncated_out", &[n])?;
         let mut terms = opt_readwrite::<f32>(terms_out, "terms_out", &[n, spec.n_terms()])?;
         let mut status = opt_readwrite::<u8>(status_out, "status_out", &[n])?;
-        let mut fin = opt_readwrite::<f32>(final_obs_out, "final_obs_out", &self.obs_shape())?;
+        let mut fin = opt_readwrite::<f32>(final_obs_out, "final_obs_out", &[n, od])?;
         let actions =
             actions.as_slice().map_err(|_| PyErr::from(CoreError::Input("`actions` must be C-contiguous".into())))?;
         let out = StepBuffers {
@@ -322,8 +349,26 @@ impl BatchEngine {
             final_obs: opt_slice_mut(&mut fin, "final_obs_out")?,
         };
         let engine = guard.as_mut().expect("checked open");
-        let r = call_detached(py, move || engine.step(actions, out));
+        let r = call_detached(py, move || engine.step_envs(envs, actions, out));
         self.watch(py, guard.as_ref(), r)
+    }
+
+    /// Checks `actions` (float32 (env_count, action_dim)) for a step of the envs
+    /// `[first_env, first_env + env_count)` as :meth:`step` would (shape, range,
+    /// non-finite components under the `error` policy), without stepping and without
+    /// waiting for the engine: what a caller runs before it hands a step to another
+    /// thread while the engine may be stepping other envs.
+    #[pyo3(signature = (actions, first_env=0, env_count=None))]
+    fn check_actions(&self, actions: &Bound<'_, PyAny>, first_env: usize, env_count: Option<usize>) -> PyResult<()> {
+        let envs = self.env_range(first_env, env_count)?;
+        if self.closed() {
+            return Err(CoreError::Closed("the engine is closed".into()).into());
+        }
+        let ad = self.spec.action_dim();
+        let actions = readonly::<f32>(actions, "actions", &[envs.len(), ad])?;
+        let actions =
+            actions.as_slice().map_err(|_| PyErr::from(CoreError::Input("`actions` must be C-contiguous".into())))?;
+        check_step_actions(self.num_envs, ad, self.non_finite, envs, actions).map_err(|e| CoreError::Batch(e).into())
     }
 
     /// Every env's current physical parameters into `out` (float64 (N, len(param_names))).

@@ -224,7 +224,8 @@ fn batch_kind(e: &BatchError) -> ErrorKind {
         | BatchError::NonFiniteAction { .. }
         | BatchError::BufferShape { .. }
         | BatchError::MissingBuffer { .. }
-        | BatchError::PerEnvLength { .. } => ErrorKind::Input,
+        | BatchError::PerEnvLength { .. }
+        | BatchError::EnvRange { .. } => ErrorKind::Input,
         BatchError::InvalidSetting { .. } => ErrorKind::Config,
         BatchError::ThreadPool(_) | BatchError::Panicked { .. } | BatchError::Poisoned { .. } => ErrorKind::Internal,
     }

@@ -1,0 +1,340 @@
+"""Asynchronous stepping of a :class:`carpool.VectorEnv` in groups of envs, after
+EnvPool's ``send``/``recv`` interface.
+
+The N envs are cut into N / B fixed **groups** of B = ``batch_size`` consecutive envs
+(group g holds envs ``[g·B, (g+1)·B)``; B a multiple of 8, so that a group is whole SIMD
+blocks). A group is in one of three states:
+
+* ``IDLE``: its last results were received; the caller may :meth:`AsyncSteps.send`
+  actions to it;
+* ``IN_FLIGHT``: its step runs on the stepping thread (the engine's own threads with
+  the GIL released), while the caller works on other groups;
+* ``READY``: its results (or its first observations after ``async_reset``) wait for
+  :meth:`AsyncSteps.recv`.
+
+One stepping thread runs the sent groups one after another, in the order they were
+sent, each on all of the engine's threads (``num_threads``); :meth:`AsyncSteps.recv`
+returns the group sent (or readied) longest ago, which is thus the first to finish. Each
+group writes into buffers of its own, so a step in flight never touches what the caller
+holds; :meth:`AsyncSteps.recv` hands out copies of them (or, with ``copy=False``, the
+buffers themselves, valid until that group's next step).
+
+Bits: an env's trajectory depends on its own seed stream and actions alone (each SIMD
+lane is its own), so it is the same bits as under synchronous ``step()`` calls with the
+same per-env actions, whatever the order in which groups are sent.
+"""
+
+from __future__ import annotations
+
+import enum
+import threading
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any, NamedTuple, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from carpool._engine import F32, Bools, Engine
+from carpool.errors import ConfigError, InputError, InputTypeError, StateError
+
+__all__ = ["AsyncEngine", "AsyncSteps", "GroupResults", "async_engine", "check_batch_size"]
+
+SIMD_BLOCK = 8
+"""Envs per SIMD block: a group is whole blocks."""
+
+
+class AsyncEngine(Engine, Protocol):
+    """An engine that steps a range of its envs alone (``BatchEngine``)."""
+
+    def step(
+        self,
+        actions: F32,
+        obs_out: F32,
+        reward_out: F32,
+        terminated_out: Bools,
+        truncated_out: Bools,
+        terms_out: F32 | None = None,
+        status_out: npt.NDArray[np.uint8] | None = None,
+        final_obs_out: F32 | None = None,
+        first_env: int = 0,
+        env_count: int | None = None,
+    ) -> None:
+        """As :meth:`Engine.step`; with ``first_env``/``env_count``, steps envs
+        ``[first_env, first_env + env_count)`` alone (every array then has env_count
+        rows; the range starts at a multiple of 8 and ends at one or at N)."""
+        ...
+
+    def check_actions(self, actions: F32, first_env: int = 0, env_count: int | None = None) -> None:
+        """Raises what :meth:`step` would for these actions and range, stepping nothing."""
+        ...
+
+
+def async_engine(engine: Engine, info_keys: tuple[str, ...]) -> AsyncEngine:
+    """``engine`` as an :class:`AsyncEngine`; ``ConfigError`` when it cannot step a
+    range of its envs (the shared-memory client: its protocol steps all N envs per
+    request, see docs/shm-protocol.md) or ``info_keys`` asks for what a group's step
+    cannot report."""
+    if not callable(getattr(engine, "check_actions", None)):
+        raise ConfigError(
+            f"asynchronous stepping (send/recv, batch_size < num_envs) needs the in-process engine; "
+            f"{type(engine).__name__} steps all its envs per call (over shared memory a step request carries every "
+            f"env: see docs/shm-protocol.md)"
+        )
+    if "params" in info_keys:
+        raise ConfigError(
+            "info_keys 'params' is not reported by recv() (reading every env's parameters would wait for the "
+            "steps in flight); call get_params() instead"
+        )
+    return engine  # type: ignore[return-value]
+
+
+def check_batch_size(batch_size: Any, num_envs: int) -> int:
+    """``batch_size`` checked for ``num_envs`` envs: an int B with 1 <= B <= N that
+    divides N and is a multiple of 8 unless B = N. None: N. Raises ``InputError`` /
+    ``InputTypeError`` naming the value."""
+    if batch_size is None:
+        return num_envs
+    if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)):
+        raise InputTypeError(f"batch_size must be an int or None, got {type(batch_size).__name__} {batch_size!r}")
+    b = int(batch_size)
+    if not 1 <= b <= num_envs:
+        raise InputError(f"batch_size must be in [1, num_envs={num_envs}], got {b}")
+    if b != num_envs and (num_envs % b != 0 or b % SIMD_BLOCK != 0):
+        raise InputError(
+            f"batch_size={b} must divide num_envs={num_envs} and be a multiple of {SIMD_BLOCK} (envs are stepped "
+            f"in whole SIMD blocks of {SIMD_BLOCK}), or equal num_envs"
+        )
+    return b
+
+
+class _State(enum.Enum):
+    IDLE = "idle"
+    IN_FLIGHT = "in flight"
+    READY = "ready"
+
+
+class GroupResults(NamedTuple):
+    """One group's outputs, as :meth:`AsyncSteps.recv` hands them out."""
+
+    group: int
+    """The group's index g (envs [g·B, (g+1)·B))."""
+    obs: F32
+    """(B, D) observations."""
+    reward: F32
+    """(B,) rewards."""
+    terminated: Bools
+    """(B,) terminations."""
+    truncated: Bools
+    """(B,) truncations."""
+    terms: F32 | None
+    """(B, T) reward terms, when asked for."""
+    status: npt.NDArray[np.uint8] | None
+    """(B,) status bits, when asked for."""
+    final_obs: F32 | None
+    """(B, D) final observations of the envs that ended (same_step mode)."""
+    stepped: bool
+    """False for the first observations of an ``async_reset`` (no step was taken)."""
+
+
+class _Group:
+    """One group's buffers and state."""
+
+    def __init__(self, b: int, d: int, t: int, want_terms: bool, want_status: bool, same_step: bool) -> None:
+        self.obs = np.zeros((b, d), np.float32)
+        self.reward = np.zeros(b, np.float32)
+        self.terminated = np.zeros(b, np.bool_)
+        self.truncated = np.zeros(b, np.bool_)
+        self.terms = np.zeros((b, t), np.float32) if want_terms else None
+        self.status = np.zeros(b, np.uint8) if want_status else None
+        self.final_obs = np.zeros((b, d), np.float32) if same_step else None
+        self.actions = np.zeros((b, 0), np.float32)
+        self.state = _State.IDLE
+        self.future: Future[None] | None = None
+        self.stepped = False
+
+
+class AsyncSteps:
+    """The groups of one engine and the thread that steps them (see the module docs).
+
+    Args:
+        engine: The in-process engine (every env reset before the first send).
+        batch_size: B, checked by :func:`check_batch_size`.
+        want_terms: Keep the reward terms of each step (``info_keys`` has ``reward_terms``).
+        want_status: Keep the status bits of each step.
+        same_step: The engine's autoreset mode is same_step (final observations kept).
+    """
+
+    def __init__(
+        self, engine: AsyncEngine, batch_size: int, *, want_terms: bool, want_status: bool, same_step: bool
+    ) -> None:
+        n = engine.num_envs
+        self._engine = engine
+        self.batch_size = check_batch_size(batch_size, n)
+        d, t = len(engine.obs_names), len(engine.reward_terms)
+        self._action_dim = len(engine.action_names)
+        self._groups = [
+            _Group(self.batch_size, d, t, want_terms, want_status, same_step) for _ in range(n // self.batch_size)
+        ]
+        # Groups READY or IN_FLIGHT, oldest first: what recv() returns next.
+        self._order: deque[int] = deque()
+        self._executor: ThreadPoolExecutor | None = None
+        self._lock = threading.Lock()  # send/recv/drain from several caller threads
+
+    @property
+    def num_groups(self) -> int:
+        """N / B."""
+        return len(self._groups)
+
+    def group_envs(self, g: int) -> range:
+        """The envs of group ``g``."""
+        return range(g * self.batch_size, (g + 1) * self.batch_size)
+
+    def in_flight(self) -> int:
+        """Groups whose step runs now or waits to run."""
+        return sum(1 for g in self._groups if g.state is _State.IN_FLIGHT)
+
+    def outstanding(self) -> int:
+        """Groups sent or readied and not yet received."""
+        return len(self._order)
+
+    def group_of(self, env_ids: Any) -> tuple[int, np.ndarray | None]:
+        """The group whose envs ``env_ids`` lists (each once, any order), and the
+        permutation that puts rows given in ``env_ids``'s order into the group's order
+        (None when already in order). Raises ``InputError``/``InputTypeError`` naming the
+        bad id; ``StateError`` when that group is not waiting for actions."""
+        ids = np.asarray(env_ids)
+        if ids.dtype.kind not in "iu":
+            raise InputTypeError(f"env_ids must be integers, got dtype {ids.dtype}")
+        b, n = self.batch_size, self.num_groups * self.batch_size
+        if ids.shape != (b,):
+            raise InputError(f"env_ids must have shape ({b},) (one group of batch_size envs), got {ids.shape}")
+        out = (ids < 0) | (ids >= n)
+        if out.any():
+            raise InputError(f"env id {int(ids[np.argmax(out)])} is out of range [0, {n})")
+        g = int(ids[0]) // b
+        order = np.argsort(ids, kind="stable")
+        ranked = ids[order]
+        if ranked[0] != g * b or not np.array_equal(ranked, np.arange(g * b, (g + 1) * b)):
+            rep = ranked[1:][ranked[1:] == ranked[:-1]]
+            if rep.size:
+                raise InputError(f"env id {int(rep[0])} is repeated in env_ids")
+            raise InputError(
+                f"env_ids must be the ids of one group of batch_size={b} envs, as recv() returned them "
+                f"([{g * b}, {(g + 1) * b}) for env {int(ids[0])}); got ids from {int(ranked[0])} to {int(ranked[-1])}"
+            )
+        state = self._groups[g].state
+        if state is not _State.IDLE:
+            what = "has a step in flight" if state is _State.IN_FLIGHT else "has results waiting: recv() them first"
+            raise StateError(f"env {int(ids[0])} (group [{g * b}, {(g + 1) * b})) {what}; nothing was sent")
+        return g, (None if np.array_equal(order, np.arange(b)) else order)
+
+    def send(self, g: int, actions: F32) -> None:
+        """Starts group ``g``'s step with ``actions`` (float32 (B, A), in the group's env
+        order, checked here: a bad action raises now, and nothing is sent)."""
+        grp = self._groups[g]
+        b = self.batch_size
+        self._engine.check_actions(actions, g * b, b)
+        with self._lock:
+            if grp.state is not _State.IDLE:  # another thread sent it meanwhile
+                raise StateError(f"group [{g * b}, {(g + 1) * b}) is not waiting for actions; nothing was sent")
+            grp.actions = np.array(actions, dtype=np.float32, order="C")  # the caller may reuse its array
+            if self._executor is None:
+                self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="carpool-step")
+            grp.state = _State.IN_FLIGHT
+            grp.stepped = True
+            grp.future = self._executor.submit(self._step, g)
+            self._order.append(g)
+
+    def _step(self, g: int) -> None:
+        grp = self._groups[g]
+        b = self.batch_size
+        self._engine.step(
+            grp.actions,
+            grp.obs,
+            grp.reward,
+            grp.terminated,
+            grp.truncated,
+            grp.terms,
+            grp.status,
+            grp.final_obs,
+            first_env=g * b,
+            env_count=b,
+        )
+
+    def recv(self, copy: bool) -> GroupResults:
+        """The oldest outstanding group's results, once its step has finished (waits for
+        it, the GIL released); ``StateError`` when nothing is outstanding. A step that
+        failed raises its error here (the group is then idle again)."""
+        with self._lock:
+            if not self._order:
+                raise StateError(
+                    "recv() with no step in flight and no results waiting: send() actions first (or async_reset())"
+                )
+            g = self._order.popleft()
+        grp = self._groups[g]
+        fut = grp.future
+        try:
+            if fut is not None:
+                fut.result()
+        finally:
+            grp.future = None
+            grp.state = _State.IDLE
+
+        def out(a: np.ndarray | None) -> Any:
+            return None if a is None else (a.copy() if copy else a)
+
+        return GroupResults(
+            g,
+            out(grp.obs),
+            out(grp.reward),
+            out(grp.terminated),
+            out(grp.truncated),
+            out(grp.terms),
+            out(grp.status),
+            out(grp.final_obs),
+            grp.stepped,
+        )
+
+    def wait(self) -> None:
+        """Waits until no step is in flight (results are kept for recv): what every
+        other call on the engine does first. A failed step's error waits for recv."""
+        for grp in self._groups:
+            fut = grp.future
+            if fut is not None:
+                fut.exception()  # waits; the error, if any, is raised by recv
+
+    def ready_all(self, obs: F32) -> None:
+        """After a reset of every env: each group's first observations (rows of ``obs``,
+        (N, D)) wait for recv, in group order, as if just stepped (rewards 0, flags
+        False). Anything outstanding was discarded by the reset."""
+        self.discard()
+        b = self.batch_size
+        for g, grp in enumerate(self._groups):
+            grp.obs[:] = obs[g * b : (g + 1) * b]
+            grp.reward[:] = 0
+            grp.terminated[:] = False
+            grp.truncated[:] = False
+            for a in (grp.terms, grp.status):
+                if a is not None:
+                    a[:] = 0
+            grp.stepped = False
+            grp.state = _State.READY
+            self._order.append(g)
+
+    def discard(self) -> None:
+        """Waits for the steps in flight and drops every outstanding result (a full
+        reset makes them stale): every group is idle after."""
+        self.wait()
+        with self._lock:
+            self._order.clear()
+            for grp in self._groups:
+                grp.future = None
+                grp.state = _State.IDLE
+
+    def close(self) -> None:
+        """Waits for the steps in flight and stops the stepping thread; idempotent."""
+        self.wait()
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None

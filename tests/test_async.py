@@ -1,0 +1,269 @@
+"""Asynchronous stepping (EnvPool's async_reset / send / recv) of carpool.VectorEnv.
+
+The reference is synchronous ``step()`` on an env of the same seed: every env's
+trajectory (observations, rewards, flags, infos) must be the same bits, whatever the
+order in which groups are sent, in every autoreset mode; bad input raises a
+CarpoolError and changes nothing.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import carpool
+
+# Short episodes so that autoresets happen within a test; the hard task draws noise and
+# randomized vehicles, so that every env's trajectory is its own.
+TASK = "carpool/LaneKeepingHard-v0"
+SHORT = {"max_episode_steps": 9}
+N, B, STEPS = 64, 16, 30
+
+
+def per_env_actions(steps: int, n: int, seed: int = 7) -> np.ndarray:
+    """Action k of env i: (steps, n, 1) float32."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-1.0, 1.0, size=(steps, n, 1)).astype(np.float32)
+
+
+def sync_trajectories(mode: AutoresetMode, acts: np.ndarray, **kw: Any) -> dict[str, np.ndarray]:
+    """Every env's obs (steps+1), rewards, flags (steps) under step()."""
+    env = carpool.VectorEnv(N, TASK, seed=3, autoreset_mode=mode, **SHORT, **kw)
+    obs0, _ = env.reset()
+    obs, rew, term, trunc, fin, terms = [obs0], [], [], [], [], []
+    for a in acts:
+        o, r, te, tr, info = env.step(a)
+        obs.append(o)
+        rew.append(r)
+        term.append(te)
+        trunc.append(tr)
+        if "final_obs" in info:
+            f = np.full((N, o.shape[1]), np.nan, np.float32)
+            for i in np.flatnonzero(info["_final_obs"]):
+                f[i] = info["final_obs"][i]
+            fin.append(f)
+        else:
+            fin.append(np.full((N, o.shape[1]), np.nan, np.float32))
+        if "reward_terms" in info:
+            terms.append(np.stack([info["reward_terms"][k] for k in sorted(info["reward_terms"]) if k[0] != "_"], 1))
+    env.close()
+    out = {
+        "obs": np.stack(obs),
+        "rew": np.stack(rew),
+        "term": np.stack(term),
+        "trunc": np.stack(trunc),
+        "final": np.stack(fin),
+    }
+    if terms:
+        out["terms"] = np.stack(terms)
+    return out
+
+
+def async_trajectories(
+    mode: AutoresetMode, acts: np.ndarray, order_seed: int, batch_size: int = B, **kw: Any
+) -> dict[str, np.ndarray]:
+    """The same under async_reset/recv/send, groups sent back in a shuffled order and
+    with their ids shuffled within each send."""
+    env = carpool.VectorEnv(N, TASK, seed=3, autoreset_mode=mode, batch_size=batch_size, **SHORT, **kw)
+    rng = np.random.default_rng(order_seed)
+    steps = acts.shape[0]
+    d = env.single_observation_space.shape[0]
+    obs = np.full((steps + 1, N, d), np.nan, np.float32)
+    rew = np.full((steps, N), np.nan, np.float32)
+    term = np.zeros((steps, N), np.bool_)
+    trunc = np.zeros((steps, N), np.bool_)
+    fin = np.full((steps, N, d), np.nan, np.float32)
+    terms: np.ndarray | None = None
+    k = np.zeros(N, np.int64)  # steps each env has taken
+    env.async_reset()
+    outstanding = N // batch_size  # groups readied or sent, not yet received
+    held: list[np.ndarray] = []
+    while True:
+        o, r, te, tr, info = env.recv()
+        outstanding -= 1
+        ids = info["env_id"]
+        assert ids.dtype == np.int32 and np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids)))
+        step_of = k[ids]
+        assert (step_of == step_of[0]).all()
+        t = int(step_of[0])
+        obs[t, ids] = o
+        if t > 0:
+            rew[t - 1, ids], term[t - 1, ids], trunc[t - 1, ids] = r, te, tr
+            if "final_obs" in info:
+                for j in np.flatnonzero(info["_final_obs"]):
+                    fin[t - 1, ids[j]] = info["final_obs"][j]
+            if "reward_terms" in info:
+                rt = info["reward_terms"]
+                cols = np.stack([rt[c] for c in sorted(rt) if c[0] != "_"], 1)
+                if terms is None:
+                    terms = np.zeros((steps, N, cols.shape[1]), np.float32)
+                terms[t - 1, ids] = cols
+        if t < steps:
+            held.append(ids)
+        if not held and outstanding == 0:
+            break
+        # Send back a random one of the groups held (so the order of sends varies),
+        # its ids shuffled; keep some held while others are in flight.
+        while held and (rng.random() < 0.6 or outstanding == 0):
+            g_ids = held.pop(int(rng.integers(len(held))))
+            perm = rng.permutation(len(g_ids))
+            ids_sent = g_ids[perm]
+            env.send(acts[k[ids_sent[0]], ids_sent], ids_sent)
+            k[g_ids] += 1
+            outstanding += 1
+    env.close()
+    out = {"obs": obs, "rew": rew, "term": term, "trunc": trunc, "final": fin}
+    if terms is not None:
+        out["terms"] = terms
+    return out
+
+
+def assert_same(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
+    assert set(a) == set(b)
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)  # NaN == NaN here: bits, not values
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED])
+def test_async_trajectories_are_the_sync_bits(mode: AutoresetMode) -> None:
+    acts = per_env_actions(STEPS, N)
+    ref = sync_trajectories(mode, acts)
+    assert ref["term"].any() or ref["trunc"].any(), "the test must cross episode ends"
+    for order_seed in (0, 1):
+        assert_same(async_trajectories(mode, acts, order_seed), ref)
+
+
+def test_async_reward_terms_and_one_group_of_all_envs() -> None:
+    acts = per_env_actions(12, N, seed=11)
+    ref = sync_trajectories(AutoresetMode.NEXT_STEP, acts, info_keys=("reward_terms",))
+    assert "terms" in ref
+    got = async_trajectories(AutoresetMode.NEXT_STEP, acts, 5, info_keys=("reward_terms",))
+    # Envs reset in a step (NEXT_STEP) report zero terms, masked out; compare the masked values.
+    assert_same(got, ref)
+    # batch_size = num_envs (the default): the async API works with one group.
+    whole = async_trajectories(AutoresetMode.NEXT_STEP, acts, 6, batch_size=N, info_keys=("reward_terms",))
+    assert_same(whole, ref)
+
+
+def test_num_envs_not_a_multiple_of_8_with_one_group() -> None:
+    env = carpool.VectorEnv(13, seed=1)
+    ref = carpool.VectorEnv(13, seed=1)
+    env.async_reset()
+    r_obs, _ = ref.reset()
+    o, *_, info = env.recv()
+    np.testing.assert_array_equal(o, r_obs)
+    a = np.full((13, 1), 0.3, np.float32)
+    env.send(a, info["env_id"])
+    o, r, te, tr, info = env.recv()
+    ro, rr, rte, rtr, _ = ref.step(a)
+    np.testing.assert_array_equal(o, ro)
+    np.testing.assert_array_equal(r, rr)
+    np.testing.assert_array_equal(te, rte)
+    np.testing.assert_array_equal(tr, rtr)
+    env.close()
+    ref.close()
+
+
+def make_async(**kw: Any) -> carpool.VectorEnv:
+    env = carpool.VectorEnv(N, TASK, seed=3, batch_size=B, **kw)
+    env.async_reset()
+    return env
+
+
+def test_bad_batch_sizes() -> None:
+    for bad in (0, -8, 65, 12, 24, 40):  # out of range, not a multiple of 8, not dividing 64
+        with pytest.raises(carpool.InputError, match=f"batch_size={bad}|batch_size must be in"):
+            carpool.VectorEnv(N, batch_size=bad)
+    for bad_type in (16.0, "16", True):
+        with pytest.raises(carpool.InputTypeError, match="batch_size must be an int"):
+            carpool.VectorEnv(N, batch_size=bad_type)
+    with pytest.raises(carpool.ConfigError, match="get_params"):
+        carpool.VectorEnv(N, batch_size=B, info_keys=("params",))
+    assert carpool.VectorEnv(N, batch_size=N).batch_size == N
+
+
+def test_bad_sends_change_nothing() -> None:
+    env = make_async()
+    ref = make_async()
+    *_, info = env.recv()
+    ids = info["env_id"]
+    ref.recv()
+    a = np.zeros((B, 1), np.float32)
+    cases: list[tuple[Any, Any, type[Exception], str]] = [
+        (a, ids + N, carpool.InputError, "out of range"),
+        (a, np.r_[ids[:-1], ids[0]], carpool.InputError, "repeated"),
+        (a, np.r_[ids[:-1], ids[-1] + 1], carpool.InputError, "one group"),
+        (a, ids[:-1], carpool.InputError, r"shape \(16,\)"),
+        (a, ids.astype(np.float64), carpool.InputTypeError, "integers"),
+        (a[:-1], ids, carpool.InputError, "actions must have shape"),
+        (a.astype(np.int32), ids, carpool.InputTypeError, "float"),
+        (np.where(np.arange(B)[:, None] == 5, np.nan, a).astype(np.float32), ids, carpool.InputError, "env 5"),
+    ]
+    for acts, env_ids, exc, msg in cases:
+        with pytest.raises(exc, match=msg):
+            env.send(acts, env_ids)
+    # Group 1 has results waiting; sending to it is refused.
+    with pytest.raises(carpool.StateError, match="results waiting"):
+        env.send(a, np.arange(B, 2 * B))
+    env.send(a, ids)
+    with pytest.raises(carpool.StateError, match="in flight"):
+        env.send(a, ids)
+    with pytest.raises(carpool.StateError, match="recv"):
+        env.step(np.zeros((N, 1), np.float32))
+    with pytest.raises(carpool.StateError, match="recv"):
+        env.reset()
+    ref.send(a, ids)
+    # Nothing was lost: the groups that follow are the reference's.
+    for _ in range(4):
+        o, r, *_ = env.recv()
+        ro, rr, *_ = ref.recv()
+        np.testing.assert_array_equal(o, ro)
+        np.testing.assert_array_equal(r, rr)
+    with pytest.raises(carpool.StateError, match="no step in flight"):
+        env.recv()
+    env.close()
+    ref.close()
+
+
+def test_reads_wait_for_steps_in_flight_and_close_does_not_hang() -> None:
+    env = make_async()
+    for _ in range(N // B):
+        _, _, _, _, info = env.recv()
+        env.send(np.full((B, 1), 0.5, np.float32), info["env_id"])
+    # Reads of the engine's state wait for the steps in flight (never "engine busy").
+    params = env.get_params()
+    assert params["mass_kg"].shape == (N,)
+    diag = env.get_diagnostics()
+    assert np.isfinite(diag["sideslip_rad"]).all()
+    env.close()
+    with pytest.raises(carpool.ClosedError):
+        env.recv()
+
+
+def test_async_reset_starts_over_and_over_shm_it_is_refused() -> None:
+    env = make_async()
+    env.recv()
+    env.send(np.zeros((B, 1), np.float32), np.arange(B))
+    env.async_reset(seed=3)  # drops what is outstanding, readies every group
+    again, *_ = env.recv()
+    fresh = make_async()
+    np.testing.assert_array_equal(again, fresh.recv()[0])
+    env.close()
+    fresh.close()
+
+    class WholeBatchOnly:
+        """An engine without range steps (as the shared-memory client is)."""
+
+        def __init__(self) -> None:
+            self._e = carpool._core.BatchEngine(N)
+
+        def __getattr__(self, name: str) -> Any:
+            if name == "check_actions":
+                raise AttributeError(name)
+            return getattr(self._e, name)
+
+    with pytest.raises(carpool.ConfigError, match="shared memory"):
+        carpool.VectorEnv(N, batch_size=B, _core=WholeBatchOnly())

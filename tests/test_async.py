@@ -267,3 +267,27 @@ def test_async_reset_starts_over_and_over_shm_it_is_refused() -> None:
 
     with pytest.raises(carpool.ConfigError, match="shared memory"):
         carpool.VectorEnv(N, batch_size=B, _core=WholeBatchOnly())
+
+
+def test_a_masked_reset_after_async_steps_keeps_the_other_envs_last_observations() -> None:
+    env = make_async()
+    ref = carpool.VectorEnv(N, TASK, seed=3)
+    ref.reset()
+    a = per_env_actions(2, N, seed=2)
+    for t in range(2):
+        for _ in range(N // B):
+            *_, info = env.recv()
+            ids = info["env_id"]
+            env.send(a[t, ids], ids)
+        ref.step(a[t])
+    for _ in range(N // B):
+        env.recv()
+    mask = np.zeros(N, np.bool_)
+    mask[::5] = True
+    obs, _ = env.reset(options={"reset_mask": mask})
+    ref_obs, _ = ref.reset(options={"reset_mask": mask})
+    np.testing.assert_array_equal(obs, ref_obs)
+    # And synchronous steps go on from there with the same bits.
+    np.testing.assert_array_equal(env.step(a[0])[0], ref.step(a[0])[0])
+    env.close()
+    ref.close()

@@ -213,6 +213,9 @@ class AsyncSteps:
         if out.any():
             raise InputError(f"env id {int(ids[np.argmax(out)])} is out of range [0, {n})")
         g = int(ids[0]) // b
+        if ids[0] == g * b and (np.diff(ids) == 1).all():  # the group, in order: the usual case
+            self._check_idle(g, int(ids[0]))
+            return g, None
         order = np.argsort(ids, kind="stable")
         ranked = ids[order]
         if ranked[0] != g * b or not np.array_equal(ranked, np.arange(g * b, (g + 1) * b)):
@@ -223,11 +226,15 @@ class AsyncSteps:
                 f"env_ids must be the ids of one group of batch_size={b} envs, as recv() returned them "
                 f"([{g * b}, {(g + 1) * b}) for env {int(ids[0])}); got ids from {int(ranked[0])} to {int(ranked[-1])}"
             )
+        self._check_idle(g, int(ids[0]))
+        return g, order
+
+    def _check_idle(self, g: int, env: int) -> None:
         state = self._groups[g].state
         if state is not _State.IDLE:
+            b = self.batch_size
             what = "has a step in flight" if state is _State.IN_FLIGHT else "has results waiting: recv() them first"
-            raise StateError(f"env {int(ids[0])} (group [{g * b}, {(g + 1) * b})) {what}; nothing was sent")
-        return g, (None if np.array_equal(order, np.arange(b)) else order)
+            raise StateError(f"env {env} (group [{g * b}, {(g + 1) * b})) {what}; nothing was sent")
 
     def send(self, g: int, actions: F32) -> None:
         """Starts group ``g``'s step with ``actions`` (float32 (B, A), in the group's env
@@ -295,6 +302,13 @@ class AsyncSteps:
             out(grp.final_obs),
             grp.stepped,
         )
+
+    def last_obs(self, obs: F32) -> None:
+        """Writes every group's last observations into ``obs`` (N, D): when no step is in
+        flight, each group's buffer holds its envs' latest ones."""
+        b = self.batch_size
+        for g, grp in enumerate(self._groups):
+            obs[g * b : (g + 1) * b] = grp.obs
 
     def wait(self) -> None:
         """Waits until no step is in flight (results are kept for recv): what every

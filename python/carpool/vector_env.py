@@ -268,8 +268,9 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         self._async: AsyncSteps | None = None
         if self.batch_size < n:
             self._async = self._new_async_steps()
-        # Whether self._obs is an array no caller holds (recv may write rows into it).
-        self._obs_private = False
+        # Set by recv(): the envs' latest observations are in the groups' buffers, not in
+        # self._obs (a masked reset gathers them first).
+        self._obs_in_groups = False
 
     # ------------------------------------------------------------------ spec
     @property
@@ -477,6 +478,11 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         self._check_open("reset")
         self._refuse_if_outstanding("reset", "or async_reset() to start over")
         mask = self._reset_mask(options)
+        if self._obs_in_groups and self._async is not None:
+            # Rows a masked reset leaves keep their last observation: gather them.
+            self._obs = np.empty(self._obs_shape, np.float32)
+            self._async.last_obs(self._obs)
+            self._obs_in_groups = False
         if not self._obs.flags.writeable:
             # With copy=False, the last step's obs is a read-only view a ViewEngine owns:
             # the reset writes into a copy of it.
@@ -518,7 +524,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             self._pending[mask] = False
         self._was_reset = True
         self._obs = obs
-        self._obs_private = False
+        self._obs_in_groups = False
 
         infos = self._infos.reset(n, mask)
         if self._recorder is not None:
@@ -541,7 +547,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         out = self._step_outputs(self._actions(actions))
         obs, rew, term, trunc = out.obs, out.reward, out.terminated, out.truncated
         self._obs = obs
-        self._obs_private = False
+        self._obs_in_groups = False
         n = self.num_envs
         mode = self.autoreset_mode
         if mode == AutoresetMode.NEXT_STEP:
@@ -705,11 +711,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             np.logical_or(r.terminated, r.truncated, out=self._pending[rows])
         infos["env_id"] = np.arange(envs.start, envs.stop, dtype=np.int32)
         infos["_env_id"] = np.ones(b, np.bool_)
-        # Keep the last observation of every env (a masked reset keeps the others').
-        if not self._obs_private:
-            self._obs = self._obs.copy()
-            self._obs_private = True
-        self._obs[rows] = r.obs
+        self._obs_in_groups = True  # the latest observations are in the groups' buffers
         if self._recorder is not None and self._recorder.index in envs:
             steps.wait()
             self._recorder.record()

@@ -11,8 +11,9 @@ alternating the two loops ``--repeats`` times (this machine is shared and noisy)
   ``policy`` on it, ``send`` it; the engine steps that half (GIL released, on its
   threads) while the policy runs on the other.
 
-Figures: env-steps/s (median and range of the repeats) and the ratio async / sync, for
-torch on 1 thread and on ``--threads`` threads. Speed is measured here, never asserted.
+Figures: env-steps/s (median and range of the repeats) and the ratio to sync, with the
+async loop's engine on ``--threads`` threads and on one (the policy then keeps a core
+to itself), torch on ``--torch-threads``. Speed is measured here, never asserted.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -85,9 +87,10 @@ def async_loop(n: int, threads: int, steps: int, policy: Callable[[np.ndarray], 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--num-envs", type=int, default=4096)
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--threads", type=int, default=2, help="the engine's threads in the sync loop")
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--torch-threads", type=int, nargs="+", default=[1])
     p.add_argument("--json", type=Path, default=None)
     a = p.parse_args()
     import torch
@@ -96,31 +99,33 @@ def main() -> None:
     od, ad = probe.single_observation_space.shape[0], probe.single_action_space.shape[0]
     probe.close()
     policy = make_policy(od, ad)
-    results = {}
-    for torch_threads in sorted({1, a.threads}):
+    # The async loop with the engine on all threads, and on one (the policy then has a
+    # core to itself while the other half steps).
+    loops: dict[str, Callable[[], float]] = {
+        f"sync, engine {a.threads} threads": lambda: sync_loop(a.num_envs, a.threads, a.steps, policy),
+        f"async 2 halves, engine {a.threads} threads": lambda: async_loop(a.num_envs, a.threads, a.steps, policy),
+        "async 2 halves, engine 1 thread": lambda: async_loop(a.num_envs, 1, a.steps, policy),
+    }
+    results: dict[str, Any] = {}
+    for torch_threads in a.torch_threads:
         torch.set_num_threads(torch_threads)
-        sync, asy = [], []
-        for _ in range(a.repeats):
-            sync.append(sync_loop(a.num_envs, a.threads, a.steps, policy))
-            asy.append(async_loop(a.num_envs, a.threads, a.steps, policy))
-        ratios = [y / x for x, y in zip(sync, asy, strict=True)]
-        row = {
-            "torch_threads": torch_threads,
-            "sync_median": statistics.median(sync),
-            "sync_range": [min(sync), max(sync)],
-            "async_median": statistics.median(asy),
-            "async_range": [min(asy), max(asy)],
-            "ratio_median": statistics.median(ratios),
-        }
-        results[f"torch_threads_{torch_threads}"] = row
-        print(
-            f"N={a.num_envs}, engine threads {a.threads}, torch threads {torch_threads}: "
-            f"sync {row['sync_median'] / 1e6:.3f} M env-steps/s ({min(sync) / 1e6:.3f}-{max(sync) / 1e6:.3f}), "
-            f"async 2 halves {row['async_median'] / 1e6:.3f} M ({min(asy) / 1e6:.3f}-{max(asy) / 1e6:.3f}), "
-            f"async/sync {row['ratio_median']:.2f}x (median of {a.repeats} paired runs)"
-        )
+        runs: dict[str, list[float]] = {name: [] for name in loops}
+        for _ in range(a.repeats):  # alternate the loops, so drifts in the machine's load hit all
+            for name, loop in loops.items():
+                runs[name].append(loop())
+        base = runs[next(iter(loops))]
+        print(f"N={a.num_envs}, torch threads {torch_threads}, median of {a.repeats} alternating runs:")
+        rows = {}
+        for name, r in runs.items():
+            ratio = statistics.median([x / y for x, y in zip(r, base, strict=True)])
+            rows[name] = {"median": statistics.median(r), "range": [min(r), max(r)], "ratio_to_sync": ratio}
+            print(
+                f"  {name:40s} {statistics.median(r) / 1e6:.3f} M env-steps/s "
+                f"({min(r) / 1e6:.3f}-{max(r) / 1e6:.3f}), x{ratio:.2f} of sync"
+            )
+        results[f"torch_threads_{torch_threads}"] = rows
     if a.json is not None:
-        a.json.write_text(json.dumps({"num_envs": a.num_envs, "threads": a.threads, **results}, indent=2))
+        a.json.write_text(json.dumps({"num_envs": a.num_envs, "steps": a.steps, **results}, indent=2))
 
 
 if __name__ == "__main__":

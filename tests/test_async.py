@@ -261,7 +261,7 @@ def test_async_reset_starts_over_and_over_shm_it_is_refused() -> None:
             self._e = carpool._core.BatchEngine(N)
 
         def __getattr__(self, name: str) -> Any:
-            if name == "check_actions":
+            if name == "submit_step":
                 raise AttributeError(name)
             return getattr(self._e, name)
 

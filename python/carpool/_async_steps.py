@@ -12,12 +12,13 @@ blocks). A group is in one of three states:
 * ``READY``: its results (or its first observations after ``async_reset``) wait for
   :meth:`AsyncSteps.recv`.
 
-One stepping thread runs the sent groups one after another, in the order they were
-sent, each on all of the engine's threads (``num_threads``); :meth:`AsyncSteps.recv`
-returns the group sent (or readied) longest ago, which is thus the first to finish. Each
-group writes into buffers of its own, so a step in flight never touches what the caller
-holds; :meth:`AsyncSteps.recv` hands out copies of them (or, with ``copy=False``, the
-buffers themselves, valid until that group's next step).
+The engine's stepping thread (a Rust thread that never takes the GIL, so a policy
+running in Python cannot hold a step up) runs the sent groups one after another, in the
+order they were sent, each on all of the engine's threads (``num_threads``);
+:meth:`AsyncSteps.recv` returns the group sent (or readied) longest ago, which is thus
+the first to finish. A step in flight writes buffers of the engine's own; ``recv``
+copies them into new arrays (or, with ``copy=False``, into the group's buffers, which
+its next ``recv`` overwrites).
 
 Bits: an env's trajectory depends on its own seed stream and actions alone (each SIMD
 lane is its own), so it is the same bits as under synchronous ``step()`` calls with the
@@ -29,7 +30,6 @@ from __future__ import annotations
 import enum
 import threading
 from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
@@ -45,11 +45,16 @@ SIMD_BLOCK = 8
 
 
 class AsyncEngine(Engine, Protocol):
-    """An engine that steps a range of its envs alone (``BatchEngine``)."""
+    """An engine with a stepping thread that steps ranges of its envs (``BatchEngine``)."""
 
-    def step(
+    def submit_step(self, actions: F32, first_env: int, env_count: int, /) -> int:
+        """Checks ``actions`` (float32 (env_count, A)) and queues the step of envs
+        ``[first_env, first_env + env_count)``; its ticket, at once."""
+        ...
+
+    def collect_step(
         self,
-        actions: F32,
+        ticket: int,
         obs_out: F32,
         reward_out: F32,
         terminated_out: Bools,
@@ -57,16 +62,13 @@ class AsyncEngine(Engine, Protocol):
         terms_out: F32 | None = None,
         status_out: npt.NDArray[np.uint8] | None = None,
         final_obs_out: F32 | None = None,
-        first_env: int = 0,
-        env_count: int | None = None,
+        /,
     ) -> None:
-        """As :meth:`Engine.step`; with ``first_env``/``env_count``, steps envs
-        ``[first_env, first_env + env_count)`` alone (every array then has env_count
-        rows; the range starts at a multiple of 8 and ends at one or at N)."""
+        """Waits for the step of ``ticket`` and writes its outputs (env_count rows)."""
         ...
 
-    def check_actions(self, actions: F32, first_env: int = 0, env_count: int | None = None) -> None:
-        """Raises what :meth:`step` would for these actions and range, stepping nothing."""
+    def wait_steps(self, discard: bool = False, /) -> None:
+        """Waits until no step is queued or running; ``discard``: drops uncollected outputs."""
         ...
 
 
@@ -75,7 +77,7 @@ def async_engine(engine: Engine, info_keys: tuple[str, ...]) -> AsyncEngine:
     range of its envs (the shared-memory client: its protocol steps all N envs per
     request, see docs/shm-protocol.md) or ``info_keys`` asks for what a group's step
     cannot report."""
-    if not callable(getattr(engine, "check_actions", None)):
+    if not callable(getattr(engine, "submit_step", None)):
         raise ConfigError(
             f"asynchronous stepping (send/recv, batch_size < num_envs) needs the in-process engine; "
             f"{type(engine).__name__} steps all its envs per call (over shared memory a step request carries every "
@@ -148,9 +150,8 @@ class _Group:
         self.terms = np.zeros((b, t), np.float32) if want_terms else None
         self.status = np.zeros(b, np.uint8) if want_status else None
         self.final_obs = np.zeros((b, d), np.float32) if same_step else None
-        self.actions = np.zeros((b, 0), np.float32)
         self.state = _State.IDLE
-        self.future: Future[None] | None = None
+        self.ticket: int | None = None  # the step in flight
         self.stepped = False
 
 
@@ -178,8 +179,7 @@ class AsyncSteps:
         ]
         # Groups READY or IN_FLIGHT, oldest first: what recv() returns next.
         self._order: deque[int] = deque()
-        self._executor: ThreadPoolExecutor | None = None
-        self._lock = threading.Lock()  # send/recv/drain from several caller threads
+        self._lock = threading.Lock()  # send/recv/discard from several caller threads
 
     @property
     def num_groups(self) -> int:
@@ -238,36 +238,16 @@ class AsyncSteps:
 
     def send(self, g: int, actions: F32) -> None:
         """Starts group ``g``'s step with ``actions`` (float32 (B, A), in the group's env
-        order, checked here: a bad action raises now, and nothing is sent)."""
+        order; checked by the engine now: a bad action raises, and nothing is sent)."""
         grp = self._groups[g]
         b = self.batch_size
-        self._engine.check_actions(actions, g * b, b)
         with self._lock:
             if grp.state is not _State.IDLE:  # another thread sent it meanwhile
                 raise StateError(f"group [{g * b}, {(g + 1) * b}) is not waiting for actions; nothing was sent")
-            grp.actions = np.array(actions, dtype=np.float32, order="C")  # the caller may reuse its array
-            if self._executor is None:
-                self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="carpool-step")
+            grp.ticket = self._engine.submit_step(actions, g * b, b)
             grp.state = _State.IN_FLIGHT
             grp.stepped = True
-            grp.future = self._executor.submit(self._step, g)
             self._order.append(g)
-
-    def _step(self, g: int) -> None:
-        grp = self._groups[g]
-        b = self.batch_size
-        self._engine.step(
-            grp.actions,
-            grp.obs,
-            grp.reward,
-            grp.terminated,
-            grp.truncated,
-            grp.terms,
-            grp.status,
-            grp.final_obs,
-            first_env=g * b,
-            env_count=b,
-        )
 
     def recv(self, copy: bool) -> GroupResults:
         """The oldest outstanding group's results, once its step has finished (waits for
@@ -280,13 +260,19 @@ class AsyncSteps:
                 )
             g = self._order.popleft()
         grp = self._groups[g]
-        fut = grp.future
-        try:
-            if fut is not None:
-                fut.result()
-        finally:
-            grp.future = None
-            grp.state = _State.IDLE
+        ticket, grp.ticket = grp.ticket, None
+        grp.state = _State.IDLE
+        if ticket is not None:
+            if copy:  # fresh arrays for the caller; else the group's, rewritten in place
+                grp.obs, grp.reward = np.empty_like(grp.obs), np.empty_like(grp.reward)
+                grp.terminated, grp.truncated = np.empty_like(grp.terminated), np.empty_like(grp.truncated)
+                grp.terms = None if grp.terms is None else np.empty_like(grp.terms)
+                grp.status = None if grp.status is None else np.empty_like(grp.status)
+                grp.final_obs = None if grp.final_obs is None else np.empty_like(grp.final_obs)
+            self._engine.collect_step(
+                ticket, grp.obs, grp.reward, grp.terminated, grp.truncated, grp.terms, grp.status, grp.final_obs
+            )
+            copy = False  # already new arrays
 
         def out(a: np.ndarray | None) -> Any:
             return None if a is None else (a.copy() if copy else a)
@@ -313,10 +299,8 @@ class AsyncSteps:
     def wait(self) -> None:
         """Waits until no step is in flight (results are kept for recv): what every
         other call on the engine does first. A failed step's error waits for recv."""
-        for grp in self._groups:
-            fut = grp.future
-            if fut is not None:
-                fut.exception()  # waits; the error, if any, is raised by recv
+        if any(grp.ticket is not None for grp in self._groups):
+            self._engine.wait_steps(False)
 
     def ready_all(self, obs: F32) -> None:
         """After a reset of every env: each group's first observations (rows of ``obs``,
@@ -325,13 +309,13 @@ class AsyncSteps:
         self.discard()
         b = self.batch_size
         for g, grp in enumerate(self._groups):
-            grp.obs[:] = obs[g * b : (g + 1) * b]
-            grp.reward[:] = 0
-            grp.terminated[:] = False
-            grp.truncated[:] = False
-            for a in (grp.terms, grp.status):
-                if a is not None:
-                    a[:] = 0
+            # New arrays: the old ones may be held by the caller (handed out by recv).
+            grp.obs = np.array(obs[g * b : (g + 1) * b], dtype=np.float32)
+            grp.reward = np.zeros_like(grp.reward)
+            grp.terminated = np.zeros_like(grp.terminated)
+            grp.truncated = np.zeros_like(grp.truncated)
+            grp.terms = None if grp.terms is None else np.zeros_like(grp.terms)
+            grp.status = None if grp.status is None else np.zeros_like(grp.status)
             grp.stepped = False
             grp.state = _State.READY
             self._order.append(g)
@@ -339,16 +323,13 @@ class AsyncSteps:
     def discard(self) -> None:
         """Waits for the steps in flight and drops every outstanding result (a full
         reset makes them stale): every group is idle after."""
-        self.wait()
         with self._lock:
+            self._engine.wait_steps(True)
             self._order.clear()
             for grp in self._groups:
-                grp.future = None
+                grp.ticket = None
                 grp.state = _State.IDLE
 
     def close(self) -> None:
-        """Waits for the steps in flight and stops the stepping thread; idempotent."""
+        """Waits for the steps in flight (the engine's close then ends its thread)."""
         self.wait()
-        if self._executor is not None:
-            self._executor.shutdown(wait=True)
-            self._executor = None

@@ -216,21 +216,35 @@ class BatchEngine:
         terms_out: _F32 | None = None,
         status_out: npt.NDArray[np.uint8] | None = None,
         final_obs_out: _F32 | None = None,
-        first_env: int = 0,
-        env_count: int | None = None,
     ) -> None:
         """One control period of ``dt_s`` s for every env. ``actions`` float32
         (N, action_dim), finite; outputs: obs (N, obs_dim), reward (N,), flags (N,),
         reward terms (N, n_terms), status bits uint8 (N,), final observations
-        (N, obs_dim; required in same_step mode, only rows of ended envs written).
-        ``first_env``, ``env_count``: step only envs [first_env, first_env + env_count)
-        (default: to the last); every array then has env_count rows; the range starts
-        at a multiple of 8 and ends at one or at N; the other envs are untouched."""
+        (N, obs_dim; required in same_step mode, only rows of ended envs written)."""
 
-    def check_actions(self, actions: _F32, first_env: int = 0, env_count: int | None = None) -> None:
-        """Raises what :meth:`step` would for ``actions`` (float32 (env_count,
-        action_dim)) and the env range (shape, range, NaN under the error policy, a
-        poisoned engine), without stepping."""
+    def submit_step(self, actions: _F32, first_env: int, env_count: int) -> int:
+        """Queues a step of envs [first_env, first_env + env_count) (first_env a
+        multiple of 8; the end one or N) with ``actions`` float32 (env_count,
+        action_dim) (checked now, copied) on the engine's stepping thread, which never
+        takes the GIL; returns its ticket at once."""
+
+    def collect_step(
+        self,
+        ticket: int,
+        obs_out: _F32,
+        reward_out: _F32,
+        terminated_out: npt.NDArray[np.bool_],
+        truncated_out: npt.NDArray[np.bool_],
+        terms_out: _F32 | None = None,
+        status_out: npt.NDArray[np.uint8] | None = None,
+        final_obs_out: _F32 | None = None,
+    ) -> None:
+        """Waits (GIL released) for the step of ``ticket`` and copies its outputs
+        (env_count rows each) into the arrays; raises the step's error, if any."""
+
+    def wait_steps(self, discard: bool = False) -> None:
+        """Waits until no submitted step is queued or running; ``discard``: drops the
+        outputs not yet collected."""
 
     def params(self, out: npt.NDArray[np.float64]) -> None:
         """Every env's current physical parameters into ``out`` (float64

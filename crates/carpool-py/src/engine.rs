@@ -20,6 +20,7 @@ use pyo3::types::{PyBool, PyInt};
 
 use crate::args::*;
 use crate::errors::{CoreError, ErrorKind, call_detached};
+use crate::stepper::{JobOutputs, SharedEngine, Stepper};
 use crate::task_config::{build_config, describe, resolve_config};
 
 // ---------------------------------------------------------------------------
@@ -28,7 +29,9 @@ use crate::task_config::{build_config, describe, resolve_config};
 /// N lane-keeping envs stepped in parallel into caller-provided numpy arrays.
 #[pyclass(name = "BatchEngine", module = "carpool._core", frozen)]
 pub struct BatchEngine {
-    engine: Mutex<Option<Engine<LaneKeeping>>>,
+    engine: SharedEngine,
+    /// The stepping thread of asynchronous steps, started by the first `submit_step`.
+    stepper: Mutex<Option<Arc<Stepper>>>,
     spec: EnvSpec,
     param_names: Vec<&'static str>,
     diagnostic_names: Vec<&'static str>,
@@ -58,6 +61,16 @@ impl std::fmt::Debug for BatchEngine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("BatchEngine").field("num_envs", &self.num_envs).finish_non_exhaustive()
     }
+}
+
+/// Copies a finished step's rows into the caller's array (shape checked already).
+fn copy_rows<T: numpy::Element + Copy>(
+    mut dst: numpy::PyReadwriteArrayDyn<'_, T>,
+    src: &[T],
+    name: &str,
+) -> PyResult<()> {
+    slice_mut(&mut dst, name)?.copy_from_slice(src);
+    Ok(())
 }
 
 /// The engine, locked for one call.
@@ -124,6 +137,11 @@ impl BatchEngine {
             ))
             .into()),
         }
+    }
+
+    /// The stepping thread, if started (cloned out of its lock).
+    fn stepper(&self) -> Option<Arc<Stepper>> {
+        self.stepper.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
     fn obs_shape(&self) -> [usize; 2] {
@@ -221,7 +239,8 @@ impl BatchEngine {
             num_threads: engine.num_threads(),
             simd: format!("{:?}", engine.simd_level()),
             non_finite: engine.non_finite_policy(),
-            engine: Mutex::new(Some(engine)),
+            engine: Arc::new(Mutex::new(Some(engine))),
+            stepper: Mutex::new(None),
             config_toml,
             split,
             splits,
@@ -302,12 +321,7 @@ impl BatchEngine {
     /// request reward terms (float32 (N, n_terms)), status bits (uint8 (N,)), and in
     /// same_step mode (required there) final observations (float32 (N, obs_dim), only
     /// the rows of envs that ended are written). A rejected call changes nothing.
-    ///
-    /// `first_env`, `env_count`: step only the envs `[first_env, first_env + env_count)`
-    /// (default: from `first_env` to the last); every array then has `env_count` rows
-    /// (row k is env `first_env + k`'s), and the other envs are untouched. The range
-    /// starts at a multiple of 8 (a SIMD block) and ends at one or at N.
-    #[pyo3(signature = (actions, obs_out, reward_out, terminated_out, truncated_out, terms_out=None, status_out=None, final_obs_out=None, first_env=0, env_count=None))]
+    #[pyo3(signature = (actions, obs_out, reward_out, terminated_out, truncated_out, terms_out=None, status_out=None, final_obs_out=None))]
     fn step(
         &self,
         py: Python<'_>,
@@ -319,11 +333,8 @@ impl BatchEngine {
         terms_out: Option<&Bound<'_, PyAny>>,
         status_out: Option<&Bound<'_, PyAny>>,
         final_obs_out: Option<&Bound<'_, PyAny>>,
-        first_env: usize,
-        env_count: Option<usize>,
     ) -> PyResult<()> {
-        let envs = self.env_range(first_env, env_count)?;
-        let n = envs.len();
+        let n = self.num_envs;
         let spec = &self.spec;
         let od = spec.obs_dim();
         // Lock first: a second thread learns that the engine is busy before its
@@ -349,26 +360,87 @@ impl BatchEngine {
             final_obs: opt_slice_mut(&mut fin, "final_obs_out")?,
         };
         let engine = guard.as_mut().expect("checked open");
-        let r = call_detached(py, move || engine.step_envs(envs, actions, out));
+        let r = call_detached(py, move || engine.step(actions, out));
         self.watch(py, guard.as_ref(), r)
     }
 
-    /// Checks `actions` (float32 (env_count, action_dim)) for a step of the envs
-    /// `[first_env, first_env + env_count)` as :meth:`step` would (shape, range,
-    /// non-finite components under the `error` policy), without stepping and without
-    /// waiting for the engine: what a caller runs before it hands a step to another
-    /// thread while the engine may be stepping other envs.
-    #[pyo3(signature = (actions, first_env=0, env_count=None))]
-    fn check_actions(&self, actions: &Bound<'_, PyAny>, first_env: usize, env_count: Option<usize>) -> PyResult<()> {
-        let envs = self.env_range(first_env, env_count)?;
+    /// Starts a step of the envs `[first_env, first_env + env_count)` (a range that
+    /// starts at a multiple of 8 and ends at one or at N) with `actions` (float32
+    /// (env_count, action_dim), copied) on the engine's stepping thread, and returns at
+    /// once with the step's ticket (for :meth:`collect_step`). The actions are checked
+    /// here (shape, range, non-finite under the `error` policy): bad ones raise and
+    /// nothing is queued. Steps run in submission order, each on the engine's threads.
+    fn submit_step(&self, actions: &Bound<'_, PyAny>, first_env: usize, env_count: usize) -> PyResult<u64> {
+        let envs = self.env_range(first_env, Some(env_count))?;
         if self.closed() {
             return Err(CoreError::Closed("the engine is closed".into()).into());
         }
         let ad = self.spec.action_dim();
-        let actions = readonly::<f32>(actions, "actions", &[envs.len(), ad])?;
-        let actions =
-            actions.as_slice().map_err(|_| PyErr::from(CoreError::Input("`actions` must be C-contiguous".into())))?;
-        check_step_actions(self.num_envs, ad, self.non_finite, envs, actions).map_err(|e| CoreError::Batch(e).into())
+        let a = readonly::<f32>(actions, "actions", &[envs.len(), ad])?;
+        let a = a.as_slice().map_err(|_| PyErr::from(CoreError::Input("`actions` must be C-contiguous".into())))?;
+        check_step_actions(self.num_envs, ad, self.non_finite, envs.clone(), a).map_err(CoreError::Batch)?;
+        let mut stepper = self.stepper.lock().unwrap_or_else(|p| p.into_inner());
+        if stepper.is_none() {
+            let same_step = self.autoreset == AutoresetMode::SameStep;
+            let started = Stepper::start(self.engine.clone(), self.spec.obs_dim(), self.spec.n_terms(), same_step)?;
+            *stepper = Some(Arc::new(started));
+        }
+        Ok(stepper.as_ref().expect("started above").submit(envs, a.to_vec()))
+    }
+
+    /// Waits (GIL released) for the step of `ticket` and writes its outputs, as
+    /// :meth:`step` writes them but with one row per env of the step: obs (float32
+    /// (env_count, obs_dim)), rewards, terminated, truncated; when given, reward terms,
+    /// status bits and (same_step mode) final observations. A step the engine refused or
+    /// that panicked raises its error here. Each ticket is collected once.
+    #[pyo3(signature = (ticket, obs_out, reward_out, terminated_out, truncated_out, terms_out=None, status_out=None, final_obs_out=None))]
+    fn collect_step(
+        &self,
+        py: Python<'_>,
+        ticket: u64,
+        obs_out: &Bound<'_, PyAny>,
+        reward_out: &Bound<'_, PyAny>,
+        terminated_out: &Bound<'_, PyAny>,
+        truncated_out: &Bound<'_, PyAny>,
+        terms_out: Option<&Bound<'_, PyAny>>,
+        status_out: Option<&Bound<'_, PyAny>>,
+        final_obs_out: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
+        // The stepper is cloned out of its lock before the wait: another thread's
+        // submit must not block on the lock (holding the GIL) while this one waits.
+        let Some(stepper) = self.stepper() else {
+            return Err(ErrorKind::State.err("collect_step: no step was submitted on this engine"));
+        };
+        let out: JobOutputs = call_detached(py, move || stepper.collect(ticket))?;
+        let n = out.reward.len();
+        let (od, nt) = (self.spec.obs_dim(), self.spec.n_terms());
+        copy_rows(readwrite::<f32>(obs_out, "obs_out", &[n, od])?, &out.obs, "obs_out")?;
+        copy_rows(readwrite::<f32>(reward_out, "reward_out", &[n])?, &out.reward, "reward_out")?;
+        copy_rows(readwrite::<bool>(terminated_out, "terminated_out", &[n])?, &out.terminated, "terminated_out")?;
+        copy_rows(readwrite::<bool>(truncated_out, "truncated_out", &[n])?, &out.truncated, "truncated_out")?;
+        if let Some(t) = opt_readwrite::<f32>(terms_out, "terms_out", &[n, nt])? {
+            copy_rows(t, &out.terms, "terms_out")?;
+        }
+        if let Some(st) = opt_readwrite::<u8>(status_out, "status_out", &[n])? {
+            copy_rows(st, &out.status, "status_out")?;
+        }
+        if let (Some(f), Some(fin)) = (opt_readwrite::<f32>(final_obs_out, "final_obs_out", &[n, od])?, &out.final_obs)
+        {
+            copy_rows(f, fin, "final_obs_out")?;
+        }
+        Ok(())
+    }
+
+    /// Waits (GIL released) until no submitted step is queued or running; their outputs
+    /// wait for :meth:`collect_step`. With `discard`, drops those outputs too.
+    #[pyo3(signature = (discard=false))]
+    fn wait_steps(&self, py: Python<'_>, discard: bool) {
+        if let Some(stepper) = self.stepper() {
+            py.detach(|| stepper.wait_idle());
+            if discard {
+                stepper.discard_done();
+            }
+        }
     }
 
     /// Every env's current physical parameters into `out` (float64 (N, len(param_names))).
@@ -445,7 +517,12 @@ impl BatchEngine {
     }
 
     /// Drops the engine and its thread pool; later calls raise `ClosedError`.
-    fn close(&self) -> PyResult<()> {
+    fn close(&self, py: Python<'_>) -> PyResult<()> {
+        // The stepping thread first: it finishes the steps in flight, then ends.
+        let stepper = self.stepper.lock().unwrap_or_else(|p| p.into_inner()).take();
+        if let Some(s) = stepper {
+            py.detach(move || s.shutdown());
+        }
         match self.engine.try_lock() {
             Ok(mut g) => {
                 *g = None;

@@ -12,6 +12,7 @@ pub mod errors;
 pub mod infos;
 pub mod jacobians;
 pub mod render;
+pub mod stepper;
 pub mod task_config;
 
 use pyo3::prelude::*;

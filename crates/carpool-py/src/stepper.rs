@@ -1,0 +1,217 @@
+//! The stepping thread of asynchronous steps (`VectorEnv.send` / `recv`): a plain Rust
+//! thread that steps ranges of envs handed to it, in the order they were submitted, and
+//! keeps each one's outputs until they are collected.
+//!
+//! It never touches Python, so it never waits for the GIL: a policy running in Python
+//! (which holds the GIL between its native calls) cannot hold up a step, and a step
+//! starts the moment it is submitted. Each job writes buffers of its own (allocated by
+//! the thread), which `collect` copies out to the caller's arrays: no array the caller
+//! holds is ever written while Python runs.
+
+use std::collections::{HashMap, VecDeque};
+use std::ops::Range;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+
+use carpool_batch::{Engine, StepBuffers};
+use carpool_env::LaneKeeping;
+
+use crate::errors::CoreError;
+
+/// The engine, shared by the binding's calls and the stepping thread; `None` once closed.
+pub(crate) type SharedEngine = Arc<Mutex<Option<Engine<LaneKeeping>>>>;
+
+/// One job's outputs, `n` rows each.
+pub(crate) struct JobOutputs {
+    pub(crate) obs: Vec<f32>,
+    pub(crate) reward: Vec<f32>,
+    pub(crate) terminated: Vec<bool>,
+    pub(crate) truncated: Vec<bool>,
+    pub(crate) terms: Vec<f32>,
+    pub(crate) status: Vec<u8>,
+    /// Same_step mode only.
+    pub(crate) final_obs: Option<Vec<f32>>,
+}
+
+impl JobOutputs {
+    fn new(n: usize, od: usize, nt: usize, same_step: bool) -> Self {
+        Self {
+            obs: vec![0.0; n * od],
+            reward: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            terms: vec![0.0; n * nt],
+            status: vec![0; n],
+            final_obs: same_step.then(|| vec![0.0; n * od]),
+        }
+    }
+
+    fn buffers(&mut self) -> StepBuffers<'_> {
+        StepBuffers {
+            obs: &mut self.obs,
+            reward: &mut self.reward,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            terms: Some(&mut self.terms),
+            status: Some(&mut self.status),
+            final_obs: self.final_obs.as_deref_mut(),
+        }
+    }
+}
+
+struct Job {
+    ticket: u64,
+    envs: Range<usize>,
+    actions: Vec<f32>,
+}
+
+#[derive(Default)]
+struct Queue {
+    jobs: VecDeque<Job>,
+    /// The ticket of the job being stepped.
+    running: Option<u64>,
+    done: HashMap<u64, Result<JobOutputs, CoreError>>,
+    next_ticket: u64,
+    stop: bool,
+}
+
+struct Shared {
+    queue: Mutex<Queue>,
+    changed: Condvar,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, Queue> {
+        // The queue holds plain data, consistent at every unlock: a poisoned lock (a
+        // panic while held, which no code here can raise) still holds a usable queue.
+        self.queue.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+/// The stepping thread and its queue, shared (`Arc`) by the calls that wait on it.
+/// [`Stepper::shutdown`] (or dropping it) stops the thread after the jobs submitted so
+/// far and joins it.
+pub(crate) struct Stepper {
+    shared: Arc<Shared>,
+    thread: Mutex<Option<JoinHandle<()>>>,
+}
+
+impl Stepper {
+    /// Starts the thread for `engine`, whose steps have `obs_dim` observations and
+    /// `n_terms` reward terms (and final observations when `same_step`).
+    pub(crate) fn start(
+        engine: SharedEngine,
+        obs_dim: usize,
+        n_terms: usize,
+        same_step: bool,
+    ) -> Result<Self, CoreError> {
+        let shared = Arc::new(Shared { queue: Mutex::new(Queue::default()), changed: Condvar::new() });
+        let for_thread = shared.clone();
+        let thread = std::thread::Builder::new()
+            .name("carpool-step".into())
+            .spawn(move || run(&for_thread, &engine, obs_dim, n_terms, same_step))
+            .map_err(|e| CoreError::Batch(carpool_batch::BatchError::ThreadPool(e.to_string())))?;
+        Ok(Self { shared, thread: Mutex::new(Some(thread)) })
+    }
+
+    /// Queues a step of the envs `envs` with `actions` (checked by the caller); its ticket.
+    pub(crate) fn submit(&self, envs: Range<usize>, actions: Vec<f32>) -> u64 {
+        let mut q = self.shared.lock();
+        let ticket = q.next_ticket;
+        q.next_ticket += 1;
+        q.jobs.push_back(Job { ticket, envs, actions });
+        self.shared.changed.notify_all();
+        ticket
+    }
+
+    /// Waits for job `ticket` and takes its outputs (or the error its step raised).
+    /// A ticket that is neither queued, running nor done (collected already, or never
+    /// issued) is an error at once, never a wait.
+    pub(crate) fn collect(&self, ticket: u64) -> Result<JobOutputs, CoreError> {
+        let mut q = self.shared.lock();
+        loop {
+            if let Some(r) = q.done.remove(&ticket) {
+                return r;
+            }
+            let pending = q.running == Some(ticket) || q.jobs.iter().any(|j| j.ticket == ticket);
+            if !pending {
+                return Err(CoreError::Input(format!("no step with ticket {ticket} is in flight or waiting")));
+            }
+            q = self.shared.changed.wait(q).unwrap_or_else(|p| p.into_inner());
+        }
+    }
+
+    /// Waits until no job is queued or running (their outputs wait to be collected).
+    pub(crate) fn wait_idle(&self) {
+        let mut q = self.shared.lock();
+        while !q.jobs.is_empty() || q.running.is_some() {
+            q = self.shared.changed.wait(q).unwrap_or_else(|p| p.into_inner());
+        }
+    }
+
+    /// Drops every job's outputs not yet collected (after `wait_idle`).
+    pub(crate) fn discard_done(&self) {
+        self.shared.lock().done.clear();
+    }
+}
+
+impl Stepper {
+    /// Stops the thread once the jobs submitted so far are stepped, and joins it;
+    /// idempotent.
+    pub(crate) fn shutdown(&self) {
+        self.shared.lock().stop = true;
+        self.shared.changed.notify_all();
+        let thread = self.thread.lock().unwrap_or_else(|p| p.into_inner()).take();
+        if let Some(t) = thread {
+            let _ = t.join(); // the thread catches every panic of a step; nothing to report
+        }
+    }
+}
+
+impl Drop for Stepper {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+/// The thread: steps the queued jobs in order until stopped (the jobs queued before the
+/// stop are still stepped, so every submitted ticket gets its outputs).
+fn run(shared: &Shared, engine: &SharedEngine, od: usize, nt: usize, same_step: bool) {
+    loop {
+        let job = {
+            let mut q = shared.lock();
+            loop {
+                if let Some(job) = q.jobs.pop_front() {
+                    q.running = Some(job.ticket);
+                    break job;
+                }
+                if q.stop {
+                    return;
+                }
+                q = shared.changed.wait(q).unwrap_or_else(|p| p.into_inner());
+            }
+        };
+        let mut out = JobOutputs::new(job.envs.len(), od, nt, same_step);
+        // The engine catches panics in its parallel work (and poisons itself); a panic
+        // anywhere else here must still answer the job, or its collector would wait
+        // forever.
+        let result = catch_unwind(AssertUnwindSafe(|| {
+            let mut guard = engine.lock().unwrap_or_else(|p| p.into_inner());
+            match guard.as_mut() {
+                None => Err(CoreError::Closed("the engine was closed with this step in flight".into())),
+                Some(e) => e.step_envs(job.envs.clone(), &job.actions, out.buffers()).map_err(CoreError::Batch),
+            }
+        }))
+        .unwrap_or_else(|_| {
+            Err(CoreError::Batch(carpool_batch::BatchError::Panicked {
+                op: "step",
+                message: "a panic in the stepping thread, outside the engine's parallel work".into(),
+            }))
+        });
+        let mut q = shared.lock();
+        q.running = None;
+        q.done.insert(job.ticket, result.map(|()| out));
+        shared.changed.notify_all();
+    }
+}

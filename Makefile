@@ -26,16 +26,24 @@ PY_TARGET_DIR := target-py
 # the Rust rayon pool.
 TEST_ENV := OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 
-.PHONY: venv build build-cli build-py build-tests test test-fast demo train benchmark leaderboard bench fmt lint lint-py clean distclean
+.PHONY: venv puffer build build-cli build-py build-tests test test-fast demo train benchmark leaderboard bench fmt lint lint-py clean distclean
 
 venv: $(STAMP)
 .venv: $(STAMP)
 
-$(STAMP): requirements-dev.txt pyproject.toml
+$(STAMP): requirements-dev.txt pyproject.toml scripts/install_pufferlib.sh
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install --upgrade pip
 	$(VPY) -m pip install -r requirements-dev.txt
+	bash scripts/install_pufferlib.sh $(VPY)
 	touch $@
+
+# PufferLib 3.0.0 for carpool.puffer (part of the venv above; this target re-runs just it):
+# its PyPI sdist cannot be a requirement (see the script), so the script fetches it with pip,
+# fixes its setup.py and builds it against the venv's torch (~2 min on 2 cores; once).
+puffer:
+	test -x $(VPY) || $(MAKE) $(STAMP)
+	bash scripts/install_pufferlib.sh $(VPY)
 
 # The CLI (target/) and the extension (target-py/) build side by side under make's
 # jobserver (the `+` passes it on, so cargo and maturin's cargo share its two jobs): each

@@ -16,7 +16,9 @@ working.
 
 The front ends add their own subclasses: :class:`carpool.shm.ShmError` (and its
 subclasses) for the shared-memory client, :class:`carpool.ray.ActorFailedError` and
-:class:`carpool.ray.ActorTimeoutError` for the Ray fleet.
+:class:`carpool.ray.ActorTimeoutError` for the Ray fleet, and
+``carpool.puffer.PufferLibMissingError(CarpoolError, ImportError)`` when PufferLib is
+not installed (raised by ``import carpool.puffer``).
 
 ``StateError`` is raised by the Python wrappers (which track call order) and by the
 engine (a call while another thread is inside one).

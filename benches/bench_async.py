@@ -11,6 +11,10 @@ alternating the two loops ``--repeats`` times (this machine is shared and noisy)
   ``policy`` on it, ``send`` it; the engine steps that half (GIL released, on its
   threads) while the policy runs on the other.
 
+``--sleep-us X`` replaces the MLP by a policy that sleeps X µs per 1000 envs, leaving
+the CPU and the GIL free, as a policy on an accelerator would: then the async loop can
+hide the env step entirely.
+
 Figures: env-steps/s (median and range of the repeats) and the ratio to sync, with the
 async loop's engine on ``--threads`` threads and on one (the policy then keeps a core
 to itself), torch on ``--torch-threads``. Speed is measured here, never asserted.
@@ -33,6 +37,17 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "python"))
 
 import carpool  # noqa: E402
+
+
+def sleep_policy(us_per_1000_envs: float, act_dim: int) -> Callable[[np.ndarray], np.ndarray]:
+    """A stand-in for a policy on an accelerator: it takes time in proportion to the batch
+    but leaves the CPU (and the GIL) free, as a GPU forward pass would."""
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        time.sleep(us_per_1000_envs * 1e-6 * obs.shape[0] / 1000)
+        return np.zeros((obs.shape[0], act_dim), np.float32)
+
+    return policy
 
 
 def make_policy(obs_dim: int, act_dim: int) -> Callable[[np.ndarray], np.ndarray]:
@@ -91,6 +106,12 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--torch-threads", type=int, nargs="+", default=[1])
+    p.add_argument(
+        "--sleep-us",
+        type=float,
+        default=None,
+        help="instead of the MLP, a policy that sleeps this many us per 1000 envs (an accelerator's stand-in)",
+    )
     p.add_argument("--json", type=Path, default=None)
     a = p.parse_args()
     import torch
@@ -98,7 +119,7 @@ def main() -> None:
     probe = carpool.VectorEnv(8)
     od, ad = probe.single_observation_space.shape[0], probe.single_action_space.shape[0]
     probe.close()
-    policy = make_policy(od, ad)
+    policy = make_policy(od, ad) if a.sleep_us is None else sleep_policy(a.sleep_us, ad)
     # The async loop with the engine on all threads, and on one (the policy then has a
     # core to itself while the other half steps).
     loops: dict[str, Callable[[], float]] = {
@@ -107,14 +128,17 @@ def main() -> None:
         "async 2 halves, engine 1 thread": lambda: async_loop(a.num_envs, 1, a.steps, policy),
     }
     results: dict[str, Any] = {}
-    for torch_threads in a.torch_threads:
+    for torch_threads in a.torch_threads if a.sleep_us is None else [1]:
         torch.set_num_threads(torch_threads)
         runs: dict[str, list[float]] = {name: [] for name in loops}
         for _ in range(a.repeats):  # alternate the loops, so drifts in the machine's load hit all
             for name, loop in loops.items():
                 runs[name].append(loop())
         base = runs[next(iter(loops))]
-        print(f"N={a.num_envs}, torch threads {torch_threads}, median of {a.repeats} alternating runs:")
+        what = f"torch threads {torch_threads}"
+        if a.sleep_us is not None:
+            what = f"sleeping policy {a.sleep_us:g} us/1000 envs"
+        print(f"N={a.num_envs}, {what}, median of {a.repeats} alternating runs:")
         rows = {}
         for name, r in runs.items():
             ratio = statistics.median([x / y for x, y in zip(r, base, strict=True)])

@@ -80,6 +80,7 @@ from carpool._vector_args import (
     make_spaces,
 )
 from carpool.errors import ClosedError, ConfigError, InputError, InputTypeError, StateError
+from carpool.vector_env import CoreSpec
 
 __all__ = [
     "BUFFER_KEYS",
@@ -107,7 +108,7 @@ F32 = npt.NDArray[np.float32]
 Bools = npt.NDArray[np.bool_]
 
 
-class CarpoolPufferEnv(pufferlib.PufferEnv):  # type: ignore[misc]  # pufferlib is untyped
+class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # pufferlib is untyped
     """``num_envs`` lane-keeping envs stepped by carpool's engine, as one native
     PufferLib env with one agent per carpool env.
 
@@ -200,6 +201,7 @@ class CarpoolPufferEnv(pufferlib.PufferEnv):  # type: ignore[misc]  # pufferlib 
             core.close()
             raise
         self._core = core
+        self._term_names = tuple(core.reward_terms)
         self._mode = mode
         self._act_shape = (n, a)
         self._final_obs: F32 | None = np.zeros((n, d), np.float32) if mode == AutoresetMode.SAME_STEP else None
@@ -212,29 +214,9 @@ class CarpoolPufferEnv(pufferlib.PufferEnv):  # type: ignore[misc]  # pufferlib 
 
     # ------------------------------------------------------------------ spec
     @property
-    def obs_names(self) -> list[str]:
-        """Names of the observation components (units in the names)."""
-        return list(self._core.obs_names)
-
-    @property
     def action_names(self) -> list[str]:
         """Names of the action components."""
         return list(self._core.action_names)
-
-    @property
-    def reward_terms(self) -> list[str]:
-        """Names of the reward terms; the reward is their sum."""
-        return list(self._core.reward_terms)
-
-    @property
-    def dt_s(self) -> float:
-        """Control period, s."""
-        return float(self._core.dt_s)
-
-    @property
-    def max_episode_steps(self) -> int:
-        """Steps after which the engine truncates an episode."""
-        return int(self._core.max_episode_steps)
 
     @property
     def env_index_offset(self) -> int:
@@ -260,10 +242,6 @@ class CarpoolPufferEnv(pufferlib.PufferEnv):  # type: ignore[misc]  # pufferlib 
     def closed(self) -> bool:
         """Whether :meth:`close` was called."""
         return bool(self._core.closed)
-
-    def config_toml(self) -> str:
-        """The resolved task configuration as TOML text."""
-        return str(self._core.config_toml())
 
     # ------------------------------------------------------------------- API
     def reset(self, seed: int | None = None) -> tuple[F32, list[dict[str, Any]]]:

@@ -1,6 +1,8 @@
 """The benchmark runner: every policy on every task × split, with fixed evaluation seeds.
 
     python -m carpool.benchmark                                  # controllers, LaneKeepingHard-v0
+    python -m carpool.benchmark --policies zero lqr stanley pure_pursuit mpc   # and the MPC
+    python -m carpool.benchmark --policies mpc --gains mpc:horizon=30 --gains mpc:q_e_y=8
     python -m carpool.benchmark --tasks carpool/LaneKeeping-v0 carpool/LaneKeepingHard-v0 \\
         --model ppo=out/train/hard/model.zip --out out/benchmark
 
@@ -13,7 +15,9 @@ The protocol (the same for everyone, so that results compare):
   or machine, and two evaluations give the same numbers for a deterministic policy;
 * policies: ``zero`` (no steering), the classical controllers of
   :mod:`carpool.controllers` (``lqr`` designed on the linear model at the task's
-  nominal vehicle, ``stanley``, ``pure_pursuit``), and any stable-baselines3 model file
+  nominal vehicle, ``stanley``, ``pure_pursuit``; ``mpc``, the iLQR MPC of
+  :mod:`carpool.mpc` on the nonlinear model, opt-in: it costs hundreds of times LQR
+  per step, ~70 s per split at 256 envs on 2 cores, see ``docs/performance.md``), and any stable-baselines3 model file
   (``--model name=path.zip``; its ``VecNormalize`` statistics are read from
   ``vecnormalize.pkl`` beside it when present; deterministic actions);
 * figures: those of :func:`carpool.evaluate` (return, lane departures, lateral RMS,
@@ -33,7 +37,7 @@ import os
 import platform
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +63,7 @@ DEFAULT_EPISODES = 256
 """Episodes per (task, split) evaluation."""
 
 DEFAULT_POLICIES = ("zero", "lqr", "stanley", "pure_pursuit")
-"""Policies run when ``--policies`` is not given."""
+"""Policies run when ``--policies`` is not given (``mpc`` is opt-in: name it)."""
 
 DEFAULT_TASKS = ("carpool/LaneKeepingHard-v0",)
 """Tasks run when ``--tasks`` is not given."""
@@ -84,8 +88,9 @@ def _zero_policy(env: carpool.VectorEnv) -> Policy:
     return lambda obs: np.zeros((obs.shape[0], ad), np.float32)
 
 
-def _controller(name: str) -> PolicyFactory:
-    return lambda env: carpool.controllers.make(name, env)
+def _controller(name: str, gains: Mapping[str, float] | None = None) -> PolicyFactory:
+    g: dict[str, Any] = dict(gains or {})
+    return lambda env: carpool.controllers.make(name, env, **g)
 
 
 def sb3_algorithm(path: str | os.PathLike[str]) -> type[Any]:
@@ -189,18 +194,28 @@ def run_benchmark(
     episodes: int = DEFAULT_EPISODES,
     num_threads: int | None = None,
     progress: bool = True,
+    gains: Mapping[str, Mapping[str, float]] | None = None,
 ) -> dict[str, Any]:
     """Evaluates every policy and model on every task × split; returns the results
-    document that ``results.json`` holds."""
+    document that ``results.json`` holds.
+
+    ``gains``: per controller name, keyword arguments for
+    :func:`carpool.controllers.make` (e.g. ``{"mpc": {"horizon": 30}}``), recorded in
+    the document's ``gains``.
+    """
+    gains = {k: dict(v) for k, v in (gains or {}).items()}
     factories: dict[str, tuple[PolicyFactory | None, Any, Any]] = {}
     for name in policies:
         if name == "zero":
             factories[name] = (_zero_policy, None, None)
-        elif name in carpool.controllers.CONTROLLER_NAMES:
-            factories[name] = (_controller(name), None, None)
+        elif name in carpool.controllers.BASELINE_NAMES:
+            factories[name] = (_controller(name, gains.get(name)), None, None)
         else:
-            known = ["zero", *carpool.controllers.CONTROLLER_NAMES]
+            known = ["zero", *carpool.controllers.BASELINE_NAMES]
             raise ConfigError(f"unknown policy {name!r}; expected one of {known} (or --model NAME=PATH)")
+    unused = sorted(set(gains) - set(factories))
+    if unused:
+        raise ConfigError(f"gains given for {unused}, which are not among the policies {list(factories)}")
     for name, path in models:
         if name in factories:
             raise ConfigError(f"policy name {name!r} is used twice")
@@ -243,6 +258,7 @@ def run_benchmark(
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
         "seconds": round(time.perf_counter() - t0, 1),
         "policies": list(factories),
+        "gains": gains,
         "models": dict(models),
         "results": results,
     }
@@ -330,12 +346,39 @@ def _parse_model(text: str) -> tuple[str, str]:
     return name, path
 
 
+def _parse_gain(text: str) -> tuple[str, str, float]:
+    name, sep, rest = text.partition(":")
+    key, sep2, value = rest.partition("=")
+    if not sep or not sep2 or not name or not key:
+        raise InputError(f"--gains takes NAME:KEY=VALUE (e.g. mpc:horizon=30), got {text!r}")
+    try:
+        number = float(value)
+    except ValueError:
+        raise InputError(f"--gains {text!r}: {value!r} is not a number") from None
+    return name, key, number
+
+
+_INT_GAINS = ("horizon", "iterations", "substeps", "jacobian_substeps", "threads")
+"""The MPC's integer options: ``--gains`` passes their whole values as ints."""
+
+
+def _gain_table(items: Sequence[tuple[str, str, float]]) -> dict[str, dict[str, float]]:
+    """``--gains`` entries by controller; whole numbers of :data:`_INT_GAINS` become ints."""
+    out: dict[str, dict[str, float]] = {}
+    for name, key, value in items:
+        out.setdefault(name, {})[key] = int(value) if value.is_integer() and key in _INT_GAINS else value
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (``python -m carpool.benchmark --help``)."""
     p = argparse.ArgumentParser(prog="python -m carpool.benchmark", description=__doc__.split("\n\n")[0])
     p.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS), help="task ids (default: LaneKeepingHard-v0)")
     p.add_argument("--splits", nargs="+", default=["train", "nominal", "extreme"], help="splits (default: all three)")
-    p.add_argument("--policies", nargs="+", default=list(DEFAULT_POLICIES), help="zero and controller names")
+    p.add_argument("--policies", nargs="+", default=list(DEFAULT_POLICIES),
+                   help="zero and controller names (default: zero lqr stanley pure_pursuit; add mpc to run the MPC)")
+    p.add_argument("--gains", action="append", default=[], type=_parse_gain, metavar="NAME:KEY=VALUE",
+                   help="a controller option, e.g. mpc:horizon=30 or lqr:r_steer=500 (repeatable)")
     p.add_argument("--model", action="append", default=[], type=_parse_model, metavar="NAME=PATH",
                    help="a stable-baselines3 model file, any algorithm (repeatable)")
     p.add_argument("--episodes", type=int, default=DEFAULT_EPISODES, help="episodes per split (default 256)")
@@ -346,7 +389,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
-    doc = run_benchmark(args.tasks, args.splits, args.policies, args.model, args.episodes, args.threads, args.progress)
+    doc = run_benchmark(
+        args.tasks,
+        args.splits,
+        args.policies,
+        args.model,
+        args.episodes,
+        args.threads,
+        args.progress,
+        gains=_gain_table(args.gains),
+    )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     doc["command"] = "python -m carpool.benchmark " + " ".join(sys.argv[1:] if argv is None else argv)

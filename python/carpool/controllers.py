@@ -1,7 +1,8 @@
 """Baseline lateral controllers: reference policies for the lane-keeping task.
 
 Three classical controllers, implemented in Rust (``carpool_env::controllers``) and run
-on whole observation batches with the GIL released:
+on whole observation batches with the GIL released, and a model-predictive one in
+Python (numpy):
 
 * ``"stanley"``: the Stanley law on the front-axle errors, with a front-slip curvature
   feed-forward and yaw-rate damping (gains ``k``, ``k_soft``, ``k_yaw``,
@@ -14,10 +15,19 @@ on whole observation batches with the GIL released:
   Riccati equation (scheduled by speed), with the steady-state curvature feed-forward
   (weights ``q_e_y``, ``q_e_y_rate``, ``q_e_psi``, ``q_e_psi_rate``, ``r_steer``;
   ``preview_s``, ``gain_schedule``).
+* ``"mpc"``: nonlinear MPC by iLQR (:mod:`carpool.mpc`) on the dynamic bicycle model
+  with the task's tire, nominal parameters and actuator (lag, rate limit), the road
+  errors driven by the previewed curvature, batched over the envs and warm started
+  (``horizon``, ``iterations``; weights ``q_e_y``, ``q_e_psi``, ``q_steer``,
+  ``q_steer_rate``, ``r_command``, ``terminal``; filters ``steer_filter``,
+  ``speed_filter``). It keeps a warm start per env
+  between calls (:meth:`~carpool.mpc.MpcController.reset`), and costs far more per
+  step than the others (``docs/performance.md``).
 
 They read the same observations a learned policy reads (normalized or not: the task's
 scales are applied) and return the same actions (steer / max steer of the design
-vehicle, clipped to [-1, 1]; 0 acceleration when the task has a second component)::
+vehicle, clipped to [-1, 1]; 0 acceleration when the task has a second component).
+All four have the interface of :class:`BaselineController`::
 
     env = carpool.VectorEnv(4096, seed=0)
     policy = carpool.controllers.make("lqr", env)
@@ -27,15 +37,60 @@ vehicle, clipped to [-1, 1]; 0 acceleration when the task has a second component
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any, Final, Literal, Protocol, overload, runtime_checkable
 
 import numpy as np
+import numpy.typing as npt
 
 from carpool._core import CONTROLLER_NAMES, BatchEngine
 from carpool._core import Controller as _CoreController
 from carpool.errors import InputTypeError
 
-__all__ = ["CONTROLLER_NAMES", "Controller", "make"]
+if TYPE_CHECKING:
+    from carpool.mpc import MpcController
+
+__all__ = ["BASELINE_NAMES", "CONTROLLER_NAMES", "BaselineController", "Controller", "make"]
+
+BASELINE_NAMES: Final = (*CONTROLLER_NAMES, "mpc")
+"""Every name :func:`make` takes: the Rust controllers (:data:`CONTROLLER_NAMES`:
+``stanley``, ``pure_pursuit``, ``lqr``) and ``mpc``."""
+
+
+@runtime_checkable
+class BaselineController(Protocol):
+    """What every baseline controller of :func:`make` offers (the Rust
+    :class:`Controller` and :class:`carpool.mpc.MpcController`)."""
+
+    @property
+    def name(self) -> str:
+        """The canonical name (one of :data:`BASELINE_NAMES`)."""
+        ...
+
+    @property
+    def vehicle(self) -> str:
+        """The vehicle preset the controller is designed for."""
+        ...
+
+    @property
+    def gains(self) -> dict[str, float]:
+        """The gains (or cost weights) in use."""
+        ...
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Actions (N, action_dim) float32 in [-1, 1] for observations (N, obs_dim);
+        a single observation (obs_dim,) gives (action_dim,)."""
+        ...
+
+    def predict(
+        self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, None]:
+        """SB3-style: ``(actions, None)``."""
+        ...
+
+    def reset(self, mask: npt.ArrayLike | None = None) -> None:
+        """Forgets per-env state (all envs, or those of the bool (N,) ``mask``): the
+        start of new episodes. A no-op for the stateless controllers."""
+        ...
 
 
 def _engine(env: Any) -> Any:
@@ -105,6 +160,10 @@ class Controller:
         """SB3-style: ``(actions, None)``."""
         return self(observation), None
 
+    def reset(self, mask: npt.ArrayLike | None = None) -> None:
+        """Nothing to forget: the classical controllers are pure functions of the
+        observation (see :meth:`BaselineController.reset`)."""
+
     def steer_rad(self, obs: np.ndarray) -> np.ndarray:
         """The road-wheel angles commanded (rad, before clipping), float64 (N,)."""
         return np.asarray(self._c.steer_rad(np.ascontiguousarray(obs, dtype=np.float32)))
@@ -113,11 +172,20 @@ class Controller:
         return f"carpool.controllers.Controller({self.name!r}, vehicle={self.vehicle!r}, gains={self.gains})"
 
 
-def make(name: str, vector_env: Any, *, vehicle: str | None = None, **gains: float) -> Controller:
+@overload
+def make(
+    name: Literal["stanley", "pure_pursuit", "lqr"], vector_env: Any, *, vehicle: str | None = None, **gains: float
+) -> Controller: ...
+@overload
+def make(name: Literal["mpc"], vector_env: Any, *, vehicle: str | None = None, **gains: float) -> MpcController: ...
+@overload
+def make(name: str, vector_env: Any, *, vehicle: str | None = None, **gains: float) -> BaselineController: ...
+def make(name: str, vector_env: Any, *, vehicle: str | None = None, **gains: float) -> BaselineController:
     """A baseline controller for ``vector_env``'s task.
 
     Args:
-        name: ``"stanley"``, ``"pure_pursuit"`` or ``"lqr"`` (see the module docs).
+        name: ``"stanley"``, ``"pure_pursuit"``, ``"lqr"`` or ``"mpc"`` (see the module
+            docs).
         vector_env: A :class:`carpool.VectorEnv` (or a ``LaneKeepingEnv``,
             ``CarpoolVecEnv``, a wrapper of one, or a ``BatchEngine``): the controller
             reads its observation layout, control period and nominal vehicle.
@@ -125,12 +193,26 @@ def make(name: str, vector_env: Any, *, vehicle: str | None = None, **gains: flo
             task's vehicle (e.g. to evaluate a sedan-tuned controller on an SUV).
         **gains: Gains over the task's tuned gains (its ``[controllers.<name>]`` table,
             e.g. ``r_steer = 1000`` for LQR on ``carpool/LaneKeepingHard-v0``), which are
-            over the controller's defaults; unknown names raise ``ConfigError``.
+            over the controller's defaults; unknown names raise ``ConfigError``. For
+            ``"mpc"``: ``horizon`` (control steps, int >= 1), ``iterations`` (iLQR
+            iterations per step, int >= 1), ``substeps``, ``jacobian_substeps``,
+            ``threads`` and the cost weights and filter gains of
+            :data:`carpool.mpc.DEFAULT_GAINS` (see :class:`carpool.mpc.MpcController`;
+            task files hold no MPC gains).
 
     Returns:
-        The controller; ``.gains`` lists every gain in use.
+        The controller (a :class:`Controller`, or a :class:`carpool.mpc.MpcController`
+        for ``"mpc"``); ``.gains`` lists every gain in use.
     """
     engine = _engine(vector_env)
+    if isinstance(name, str) and name.strip().lower() == "mpc":
+        from carpool.mpc import MpcController
+
+        if vehicle is not None and not isinstance(vehicle, str):
+            raise InputTypeError(
+                f"vehicle must be a preset name or a path (str), got {type(vehicle).__name__} {vehicle!r}"
+            )
+        return MpcController(engine, vehicle=vehicle, **gains)
     if not isinstance(engine, BatchEngine):
         # The Rust controller reads the task from the in-process engine.
         raise InputTypeError(

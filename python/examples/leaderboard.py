@@ -5,6 +5,7 @@ controllers and the zero policy, and write the leaderboard into docs/.
     python python/examples/leaderboard.py                    # both trainings, then the benchmark
     python python/examples/leaderboard.py --timesteps 4000000 --episodes 256
     python python/examples/leaderboard.py --reuse            # skip training where a model exists
+    python python/examples/leaderboard.py --reuse --no-mpc   # without the MPC baseline (saves ~5 min)
 
 The recipe (one run each, on the 2-core CI-sized machine): PPO from stable-baselines3,
 32 envs × 256 steps per rollout, minibatch 2048, 5 epochs, lr 3e-4, γ 0.99, λ 0.95, a
@@ -38,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import train_ppo  # noqa: E402
 
-from carpool.benchmark import markdown_table, plot, run_benchmark  # noqa: E402
+from carpool.benchmark import DEFAULT_POLICIES, markdown_table, plot, run_benchmark  # noqa: E402
 
 TASK = "carpool/LaneKeepingHard-v0"
 ROOT = Path(__file__).resolve().parents[2]
@@ -55,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--docs", default=str(ROOT / "docs"), help="where leaderboard.md goes (default docs/)")
     p.add_argument("--reuse", action="store_true", help="reuse trained models found in --out")
     p.add_argument("--threads", type=int, default=1, help="engine threads (default 1)")
+    p.add_argument("--no-mpc", dest="mpc", action="store_false",
+                   help="leave out the MPC baseline (carpool.mpc: ~5 min of the benchmark on 2 cores)")
     args = p.parse_args(argv)
     out = Path(args.out)
     trained = {}
@@ -87,7 +90,8 @@ def main(argv: list[str] | None = None) -> int:
 
     t0 = time.perf_counter()
     models = [(f"ppo_{name}", str(out / name / "model.zip")) for name in trained]
-    doc = run_benchmark([TASK], models=models, episodes=args.episodes, num_threads=args.threads)
+    policies = (*DEFAULT_POLICIES, "mpc") if args.mpc else DEFAULT_POLICIES
+    doc = run_benchmark([TASK], policies=policies, models=models, episodes=args.episodes, num_threads=args.threads)
     bench_dir = out / "benchmark"
     bench_dir.mkdir(parents=True, exist_ok=True)
     command = "python python/examples/leaderboard.py " + " ".join(sys.argv[1:] if argv is None else argv)
@@ -108,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "Protocol: `python -m carpool.benchmark` (docs/tasks.md): per split, "
         f"{args.episodes} episodes, one per env, reset with the split's eval seed; deterministic policies. "
-        "Controllers are designed for the task's nominal sedan; `ppo_randomized` trained on the train split, "
+        "Controllers are designed for the task's nominal sedan (`mpc`: the iLQR MPC of carpool.mpc with its "
+        "defaults, horizon 20 steps, 1 iteration per step); `ppo_randomized` trained on the train split, "
         "`ppo_nominal` on the nominal split only.",
         "",
         "| agent | trained on | steps | training time | steps/s |",

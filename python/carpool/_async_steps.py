@@ -190,10 +190,6 @@ class AsyncSteps:
         """The envs of group ``g``."""
         return range(g * self.batch_size, (g + 1) * self.batch_size)
 
-    def in_flight(self) -> int:
-        """Groups whose step runs now or waits to run."""
-        return sum(1 for g in self._groups if g.state is _State.IN_FLIGHT)
-
     def outstanding(self) -> int:
         """Groups sent or readied and not yet received."""
         return len(self._order)
@@ -305,8 +301,7 @@ class AsyncSteps:
     def ready_all(self, obs: F32) -> None:
         """After a reset of every env: each group's first observations (rows of ``obs``,
         (N, D)) wait for recv, in group order, as if just stepped (rewards 0, flags
-        False). Anything outstanding was discarded by the reset."""
-        self.discard()
+        False). The caller has discarded what was outstanding (:meth:`discard`)."""
         b = self.batch_size
         for g, grp in enumerate(self._groups):
             # New arrays: the old ones may be held by the caller (handed out by recv).
@@ -329,7 +324,3 @@ class AsyncSteps:
             for grp in self._groups:
                 grp.ticket = None
                 grp.state = _State.IDLE
-
-    def close(self) -> None:
-        """Waits for the steps in flight (the engine's close then ends its thread)."""
-        self.wait()

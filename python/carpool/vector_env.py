@@ -766,9 +766,8 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         """Drops the engine and its threads."""
         # Gymnasium 1.2's VectorEnv.__del__ closes envs whose __init__ raised before
         # the engine existed.
-        steps = getattr(self, "_async", None)
-        if steps is not None:
-            steps.close()
+        # The engine's close finishes the asynchronous steps in flight and ends its
+        # stepping thread.
         core = getattr(self, "_core", None)
         if core is not None:
             core.close()

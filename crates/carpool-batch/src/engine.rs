@@ -327,7 +327,7 @@ impl<T: BlockTask> Engine<T> {
         let n = envs.len();
         let spec = self.task.spec();
         let (od, ad, nt) = (spec.obs_dim(), spec.action_dim(), spec.n_terms());
-        let first_bad = self.first_non_finite_action_of(n, actions)?;
+        let first_bad = first_non_finite(n, ad, actions)?;
         check_len("obs", out.obs.len(), n * od)?;
         check_len("reward", out.reward.len(), n)?;
         check_len("terminated", out.terminated.len(), n)?;
@@ -348,13 +348,7 @@ impl<T: BlockTask> Engine<T> {
         let actions: &[f32] = match first_bad {
             None => actions,
             Some(i) => match self.non_finite {
-                NonFiniteAction::Error => {
-                    return Err(BatchError::NonFiniteAction {
-                        env: envs.start + i / ad,
-                        component: i % ad,
-                        value: actions[i],
-                    });
-                }
+                NonFiniteAction::Error => return Err(non_finite_error(envs.start, ad, i, actions)),
                 NonFiniteAction::Zero => {
                     let zeroed = &mut self.zeroed_actions[..n * ad];
                     for (z, a) in zeroed.iter_mut().zip(actions) {
@@ -432,28 +426,13 @@ impl<T: BlockTask> Engine<T> {
     /// [`BlockTask::write_next_input`]); the engine is unchanged.
     pub fn next_inputs(&self, actions: &[f32], out: &mut [f64]) -> Result<(), BatchError> {
         let ad = self.task.spec().action_dim();
-        if let Some(i) = self.first_non_finite_action(actions)? {
-            return Err(BatchError::NonFiniteAction { env: i / ad, component: i % ad, value: actions[i] });
+        if let Some(i) = first_non_finite(self.num_envs, ad, actions)? {
+            return Err(non_finite_error(0, ad, i, actions));
         }
         let width = self.task.next_input_names().len();
         self.env_rows("next_inputs", width, out, |i, block, k, lane, row| {
             self.task.write_next_input(block, k, lane, &actions[i * ad..(i + 1) * ad], row)
         })
-    }
-
-    /// Checks that `actions` holds `N × action_dim` values; the index of the first
-    /// non-finite one, if any (what to do with it is the caller's policy).
-    fn first_non_finite_action(&self, actions: &[f32]) -> Result<Option<usize>, BatchError> {
-        self.first_non_finite_action_of(self.num_envs, actions)
-    }
-
-    /// The same for the actions of `n` envs.
-    fn first_non_finite_action_of(&self, n: usize, actions: &[f32]) -> Result<Option<usize>, BatchError> {
-        let ad = self.task.spec().action_dim();
-        if actions.len() != n * ad {
-            return Err(BatchError::ActionShape { num_envs: n, action_dim: ad, expected: n * ad, got: actions.len() });
-        }
-        Ok(actions.iter().position(|a| !a.is_finite()))
     }
 
     /// Writes row i of `out` (`width` values per env) by `write(i, block, lane index in
@@ -516,14 +495,23 @@ pub fn check_step_actions(
     actions: &[f32],
 ) -> Result<(), BatchError> {
     check_env_range(num_envs, &envs)?;
-    let (n, ad) = (envs.len(), action_dim);
-    if actions.len() != n * ad {
-        return Err(BatchError::ActionShape { num_envs: n, action_dim: ad, expected: n * ad, got: actions.len() });
-    }
-    match actions.iter().position(|a| !a.is_finite()) {
-        Some(i) if policy == NonFiniteAction::Error => {
-            Err(BatchError::NonFiniteAction { env: envs.start + i / ad, component: i % ad, value: actions[i] })
-        }
+    match first_non_finite(envs.len(), action_dim, actions)? {
+        Some(i) if policy == NonFiniteAction::Error => Err(non_finite_error(envs.start, action_dim, i, actions)),
         _ => Ok(()),
     }
+}
+
+/// Checks that `actions` holds `n × action_dim` values; the index of the first
+/// non-finite one, if any (what to do with it is the caller's policy).
+fn first_non_finite(n: usize, action_dim: usize, actions: &[f32]) -> Result<Option<usize>, BatchError> {
+    let expected = n * action_dim;
+    if actions.len() != expected {
+        return Err(BatchError::ActionShape { num_envs: n, action_dim, expected, got: actions.len() });
+    }
+    Ok(actions.iter().position(|a| !a.is_finite()))
+}
+
+/// The error for the non-finite value `actions[i]`, of env `first_env + i / action_dim`.
+fn non_finite_error(first_env: usize, action_dim: usize, i: usize, actions: &[f32]) -> BatchError {
+    BatchError::NonFiniteAction { env: first_env + i / action_dim, component: i % action_dim, value: actions[i] }
 }

@@ -63,14 +63,55 @@ impl std::fmt::Debug for BatchEngine {
     }
 }
 
-/// Copies a finished step's rows into the caller's array (shape checked already).
-fn copy_rows<T: numpy::Element + Copy>(
-    mut dst: numpy::PyReadwriteArrayDyn<'_, T>,
-    src: &[T],
-    name: &str,
-) -> PyResult<()> {
-    slice_mut(&mut dst, name)?.copy_from_slice(src);
-    Ok(())
+/// The output arrays of a step (`n` rows each), checked (dtype, shape, C order,
+/// writeable) and borrowed: the one place `step` and `collect_step` read them.
+struct StepArrays<'py> {
+    obs: numpy::PyReadwriteArrayDyn<'py, f32>,
+    reward: numpy::PyReadwriteArrayDyn<'py, f32>,
+    terminated: numpy::PyReadwriteArrayDyn<'py, bool>,
+    truncated: numpy::PyReadwriteArrayDyn<'py, bool>,
+    terms: Option<numpy::PyReadwriteArrayDyn<'py, f32>>,
+    status: Option<numpy::PyReadwriteArrayDyn<'py, u8>>,
+    final_obs: Option<numpy::PyReadwriteArrayDyn<'py, f32>>,
+}
+
+impl<'py> StepArrays<'py> {
+    #[allow(clippy::too_many_arguments)] // the step's seven output arrays
+    fn new(
+        spec: &EnvSpec,
+        n: usize,
+        obs: &Bound<'py, PyAny>,
+        reward: &Bound<'py, PyAny>,
+        terminated: &Bound<'py, PyAny>,
+        truncated: &Bound<'py, PyAny>,
+        terms: Option<&Bound<'py, PyAny>>,
+        status: Option<&Bound<'py, PyAny>>,
+        final_obs: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Self> {
+        let od = spec.obs_dim();
+        Ok(Self {
+            obs: readwrite::<f32>(obs, "obs_out", &[n, od])?,
+            reward: readwrite::<f32>(reward, "reward_out", &[n])?,
+            terminated: readwrite::<bool>(terminated, "terminated_out", &[n])?,
+            truncated: readwrite::<bool>(truncated, "truncated_out", &[n])?,
+            terms: opt_readwrite::<f32>(terms, "terms_out", &[n, spec.n_terms()])?,
+            status: opt_readwrite::<u8>(status, "status_out", &[n])?,
+            final_obs: opt_readwrite::<f32>(final_obs, "final_obs_out", &[n, od])?,
+        })
+    }
+
+    /// The arrays' memory as the engine's step buffers.
+    fn buffers(&mut self) -> PyResult<StepBuffers<'_>> {
+        Ok(StepBuffers {
+            obs: slice_mut(&mut self.obs, "obs_out")?,
+            reward: slice_mut(&mut self.reward, "reward_out")?,
+            terminated: slice_mut(&mut self.terminated, "terminated_out")?,
+            truncated: slice_mut(&mut self.truncated, "truncated_out")?,
+            terms: opt_slice_mut(&mut self.terms, "terms_out")?,
+            status: opt_slice_mut(&mut self.status, "status_out")?,
+            final_obs: opt_slice_mut(&mut self.final_obs, "final_obs_out")?,
+        })
+    }
 }
 
 /// The engine, locked for one call.
@@ -335,30 +376,24 @@ impl BatchEngine {
         final_obs_out: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<()> {
         let n = self.num_envs;
-        let spec = &self.spec;
-        let od = spec.obs_dim();
         // Lock first: a second thread learns that the engine is busy before its
         // arrays are checked (their borrows could collide with the running call's).
         let mut guard = self.lock()?;
-        let actions = readonly::<f32>(actions, "actions", &[n, spec.action_dim()])?;
-        let mut obs = readwrite::<f32>(obs_out, "obs_out", &[n, od])?;
-        let mut reward = readwrite::<f32>(reward_out, "reward_out", &[n])?;
-        let mut term = readwrite::<bool>(terminated_out, "terminated_out", &[n])?;
-        let mut trunc = readwrite::<bool>(truncated_out, "truncated_out", &[n])?;
-        let mut terms = opt_readwrite::<f32>(terms_out, "terms_out", &[n, spec.n_terms()])?;
-        let mut status = opt_readwrite::<u8>(status_out, "status_out", &[n])?;
-        let mut fin = opt_readwrite::<f32>(final_obs_out, "final_obs_out", &[n, od])?;
+        let actions = readonly::<f32>(actions, "actions", &[n, self.spec.action_dim()])?;
+        let mut arrays = StepArrays::new(
+            &self.spec,
+            n,
+            obs_out,
+            reward_out,
+            terminated_out,
+            truncated_out,
+            terms_out,
+            status_out,
+            final_obs_out,
+        )?;
         let actions =
             actions.as_slice().map_err(|_| PyErr::from(CoreError::Input("`actions` must be C-contiguous".into())))?;
-        let out = StepBuffers {
-            obs: slice_mut(&mut obs, "obs_out")?,
-            reward: slice_mut(&mut reward, "reward_out")?,
-            terminated: slice_mut(&mut term, "terminated_out")?,
-            truncated: slice_mut(&mut trunc, "truncated_out")?,
-            terms: opt_slice_mut(&mut terms, "terms_out")?,
-            status: opt_slice_mut(&mut status, "status_out")?,
-            final_obs: opt_slice_mut(&mut fin, "final_obs_out")?,
-        };
+        let out = arrays.buffers()?;
         let engine = guard.as_mut().expect("checked open");
         let r = call_detached(py, move || engine.step(actions, out));
         self.watch(py, guard.as_ref(), r)
@@ -385,7 +420,7 @@ impl BatchEngine {
             let started = Stepper::start(self.engine.clone(), self.spec.obs_dim(), self.spec.n_terms(), same_step)?;
             *stepper = Some(Arc::new(started));
         }
-        Ok(stepper.as_ref().expect("started above").submit(envs, a.to_vec()))
+        Ok(stepper.as_ref().expect("started above").submit(envs, a))
     }
 
     /// Waits (GIL released) for the step of `ticket` and writes its outputs, as
@@ -411,24 +446,42 @@ impl BatchEngine {
         let Some(stepper) = self.stepper() else {
             return Err(ErrorKind::State.err("collect_step: no step was submitted on this engine"));
         };
-        let out: JobOutputs = call_detached(py, move || stepper.collect(ticket))?;
-        let n = out.reward.len();
-        let (od, nt) = (self.spec.obs_dim(), self.spec.n_terms());
-        copy_rows(readwrite::<f32>(obs_out, "obs_out", &[n, od])?, &out.obs, "obs_out")?;
-        copy_rows(readwrite::<f32>(reward_out, "reward_out", &[n])?, &out.reward, "reward_out")?;
-        copy_rows(readwrite::<bool>(terminated_out, "terminated_out", &[n])?, &out.terminated, "terminated_out")?;
-        copy_rows(readwrite::<bool>(truncated_out, "truncated_out", &[n])?, &out.truncated, "truncated_out")?;
-        if let Some(t) = opt_readwrite::<f32>(terms_out, "terms_out", &[n, nt])? {
-            copy_rows(t, &out.terms, "terms_out")?;
-        }
-        if let Some(st) = opt_readwrite::<u8>(status_out, "status_out", &[n])? {
-            copy_rows(st, &out.status, "status_out")?;
-        }
-        if let (Some(f), Some(fin)) = (opt_readwrite::<f32>(final_obs_out, "final_obs_out", &[n, od])?, &out.final_obs)
-        {
-            copy_rows(f, fin, "final_obs_out")?;
-        }
-        Ok(())
+        let out: JobOutputs = call_detached(py, {
+            let stepper = stepper.clone();
+            move || stepper.collect(ticket)
+        })?;
+        let copied = (|| -> PyResult<()> {
+            let n = out.reward.len();
+            let mut arrays = StepArrays::new(
+                &self.spec,
+                n,
+                obs_out,
+                reward_out,
+                terminated_out,
+                truncated_out,
+                terms_out,
+                status_out,
+                final_obs_out,
+            )?;
+            let dst = arrays.buffers()?;
+            dst.obs.copy_from_slice(&out.obs);
+            dst.reward.copy_from_slice(&out.reward);
+            dst.terminated.copy_from_slice(&out.terminated);
+            dst.truncated.copy_from_slice(&out.truncated);
+            if let Some(t) = dst.terms {
+                t.copy_from_slice(&out.terms);
+            }
+            if let Some(st) = dst.status {
+                st.copy_from_slice(&out.status);
+            }
+            if let (Some(f), Some(fin)) = (dst.final_obs, &out.final_obs) {
+                f.copy_from_slice(fin);
+            }
+            Ok(())
+        })();
+        // The job's buffers serve the next job (no allocation per step once warm).
+        stepper.recycle(out);
+        copied
     }
 
     /// Waits (GIL released) until no submitted step is queued or running; their outputs

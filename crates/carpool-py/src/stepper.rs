@@ -4,9 +4,10 @@
 //!
 //! It never touches Python, so it never waits for the GIL: a policy running in Python
 //! (which holds the GIL between its native calls) cannot hold up a step, and a step
-//! starts the moment it is submitted. Each job writes buffers of its own (allocated by
-//! the thread), which `collect` copies out to the caller's arrays: no array the caller
-//! holds is ever written while Python runs.
+//! starts the moment it is submitted. Each job writes buffers of its own, which the
+//! binding copies out to the caller's arrays (no array the caller holds is ever written
+//! while Python runs) and then hands back for later jobs: once warm, a step allocates
+//! nothing.
 
 use std::collections::{HashMap, VecDeque};
 use std::ops::Range;
@@ -35,6 +36,10 @@ pub(crate) struct JobOutputs {
 }
 
 impl JobOutputs {
+    fn rows(&self) -> usize {
+        self.reward.len()
+    }
+
     fn new(n: usize, od: usize, nt: usize, same_step: bool) -> Self {
         Self {
             obs: vec![0.0; n * od],
@@ -74,7 +79,14 @@ struct Queue {
     done: HashMap<u64, Result<JobOutputs, CoreError>>,
     next_ticket: u64,
     stop: bool,
+    /// Buffers of collected jobs and their actions, for the next jobs (at most
+    /// [`SPARES`] each: two groups in flight need two).
+    spare_outputs: Vec<JobOutputs>,
+    spare_actions: Vec<Vec<f32>>,
 }
+
+/// Spare buffers kept of each kind.
+const SPARES: usize = 4;
 
 struct Shared {
     queue: Mutex<Queue>,
@@ -115,9 +127,14 @@ impl Stepper {
         Ok(Self { shared, thread: Mutex::new(Some(thread)) })
     }
 
-    /// Queues a step of the envs `envs` with `actions` (checked by the caller); its ticket.
-    pub(crate) fn submit(&self, envs: Range<usize>, actions: Vec<f32>) -> u64 {
+    /// Queues a step of the envs `envs` with `actions` (checked by the caller, copied);
+    /// its ticket.
+    pub(crate) fn submit(&self, envs: Range<usize>, actions: &[f32]) -> u64 {
         let mut q = self.shared.lock();
+        let mut buf = q.spare_actions.pop().unwrap_or_default();
+        buf.clear();
+        buf.extend_from_slice(actions);
+        let actions = buf;
         let ticket = q.next_ticket;
         q.next_ticket += 1;
         q.jobs.push_back(Job { ticket, envs, actions });
@@ -150,6 +167,14 @@ impl Stepper {
         }
     }
 
+    /// Hands a collected job's buffers back for later jobs.
+    pub(crate) fn recycle(&self, out: JobOutputs) {
+        let mut q = self.shared.lock();
+        if q.spare_outputs.len() < SPARES {
+            q.spare_outputs.push(out);
+        }
+    }
+
     /// Drops every job's outputs not yet collected (after `wait_idle`).
     pub(crate) fn discard_done(&self) {
         self.shared.lock().done.clear();
@@ -179,12 +204,15 @@ impl Drop for Stepper {
 /// stop are still stepped, so every submitted ticket gets its outputs).
 fn run(shared: &Shared, engine: &SharedEngine, od: usize, nt: usize, same_step: bool) {
     loop {
-        let job = {
+        let (job, spare) = {
             let mut q = shared.lock();
             loop {
                 if let Some(job) = q.jobs.pop_front() {
                     q.running = Some(job.ticket);
-                    break job;
+                    let n = job.envs.len();
+                    let spare =
+                        q.spare_outputs.iter().position(|o| o.rows() == n).map(|i| q.spare_outputs.swap_remove(i));
+                    break (job, spare);
                 }
                 if q.stop {
                     return;
@@ -192,7 +220,9 @@ fn run(shared: &Shared, engine: &SharedEngine, od: usize, nt: usize, same_step: 
                 q = shared.changed.wait(q).unwrap_or_else(|p| p.into_inner());
             }
         };
-        let mut out = JobOutputs::new(job.envs.len(), od, nt, same_step);
+        // Every row of a spare is overwritten by the step (final_obs only where an env
+        // ended, and only those rows are read).
+        let mut out = spare.unwrap_or_else(|| JobOutputs::new(job.envs.len(), od, nt, same_step));
         // The engine catches panics in its parallel work (and poisons itself); a panic
         // anywhere else here must still answer the job, or its collector would wait
         // forever.
@@ -212,6 +242,9 @@ fn run(shared: &Shared, engine: &SharedEngine, od: usize, nt: usize, same_step: 
         let mut q = shared.lock();
         q.running = None;
         q.done.insert(job.ticket, result.map(|()| out));
+        if q.spare_actions.len() < SPARES {
+            q.spare_actions.push(job.actions);
+        }
         shared.changed.notify_all();
     }
 }

@@ -1,5 +1,6 @@
 //! The engine's helper threads live exactly as long as the engine: dropping it joins
-//! them (they are gone when `drop` returns), and the spin budgets change no bits.
+//! them (they are gone once `drop` returns and the kernel has reaped them), and the spin
+//! budgets change no bits.
 //!
 //! Threads are counted by name (`carpool-*`, the names the pool gives them) in
 //! /proc/self/task, so this file holds one test: no other engine of this process runs
@@ -21,8 +22,12 @@ fn helper_threads() -> usize {
         .count()
 }
 
-/// [`helper_threads`] once it reaches `expected`, or after 10 s: a new thread names
-/// itself when it first runs, which on a loaded machine can be a while after its start.
+/// [`helper_threads`] once it reaches `expected`, or after 10 s. A new thread names
+/// itself when it first runs, which on a loaded machine can be a while after its start;
+/// and a joined thread can still be listed for a moment after `join` returns (the kernel
+/// wakes the joiner when the thread clears its tid, before it removes the task), which
+/// CI hit once on a loaded machine. A helper that outlives its engine (still waiting for
+/// work) stays listed, and fails this.
 #[cfg(target_os = "linux")]
 fn helper_threads_once(expected: usize) -> usize {
     let start = std::time::Instant::now();
@@ -54,14 +59,14 @@ fn helpers_are_joined_on_drop_spin_budgets_keep_bits_and_absurd_budgets_are_reje
         rollout(&mut b, 0, 3);
         assert_eq!(helper_threads_once(3 + 1), 3 + 1);
         drop(a);
-        assert_eq!(helper_threads(), 1, "an engine's helpers outlived its drop");
+        assert_eq!(helper_threads_once(1), 1, "an engine's helpers outlived its drop");
         // Dropped on another thread than the one that made and stepped it.
         std::thread::spawn(move || drop(b)).join().unwrap();
-        assert_eq!(helper_threads(), 0);
+        assert_eq!(helper_threads_once(0), 0);
         // An engine dropped at once, before its helpers were ever used.
         for _ in 0..20 {
             drop(engine(3, SpinBudget::default()).unwrap());
-            assert_eq!(helper_threads(), 0);
+            assert_eq!(helper_threads_once(0), 0);
         }
     }
 

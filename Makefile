@@ -46,10 +46,13 @@ puffer:
 	bash scripts/install_pufferlib.sh $(VPY)
 
 # The CLI (target/) and the extension (target-py/) build side by side under make's
-# jobserver (the `+` passes it on, so cargo and maturin's cargo share its two jobs): each
+# jobserver (the `+` passes it on, so cargo and maturin's cargo share its jobs): each
 # build spends minutes in single crates that keep one core busy, and the other fills it.
-build: $(STAMP)
-	+$(MAKE) -j2 build-cli build-py
+# Only the extension needs the venv, so on a fresh machine the CLI compiles while pip
+# downloads and installs it (mostly waiting on the network and the disk): three jobs on
+# two cores, so that the CLI has two while pip holds one.
+build:
+	+$(MAKE) -j3 build-cli build-py
 
 build-cli:
 	+cargo build --release -p carpool-cli
@@ -63,17 +66,18 @@ build-py: $(STAMP)
 # Release: the physics tests are heavy. `cargo test` builds the `carpool` binary too
 # (the CLI's tests run it), with the features the tests' dev-dependencies unify, so a
 # separate build-cli here would compile the carpool crates once more for nothing; the
-# Python tests run that binary. The test build and the extension build side by side (see
-# build). Rust first, then Python; either failing fails the target.
-test: $(STAMP)
-	+$(MAKE) -j2 build-py build-tests
+# Python tests run that binary. The test build, the venv and the extension build side by
+# side (see build: on a fresh machine the tests compile while pip installs the venv).
+# Rust first, then Python; either failing fails the target.
+test:
+	+$(MAKE) -j3 build-py build-tests
 	cargo test --workspace --release
 	$(TEST_ENV) $(VPY) -m pytest -q tests
 
 # For the edit-test loop: skips the tests marked `slow` in pyproject.toml (each takes
 # tens of seconds: Ray clusters, RLlib); `make test` still runs them.
-test-fast: $(STAMP)
-	+$(MAKE) -j2 build-py build-tests
+test-fast:
+	+$(MAKE) -j3 build-py build-tests
 	cargo test --workspace --release
 	$(TEST_ENV) $(VPY) -m pytest -q -m "not slow" tests
 

@@ -11,6 +11,10 @@ alternating the two loops ``--repeats`` times (this machine is shared and noisy)
   ``policy`` on it, ``send`` it; the engine steps that half (GIL released, on its
   threads) while the policy runs on the other.
 
+``--shm`` adds the same two loops over shared memory, against a ``carpool serve``
+server this script starts (engine on ``--threads`` threads) and stops: sync ``step``
+is one request per step; async sends each half as a step-envs request, two in flight.
+
 ``--sleep-us X`` replaces the MLP by a policy that sleeps X µs per 1000 envs, leaving
 the CPU and the GIL free, as a policy on an accelerator would: then the async loop can
 hide the env step entirely.
@@ -23,11 +27,14 @@ to itself), torch on ``--torch-threads``. Speed is measured here, never asserted
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import statistics
+import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -71,8 +78,42 @@ def make_policy(obs_dim: int, act_dim: int) -> Callable[[np.ndarray], np.ndarray
     return policy
 
 
-def sync_loop(n: int, threads: int, steps: int, policy: Callable[[np.ndarray], np.ndarray]) -> float:
-    env = carpool.VectorEnv(n, seed=0, num_threads=threads, copy=False)
+Make = Callable[[int | None], carpool.VectorEnv]
+"""An env of the bench's N envs, copy=False, seed 0, with this batch_size (None: N)."""
+
+
+def in_process(n: int, threads: int) -> Make:
+    return lambda b: carpool.VectorEnv(n, seed=0, num_threads=threads, copy=False, batch_size=b)
+
+
+@contextlib.contextmanager
+def shm_server(n: int, threads: int) -> Iterator[Make]:
+    """A ``carpool serve`` of N envs on ``threads`` threads, stopped on exit."""
+    import carpool.shm
+
+    service = f"carpool-bench-async/{os.getpid()}"
+    cmd = [str(REPO / "target" / "release" / "carpool"), "serve", "--service", service, "--num-envs", str(n)]
+    proc = subprocess.Popen(
+        [*cmd, "--threads", str(threads), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+    )
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if "ready" in line:
+                break
+        yield lambda b: carpool.shm.connect(service, timeout_s=20, seed=0, copy=False, batch_size=b)
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
+
+
+def sync_loop(make: Make, steps: int, policy: Callable[[np.ndarray], np.ndarray]) -> float:
+    env = make(None)
+    n = env.num_envs
     obs, _ = env.reset()
     for _ in range(5):
         obs = env.step(policy(obs))[0]
@@ -84,8 +125,8 @@ def sync_loop(n: int, threads: int, steps: int, policy: Callable[[np.ndarray], n
     return steps * n / dt
 
 
-def async_loop(n: int, threads: int, steps: int, policy: Callable[[np.ndarray], np.ndarray]) -> float:
-    env = carpool.VectorEnv(n, seed=0, num_threads=threads, copy=False, batch_size=n // 2)
+def async_loop(make: Make, n: int, steps: int, policy: Callable[[np.ndarray], np.ndarray]) -> float:
+    env = make(n // 2)
     env.async_reset()
     for _ in range(10):
         obs, *_, info = env.recv()
@@ -112,23 +153,36 @@ def main() -> None:
         default=None,
         help="instead of the MLP, a policy that sleeps this many us per 1000 envs (an accelerator's stand-in)",
     )
+    p.add_argument("--shm", action="store_true", help="also the two loops over shared memory (carpool serve)")
     p.add_argument("--json", type=Path, default=None)
     a = p.parse_args()
-    import torch
-
     probe = carpool.VectorEnv(8)
     od, ad = probe.single_observation_space.shape[0], probe.single_action_space.shape[0]
     probe.close()
     policy = make_policy(od, ad) if a.sleep_us is None else sleep_policy(a.sleep_us, ad)
     # The async loop with the engine on all threads, and on one (the policy then has a
     # core to itself while the other half steps).
+    n, t = a.num_envs, a.threads
     loops: dict[str, Callable[[], float]] = {
-        f"sync, engine {a.threads} threads": lambda: sync_loop(a.num_envs, a.threads, a.steps, policy),
-        f"async 2 halves, engine {a.threads} threads": lambda: async_loop(a.num_envs, a.threads, a.steps, policy),
-        "async 2 halves, engine 1 thread": lambda: async_loop(a.num_envs, 1, a.steps, policy),
+        f"sync, engine {t} threads": lambda: sync_loop(in_process(n, t), a.steps, policy),
+        f"async 2 halves, engine {t} threads": lambda: async_loop(in_process(n, t), n, a.steps, policy),
+        "async 2 halves, engine 1 thread": lambda: async_loop(in_process(n, 1), n, a.steps, policy),
     }
+    with contextlib.ExitStack() as stack:
+        if a.shm:
+            served = stack.enter_context(shm_server(n, t))
+            loops[f"shm sync, server {t} threads"] = lambda: sync_loop(served, a.steps, policy)
+            loops[f"shm async 2 halves, server {t} threads"] = lambda: async_loop(served, n, a.steps, policy)
+        run_all(a, loops, policy_is_mlp=a.sleep_us is None)
+
+
+def run_all(a: argparse.Namespace, loops: dict[str, Callable[[], float]], policy_is_mlp: bool) -> None:
+    """Runs ``loops`` alternating, ``a.repeats`` times per torch thread count; prints
+    and (``a.json``) writes the medians and the ratios to the first loop."""
+    import torch
+
     results: dict[str, Any] = {}
-    for torch_threads in a.torch_threads if a.sleep_us is None else [1]:
+    for torch_threads in a.torch_threads if policy_is_mlp else [1]:
         torch.set_num_threads(torch_threads)
         runs: dict[str, list[float]] = {name: [] for name in loops}
         for _ in range(a.repeats):  # alternate the loops, so drifts in the machine's load hit all

@@ -175,7 +175,8 @@ class RawClient:
             "seed": 0,
             "n_values": 0,
             "session": session,
-            "reserved": 0,
+            "first_env": 0,
+            "env_count": 0,
         }
         h.update(fields)
         return h

@@ -8,6 +8,7 @@ CarpoolError and changes nothing.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -63,11 +64,20 @@ def sync_trajectories(mode: AutoresetMode, acts: np.ndarray, **kw: Any) -> dict[
 
 
 def async_trajectories(
-    mode: AutoresetMode, acts: np.ndarray, order_seed: int, batch_size: int = B, **kw: Any
+    mode: AutoresetMode,
+    acts: np.ndarray,
+    order_seed: int,
+    batch_size: int = B,
+    make: Callable[[], carpool.VectorEnv] | None = None,
+    **kw: Any,
 ) -> dict[str, np.ndarray]:
     """The same under async_reset/recv/send, groups sent back in a shuffled order and
-    with their ids shuffled within each send."""
-    env = carpool.VectorEnv(N, TASK, seed=3, autoreset_mode=mode, batch_size=batch_size, **SHORT, **kw)
+    with their ids shuffled within each send. ``make``: the env (N envs of the task, seed
+    3, ``batch_size``; e.g. over shared memory), closed here; default: in process."""
+    if make is None:
+        env = carpool.VectorEnv(N, TASK, seed=3, autoreset_mode=mode, batch_size=batch_size, **SHORT, **kw)
+    else:
+        env = make()
     rng = np.random.default_rng(order_seed)
     steps = acts.shape[0]
     d = env.single_observation_space.shape[0]
@@ -243,7 +253,7 @@ def test_reads_wait_for_steps_in_flight_and_close_does_not_hang() -> None:
         env.recv()
 
 
-def test_async_reset_starts_over_and_over_shm_it_is_refused() -> None:
+def test_async_reset_starts_over_and_an_engine_without_range_steps_is_refused() -> None:
     env = make_async()
     env.recv()
     env.send(np.zeros((B, 1), np.float32), np.arange(B))
@@ -255,7 +265,7 @@ def test_async_reset_starts_over_and_over_shm_it_is_refused() -> None:
     fresh.close()
 
     class WholeBatchOnly:
-        """An engine without range steps (as the shared-memory client is)."""
+        """An engine without range steps."""
 
         def __init__(self) -> None:
             self._e = carpool._core.BatchEngine(N)
@@ -265,7 +275,7 @@ def test_async_reset_starts_over_and_over_shm_it_is_refused() -> None:
                 raise AttributeError(name)
             return getattr(self._e, name)
 
-    with pytest.raises(carpool.ConfigError, match="shared memory"):
+    with pytest.raises(carpool.ConfigError, match="WholeBatchOnly steps all its envs per call"):
         carpool.VectorEnv(N, batch_size=B, _core=WholeBatchOnly())
 
 

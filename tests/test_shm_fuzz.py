@@ -3,8 +3,9 @@
 A raw client (``shm_helpers.RawClient``, on the ``iceoryx2`` package, independent of
 ``carpool.shm``) sends batches of well-framed and malformed requests: random magic,
 version, command (every command of ``_shm_layout.COMMAND_NAMES`` is drawn, so a new
-one is fuzzed the day it lands), flags, seq, session ids, N, seed, n_values, reserved
-word, payload sizes and bytes, and payloads of the right size for the command. Asserted:
+one is fuzzed the day it lands), flags, seq, session ids, N, seed, n_values, the env
+range of a step-envs (first_env, env_count: mostly valid ranges, else anything), payload
+sizes and bytes, and payloads of the right size for the command. Asserted:
 
 * the server never crashes or hangs (each reply within a bound, the process alive);
 * every request it reads gets exactly one reply, in order, echoing the request's
@@ -33,8 +34,9 @@ from shm_helpers import CARPOOL, RawClient, Server, unique
 if not CARPOOL.exists():
     pytest.skip(f"{CARPOOL} not built (make build-cli)", allow_module_level=True)
 
-N = 5
+N = 20  # ranges of whole 8-env blocks and one ending at N inside a block
 ACTION_DIM = 1
+RANGES = [(0, 8), (8, 8), (16, 4), (0, 16), (8, 12), (0, 20)]  # valid (first_env, env_count)
 OWN_SESSION = 0x5EED
 U32 = st.integers(0, 2**32 - 1)
 U64 = st.integers(0, 2**64 - 1)
@@ -48,10 +50,11 @@ def often(value: int, other: st.SearchStrategy[int], tries: int = 10) -> st.Sear
     return st.integers(0, tries - 1).flatmap(lambda i: other if i == 0 else st.just(value))
 
 
-def payload_for(command: int, flags: int, draw: st.DrawFn) -> bytes:
+def payload_for(command: int, flags: int, env_count: int, draw: st.DrawFn) -> bytes:
     """A payload of the size the command expects, with fuzzed contents."""
-    if command == L.CMD_STEP:
-        values = draw(st.lists(st.floats(width=32, allow_nan=True), min_size=N * ACTION_DIM, max_size=N * ACTION_DIM))
+    if command in (L.CMD_STEP, L.CMD_STEP_ENVS):
+        k = (N if command == L.CMD_STEP else min(env_count, 4 * N)) * ACTION_DIM
+        values = draw(st.lists(st.floats(width=32, allow_nan=True), min_size=k, max_size=k))
         return np.asarray(values, np.float32).tobytes()
     if command == L.CMD_RESET and flags & (L.FLAG_MASK | L.FLAG_PER_ENV_SEEDS):
         rl = L.ResetLayout.new(N)
@@ -70,6 +73,10 @@ def frames(draw: st.DrawFn) -> tuple[dict[str, int], bytes, int | None]:
     flags = draw(often(0, st.one_of(st.sampled_from(range(8)), U32), tries=3))
     if command == L.CMD_RESET and draw(st.booleans()):
         flags = draw(st.sampled_from([L.FLAG_SEED, L.FLAG_MASK, L.FLAG_PER_ENV_SEEDS, L.FLAG_MASK | L.FLAG_SEED]))
+    first_env, env_count = 0, 0
+    if command == L.CMD_STEP_ENVS:
+        first_env, env_count = draw(st.sampled_from(RANGES))
+    n_values = {L.CMD_STEP: N * ACTION_DIM, L.CMD_STEP_ENVS: env_count * ACTION_DIM}.get(command, 0)
     fields = {
         "magic": draw(often(L.MAGIC, U32, tries=20)),
         "version": draw(often(L.PROTOCOL_VERSION, st.one_of(st.just(1), U32), tries=20)),
@@ -78,13 +85,14 @@ def frames(draw: st.DrawFn) -> tuple[dict[str, int], bytes, int | None]:
         "seq": draw(U64),
         "num_envs": draw(often(N, st.one_of(st.just(0), U64))),
         "seed": draw(often(0, U64, tries=2 if flags & L.FLAG_SEED else 10)),
-        "n_values": draw(often(N * ACTION_DIM if command == L.CMD_STEP else 0, U64)),
+        "n_values": draw(often(n_values, U64)),
         "session": draw(often(OWN_SESSION, st.one_of(st.just(0), U64), tries=6)),
-        "reserved": draw(often(0, U64)),
+        "first_env": draw(often(first_env, st.one_of(st.sampled_from([0, 4, 8, 16, 24]), U32))),
+        "env_count": draw(often(env_count, st.one_of(st.integers(0, 2 * N), U32))),
     }
     kind = draw(st.sampled_from(["fit", "fit", "fit", "random", "blocks"]))
     if kind == "fit":
-        return fields, payload_for(command, flags, draw), None
+        return fields, payload_for(command, flags, fields["env_count"], draw), None
     if kind == "random":
         return fields, draw(st.binary(max_size=64 * 6)), None
     return fields, draw(st.binary(max_size=64)), draw(st.integers(0, 40))
@@ -119,11 +127,15 @@ def test_fuzzed_requests_each_get_exactly_one_reply_and_the_server_survives() ->
                     assert srv.proc.poll() is None, "server died"
                     assert (h.magic, h.version) == (L.MAGIC, L.PROTOCOL_VERSION)
                     assert (h.session, h.seq, h.command) == (fields["session"], fields["seq"], fields["command"])
+                    assert (h.first_env, h.env_count) == (fields["first_env"], fields["env_count"])
                     assert h.status in KNOWN_STATUS, h.status
                     event(f"{L.COMMAND_NAMES.get(h.command, 'unknown command')}: {L.STATUS_NAMES[h.status]}")
                     assert h.payload_bytes <= len(r.payload)
                     if h.status != L.STATUS_OK:
                         assert r.text, f"error reply without a message to {fields}"
+                    elif h.command == L.CMD_STEP_ENVS:  # the layout of the range's rows
+                        lay = L.StepLayout.new(h.env_count, h.obs_dim, h.n_terms, False)
+                        assert h.payload_bytes == lay.total_bytes == len(r.payload)
                     assert h.num_envs == N and h.action_dim == ACTION_DIM
 
             exchange()

@@ -151,8 +151,10 @@ def test_zero_mask_and_stray_flags_are_rejected_like_in_process() -> None:
                 env.core.raw_request(L.CMD_GET_SPEC, flags=0x80)
             with pytest.raises(shm.ShmProtocolError, match="seed = 5 without FLAG_SEED"):
                 env.core.raw_request(L.CMD_GET_PARAMS, seed=5)
-            with pytest.raises(shm.ShmProtocolError, match="reserved"):
-                env.core.raw_request(L.CMD_GET_PARAMS, reserved=3)
+            with pytest.raises(shm.ShmProtocolError, match="get-params carries first_env = 8, env_count = 3"):
+                env.core.raw_request(L.CMD_GET_PARAMS, first_env=8, env_count=3)
+            with pytest.raises(shm.ShmProtocolError, match=r"env range 0\.\.4 of an engine of 8 envs must start at"):
+                env.core.raw_request(L.CMD_STEP_ENVS, acts[:16], n_values=4, first_env=0, env_count=4)
             rng = np.random.default_rng(7)
             for _ in range(3):
                 a = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
@@ -289,7 +291,7 @@ class FakeServer:
         self.thread.start()
 
     def serve(self) -> None:
-        msg = b"protocol version 2 is not this server's version 3"
+        msg = b"protocol version 3 is not this server's version 4"
         while not self.stop.is_set():
             self.listener.timed_wait(iox2.Duration.from_millis(20))
             s = self.sub.receive()
@@ -313,9 +315,9 @@ class FakeServer:
 
 
 def test_a_server_of_another_version_gives_a_clear_error() -> None:
-    fake = FakeServer(unique("v3"), 3)
+    fake = FakeServer(unique("v4"), L.PROTOCOL_VERSION + 1)
     try:
-        with pytest.raises(shm.ShmVersionError, match="speaks protocol version 3, this client version 2"):
+        with pytest.raises(shm.ShmVersionError, match="speaks protocol version 4, this client version 3"):
             shm.connect(fake.service, timeout_s=10, reply_timeout_s=10)
     finally:
         fake.close()

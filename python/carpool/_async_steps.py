@@ -13,8 +13,9 @@ blocks). A group is in one of three states:
   :meth:`AsyncSteps.recv`.
 
 The engine's stepping thread (a Rust thread that never takes the GIL, so a policy
-running in Python cannot hold a step up) runs the sent groups one after another, in the
-order they were sent, each on all of the engine's threads (``num_threads``);
+running in Python cannot hold a step up; over shared memory, the server, with up to two
+requests in flight: ``carpool._shm_steps``) runs the sent groups one after another, in
+the order they were sent, each on all of the engine's threads (``num_threads``);
 :meth:`AsyncSteps.recv` returns the group sent (or readied) longest ago, which is thus
 the first to finish. A step in flight writes buffers of the engine's own; ``recv``
 copies them into new arrays (or, with ``copy=False``, into the group's buffers, which
@@ -74,14 +75,13 @@ class AsyncEngine(Engine, Protocol):
 
 def async_engine(engine: Engine, info_keys: tuple[str, ...]) -> AsyncEngine:
     """``engine`` as an :class:`AsyncEngine`; ``ConfigError`` when it cannot step a
-    range of its envs (the shared-memory client: its protocol steps all N envs per
-    request, see docs/shm-protocol.md) or ``info_keys`` asks for what a group's step
-    cannot report."""
+    range of its envs (an engine without ``submit_step``) or ``info_keys`` asks for what
+    a group's step cannot report."""
     if not callable(getattr(engine, "submit_step", None)):
         raise ConfigError(
-            f"asynchronous stepping (send/recv, batch_size < num_envs) needs the in-process engine; "
-            f"{type(engine).__name__} steps all its envs per call (over shared memory a step request carries every "
-            f"env: see docs/shm-protocol.md)"
+            f"asynchronous stepping (send/recv, batch_size < num_envs) needs an engine that steps ranges of its "
+            f"envs (the in-process engine, or a shared-memory client); {type(engine).__name__} steps all its envs "
+            f"per call"
         )
     if "params" in info_keys:
         raise ConfigError(
@@ -259,15 +259,20 @@ class AsyncSteps:
         ticket, grp.ticket = grp.ticket, None
         grp.state = _State.IDLE
         if ticket is not None:
-            if copy:  # fresh arrays for the caller; else the group's, rewritten in place
-                grp.obs, grp.reward = np.empty_like(grp.obs), np.empty_like(grp.reward)
-                grp.terminated, grp.truncated = np.empty_like(grp.terminated), np.empty_like(grp.truncated)
-                grp.terms = None if grp.terms is None else np.empty_like(grp.terms)
-                grp.status = None if grp.status is None else np.empty_like(grp.status)
-                grp.final_obs = None if grp.final_obs is None else np.empty_like(grp.final_obs)
-            self._engine.collect_step(
-                ticket, grp.obs, grp.reward, grp.terminated, grp.truncated, grp.terms, grp.status, grp.final_obs
-            )
+            # Fresh arrays for the caller, or the group's, rewritten in place. Fresh ones
+            # become the group's only once the step's outputs are in: a failed step
+            # leaves the group's last observations as they were.
+            obs, reward, term, trunc = grp.obs, grp.reward, grp.terminated, grp.truncated
+            terms, status, final_obs = grp.terms, grp.status, grp.final_obs
+            if copy:
+                obs, reward = np.empty_like(obs), np.empty_like(reward)
+                term, trunc = np.empty_like(term), np.empty_like(trunc)
+                terms = None if terms is None else np.empty_like(terms)
+                status = None if status is None else np.empty_like(status)
+                final_obs = None if final_obs is None else np.empty_like(final_obs)
+            self._engine.collect_step(ticket, obs, reward, term, trunc, terms, status, final_obs)
+            grp.obs, grp.reward, grp.terminated, grp.truncated = obs, reward, term, trunc
+            grp.terms, grp.status, grp.final_obs = terms, status, final_obs
             copy = False  # already new arrays
 
         def out(a: np.ndarray | None) -> Any:

@@ -2,7 +2,9 @@
 shared-memory protocol (``docs/shm-protocol.md``) with a ``carpool serve`` server and
 is a :class:`carpool._engine.ViewEngine`: the engine interface of
 :class:`carpool.VectorEnv`, plus :meth:`ShmCore.step_views`, which returns read-only
-views on the reply (owned by the core, valid until its next request).
+views on the reply (owned by the core, valid until its next request). It is also a
+:class:`carpool._async_steps.AsyncEngine` (steps of ranges of envs, two in flight:
+``carpool._shm_steps``), for ``batch_size < num_envs``.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import iceoryx2 as iox2
 import numpy as np
 
 from carpool import _shm_layout as L
-from carpool._engine import StepViews, ViewEngine
+from carpool._engine import F32, Bools, StepViews, ViewEngine
 from carpool._shm_errors import (
     NoServerError,
     ReplyTimeoutError,
@@ -30,6 +32,7 @@ from carpool._shm_errors import (
     ShmVersionError,
     remote_error,
 )
+from carpool._shm_steps import RangeSteps
 from carpool.errors import ClosedError, InputError, InputTypeError
 
 __all__ = ["ShmCore"]
@@ -146,6 +149,7 @@ class ShmCore:
                 ) from None
             raise ShmError(f"could not attach to the carpool server on {service!r}: {e!r}") from e
         self._server_node: int | None = None
+        self._ranges = RangeSteps(self)
         try:
             self._handshake(service)
         except BaseException:
@@ -252,12 +256,20 @@ class ShmCore:
         h.seed = fields.pop("seed", 0)
         h.n_values = fields.pop("n_values", 0)
         h.session = fields.pop("session", self.session)
-        h.reserved = fields.pop("reserved", 0)
+        h.first_env = fields.pop("first_env", 0)
+        h.env_count = fields.pop("env_count", 0)
         if fields:
             raise InputTypeError(f"unknown request header fields {sorted(fields)}")
 
     def _send(self, command: int, flags: int, blocks: int, fill: Any, **fields: int) -> tuple[int, int]:
-        """Sends one request; returns its (session, seq)."""
+        """Sends one request (after receiving the step-envs replies still due: its wait
+        would drop them as strays); returns its (session, seq)."""
+        self._check_open()
+        self._ranges.wait()
+        return self._post(command, flags, blocks, fill, **fields)
+
+    def _post(self, command: int, flags: int, blocks: int, fill: Any, **fields: int) -> tuple[int, int]:
+        """Sends one request as it is, whatever is in flight; returns its (session, seq)."""
         self._check_open()
         # The previous reply (and every view on it) is released now, as documented.
         self._release()
@@ -450,6 +462,8 @@ class ShmCore:
             raise InputError(f"actions must have shape ({self.num_envs}, {self._ad}), got {actions.shape}")
         if self.closed:
             self._check_open()
+        if self._ranges.in_flight():
+            self._ranges.wait()
         # Fast path of _send/_wait: the step is the hot loop.
         self._release()
         self._seq += 1
@@ -471,7 +485,8 @@ class ShmCore:
         h.seed = 0
         h.n_values = self._step_values
         h.session = self.session
-        h.reserved = 0
+        h.first_env = 0
+        h.env_count = 0
         dst = self._act_views.get(u.payload_ptr)
         if dst is None:
             if len(self._act_views) > 16:
@@ -542,6 +557,37 @@ class ShmCore:
         if final_obs is not None and fo is not None:
             np.copyto(final_obs, fo)
 
+    # ------------------------------------------- AsyncEngine (step-envs)
+    def submit_step(self, actions: F32, first_env: int, env_count: int, /) -> int:
+        """Sends the step of envs ``[first_env, first_env + env_count)`` (actions float32
+        (env_count, A)); its ticket, at once (:meth:`carpool._shm_steps.RangeSteps.submit`)."""
+        self._check_open()
+        return self._ranges.submit(actions, first_env, env_count)
+
+    def collect_step(
+        self,
+        ticket: int,
+        obs_out: F32,
+        reward_out: F32,
+        terminated_out: Bools,
+        truncated_out: Bools,
+        terms_out: F32 | None = None,
+        status_out: np.ndarray | None = None,
+        final_obs_out: F32 | None = None,
+        /,
+    ) -> None:
+        """Waits for the step of ``ticket`` and writes its outputs (env_count rows)."""
+        self._check_open()
+        self._ranges.collect(
+            ticket, obs_out, reward_out, terminated_out, truncated_out, terms_out, status_out, final_obs_out
+        )
+
+    def wait_steps(self, discard: bool = False, /) -> None:
+        """Waits until no step is in flight; ``discard``: drops uncollected outputs."""
+        if not self.closed:
+            self._ranges.wait(discard)
+
+    # ------------------------------------------------ more of the engine
     def params(self, out: np.ndarray, /) -> None:
         """Every env's parameters into ``out`` (N × len(param_names), float64)."""
         _, data = self._roundtrip_bytes(L.CMD_GET_PARAMS, 0, 1, None)
@@ -559,10 +605,12 @@ class ShmCore:
             if self.server_alive():
                 saved = self._reply_timeout
                 self._reply_timeout = min(saved, 2.0)
+                self._ranges.wait(discard=True)
                 self._roundtrip_bytes(L.CMD_CLOSE, 0, 1, None)
         except ShmError:
             pass
         finally:
+            self._ranges.abandon()
             self._drop_ports()
 
     def _drop_ports(self) -> None:
@@ -576,7 +624,11 @@ class ShmCore:
         self._services = None
 
 
-if TYPE_CHECKING:  # mypy checks that ShmCore satisfies the interface VectorEnv reads it through
+if TYPE_CHECKING:  # mypy checks that ShmCore satisfies the interfaces VectorEnv reads it through
+    from carpool._async_steps import AsyncEngine
 
     def _shm_core_is_a_view_engine(core: ShmCore) -> ViewEngine:
+        return core
+
+    def _shm_core_is_an_async_engine(core: ShmCore) -> AsyncEngine:
         return core

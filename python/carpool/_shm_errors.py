@@ -23,6 +23,7 @@ from carpool import _shm_layout as L
 from carpool.errors import CarpoolError, InputError, InternalError
 
 __all__ = [
+    "REPLY_ERRORS",
     "NoServerError",
     "ReplyTimeoutError",
     "RequestNotDeliveredError",
@@ -105,3 +106,8 @@ def remote_error(status: int, what: str, msg: str) -> Exception:
     if status == L.STATUS_BAD_REQUEST:
         return ShmProtocolError(f"{text} (bad-request)")
     return ShmProtocolError(f"{text} (status {status}, unknown to protocol {L.PROTOCOL_VERSION})")
+
+
+REPLY_ERRORS = (InputError, InternalError, ShmProtocolError, SessionError)
+"""The classes :func:`remote_error` returns: raised while waiting, they mean the server
+answered the request (with an error), so it is no longer in flight."""

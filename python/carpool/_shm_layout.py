@@ -12,7 +12,7 @@ import ctypes
 from dataclasses import dataclass
 from typing import Any
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 MAGIC = int.from_bytes(b"CPL1", "little")
 ALIGN = 64
 
@@ -30,7 +30,8 @@ CMD_RESET = 2
 CMD_STEP = 3
 CMD_GET_PARAMS = 4
 CMD_CLOSE = 5
-COMMAND_NAMES = {1: "get-spec", 2: "reset", 3: "step", 4: "get-params", 5: "close"}
+CMD_STEP_ENVS = 6
+COMMAND_NAMES = {1: "get-spec", 2: "reset", 3: "step", 4: "get-params", 5: "close", 6: "step-envs"}
 
 STATUS_OK = 0
 STATUS_VERSION_MISMATCH = 1
@@ -75,7 +76,8 @@ class RequestHeader(ctypes.Structure):
         ("seed", ctypes.c_uint64),
         ("n_values", ctypes.c_uint64),
         ("session", ctypes.c_uint64),
-        ("reserved", ctypes.c_uint64),
+        ("first_env", ctypes.c_uint32),
+        ("env_count", ctypes.c_uint32),
     ]
 
     @staticmethod
@@ -97,7 +99,8 @@ class ResponseHeader(ctypes.Structure):
         ("action_dim", ctypes.c_uint32),
         ("n_terms", ctypes.c_uint32),
         ("session", ctypes.c_uint64),
-        ("reserved", ctypes.c_uint64),
+        ("first_env", ctypes.c_uint32),
+        ("env_count", ctypes.c_uint32),
     ]
 
     @staticmethod

@@ -37,6 +37,12 @@ version-mismatch :class:`ShmVersionError`, bad-request :class:`ShmProtocolError`
 invalid-input ``carpool.InputError``, internal ``carpool.InternalError``,
 session-mismatch :class:`SessionError`.
 
+Asynchronous stepping: ``connect(..., batch_size=B)`` gives EnvPool's
+``async_reset``/``send``/``recv`` as in process (:class:`carpool.VectorEnv`): each
+``send`` is one step-envs request carrying that group's actions alone, and up to two
+are in flight, so the server steps one group while the caller computes the next one's
+actions. Same bits as in process.
+
 Shared-memory segments are readable only by the user who runs the server: run
 server and client as the same user.
 """
@@ -91,6 +97,7 @@ class ShmVectorEnv(VectorEnv):
         copy: bool = True,
         seed: int | Sequence[int | None] | None = None,
         info_keys: Sequence[str] | None = (),
+        batch_size: int | None = None,
     ) -> None:
         if not isinstance(core, ShmCore):
             raise InputTypeError(
@@ -99,7 +106,15 @@ class ShmVectorEnv(VectorEnv):
         mode = _MODES[core.autoreset]
         # ShmCore is a carpool._engine.ViewEngine: VectorEnv reads its step outputs
         # through ShmCore.step_views (views on the reply the core owns).
-        super().__init__(core.num_envs, seed=seed, autoreset_mode=mode, copy=copy, info_keys=info_keys, _core=core)
+        super().__init__(
+            core.num_envs,
+            seed=seed,
+            autoreset_mode=mode,
+            copy=copy,
+            info_keys=info_keys,
+            batch_size=batch_size,
+            _core=core,
+        )
         self._shm = core
 
     @property
@@ -124,6 +139,7 @@ def connect(
     reply_timeout_s: float | None = None,
     poll_s: float = 0.05,
     spin_us: float = 0.0,
+    batch_size: int | None = None,
 ) -> ShmVectorEnv:
     """Connects to the ``carpool serve`` server on ``service``.
 
@@ -136,6 +152,12 @@ def connect(
             ``poll_s``.
         poll_s: longest single block on the event between liveness checks.
         spin_us: poll this long for a reply before blocking (0: block at once).
+        batch_size: as for :class:`carpool.VectorEnv`: B < N steps groups of B envs
+            with ``send``/``recv``, two step-envs requests in flight (None: N).
     """
     core = ShmCore(service, timeout_s=timeout_s, reply_timeout_s=reply_timeout_s, poll_s=poll_s, spin_us=spin_us)
-    return ShmVectorEnv(core, copy=copy, seed=seed, info_keys=info_keys)
+    try:
+        return ShmVectorEnv(core, copy=copy, seed=seed, info_keys=info_keys, batch_size=batch_size)
+    except BaseException:
+        core.close()  # a refused argument must not keep the server busy
+        raise

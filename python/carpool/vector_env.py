@@ -174,7 +174,8 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
     :meth:`send` starts that group's step and returns at once: the engine steps it (GIL
     released, on the engine's threads) while the caller computes the next group's
     actions. Every env's trajectory is the same bits as under :meth:`step` with the same
-    per-env actions. In-process engines only (not over shared memory)::
+    per-env actions. Over shared memory too (``carpool.shm.connect(..., batch_size=B)``:
+    the server steps one group while the caller computes the next)::
 
         env = carpool.VectorEnv(4096, batch_size=2048, seed=0)
         env.async_reset()

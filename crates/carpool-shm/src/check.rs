@@ -3,7 +3,7 @@
 //! changes nothing; one that passes is run (the engine may still reject its values).
 //!
 //! The order of the checks is part of the protocol (`docs/shm-protocol.md`): version,
-//! command, session id, session, flags, unused fields, N, payload.
+//! command, session id, session, flags, unused fields, N, range (step-envs), payload.
 
 use crate::protocol::*;
 
@@ -82,13 +82,14 @@ pub(crate) fn check(req: &RequestHeader, payload: &[u8], e: &Expect) -> Result<C
             req.seed
         )));
     }
-    if req.n_values != 0 && command != Command::Step {
-        return Err(bad(format!("{name} carries n_values = {}; only a step does (else 0)", req.n_values)));
+    let steps = matches!(command, Command::Step | Command::StepEnvs);
+    if req.n_values != 0 && !steps {
+        return Err(bad(format!("{name} carries n_values = {}; only a step or step-envs does (else 0)", req.n_values)));
     }
-    if req.reserved != 0 {
+    if (req.first_env != 0 || req.env_count != 0) && command != Command::StepEnvs {
         return Err(bad(format!(
-            "{name} carries reserved = {:#x}; it must be 0 in protocol {PROTOCOL_VERSION}",
-            req.reserved
+            "{name} carries first_env = {}, env_count = {}; only a step-envs does (else 0)",
+            req.first_env, req.env_count
         )));
     }
     let n = e.num_envs;
@@ -108,6 +109,23 @@ pub(crate) fn check(req: &RequestHeader, payload: &[u8], e: &Expect) -> Result<C
                 )));
             }
             expect_blocks(command, payload, step_request_bytes(n, ad) / ALIGN)?;
+        }
+        Command::StepEnvs => {
+            let envs = step_range(req);
+            // The engine's own rule (whole SIMD blocks), checked here so that a bad range
+            // is a bad request (2), not the engine's invalid input.
+            carpool_batch::check_env_range(n, &envs).map_err(|e| bad(format!("step-envs: {e}")))?;
+            let (count, ad) = (envs.len(), e.action_dim);
+            if req.n_values != (count * ad) as u64 {
+                return Err(bad(format!(
+                    "step-envs carries {} action values; env range {}..{} needs env_count × action_dim = {count} × {ad} = {}",
+                    req.n_values,
+                    envs.start,
+                    envs.end,
+                    count * ad
+                )));
+            }
+            expect_blocks(command, payload, step_request_bytes(count, ad) / ALIGN)?;
         }
         Command::Reset => {
             let r = reset_request(req);
@@ -130,6 +148,13 @@ pub(crate) fn check(req: &RequestHeader, payload: &[u8], e: &Expect) -> Result<C
         }
     }
     Ok(command)
+}
+
+/// The envs a step-envs request names (`first_env..first_env + env_count`; checked by
+/// [`check`] before it runs).
+pub(crate) fn step_range(req: &RequestHeader) -> std::ops::Range<usize> {
+    let first = req.first_env as usize;
+    first..first + req.env_count as usize
 }
 
 /// The reset options of a checked reset request.
@@ -176,7 +201,8 @@ mod tests {
             seed: 0,
             n_values: 0,
             session: S,
-            reserved: 0,
+            first_env: 0,
+            env_count: 0,
         }
     }
 
@@ -245,8 +271,44 @@ mod tests {
         h.n_values = 4;
         assert!(reject(check(&h, &one_block(), &e)).1.contains("n_values = 4"));
         let mut h = hdr(Command::Close, 0);
-        h.reserved = 1;
-        assert!(reject(check(&h, &one_block(), &e)).1.contains("reserved = 0x1"));
+        h.env_count = 1;
+        assert!(reject(check(&h, &one_block(), &e)).1.contains("first_env = 0, env_count = 1"));
+        let mut h = hdr(Command::Step, 0);
+        h.n_values = N as u64;
+        h.first_env = 8;
+        assert!(reject(check(&h, &vec![0; step_request_bytes(N, 1)], &e)).1.contains("only a step-envs"));
+    }
+
+    fn step_envs(first_env: u32, env_count: u32, n_values: u64) -> RequestHeader {
+        RequestHeader { first_env, env_count, n_values, num_envs: 20, ..hdr(Command::StepEnvs, 0) }
+    }
+
+    #[test]
+    fn step_envs_takes_block_aligned_ranges_with_their_rows_of_actions() {
+        let e = Expect { num_envs: 20, ..expect() };
+        let rows = |k: usize| vec![0u8; step_request_bytes(k, 1)];
+        for (first, count) in [(0, 8), (8, 8), (16, 4), (0, 20), (8, 12)] {
+            let h = step_envs(first, count, u64::from(count));
+            assert_eq!(check(&h, &rows(count as usize), &e), Ok(Command::StepEnvs), "{first}+{count}");
+            assert_eq!(step_range(&h), first as usize..(first + count) as usize);
+        }
+        // Empty, past N, not on a block, ending inside a block short of N.
+        for (first, count, why) in [
+            (0, 0, "range 0..0 of an engine of 20 envs must be a non-empty range"),
+            (16, 8, "range 16..24"),
+            (4, 8, "must start at a multiple of 8"),
+            (0, 12, "range 0..12"),
+            (u32::MAX, 2, "non-empty range within"),
+        ] {
+            let (s, m) = reject(check(&step_envs(first, count, u64::from(count)), &rows(count as usize), &e));
+            assert_eq!(s, Status::BadRequest, "{m}");
+            assert!(m.starts_with("step-envs: env range") && m.contains(why), "{m}");
+        }
+        // n_values and the payload follow the range, not N.
+        let (_, m) = reject(check(&step_envs(8, 8, 20), &rows(20), &e));
+        assert!(m.contains("carries 20 action values; env range 8..16 needs") && m.contains("= 8"), "{m}");
+        let (_, m) = reject(check(&step_envs(0, 20, 20), &rows(8), &e));
+        assert!(m.contains("undersized step-envs request"), "{m}");
     }
 
     #[test]

@@ -4,10 +4,12 @@
 //! * [`protocol`]: the `#[repr(C)]` payload types (stable type names), commands, status
 //!   codes, service names, and THE layout of every message ([`StepLayout::new`]).
 //! * [`server`]: [`Server`]: binds a name (refusing one that is in use), answers reset,
-//!   step, get-params, get-spec and close; the engine writes into the loaned sample.
+//!   step, step-envs (a range of envs), get-params, get-spec and close; the engine writes
+//!   into the loaned sample.
 //! * [`client`]: [`Client`]: connects under a fresh session id, sends one request at a
-//!   time and reads its reply in place, dropping replies of other sessions or requests; a
-//!   dead server is reported as [`ShmError::ServerDied`] within the poll slice.
+//!   time (or up to two step-envs requests) and reads its reply in place, dropping
+//!   replies of other sessions or requests; a dead server is reported as
+//!   [`ShmError::ServerDied`] within the poll slice.
 //! * [`info`]: [`ServerInfo`], the get-spec reply (spaces and names as data).
 //! * `check`: the checks every request passes before it runs; `reply`: which reply a
 //!   client takes (its session, its seq) and session ids.

@@ -28,7 +28,9 @@ use iceoryx2::prelude::*;
 ///
 /// 2: session ids (`session` in both headers), strict fields (flags and fields a command
 /// does not use must be 0), [`Status::SessionMismatch`], no silent overflow.
-pub const PROTOCOL_VERSION: u32 = 2;
+/// 3: [`Command::StepEnvs`] (a step of a range of envs) and its `first_env`/`env_count`
+/// header fields, in place of the `reserved` word.
+pub const PROTOCOL_VERSION: u32 = 3;
 /// First field of every header: `"CPL1"` little-endian.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"CPL1");
 /// Alignment (and size) of one payload element, bytes.
@@ -80,13 +82,17 @@ pub struct RequestHeader {
     pub num_envs: u64,
     /// Base seed of a reset with [`FLAG_SEED`]; 0 otherwise.
     pub seed: u64,
-    /// Step: number of action values (`N × action_dim`); 0 otherwise.
+    /// Number of action values: step `N × action_dim`, step-envs `env_count × action_dim`;
+    /// 0 otherwise.
     pub n_values: u64,
     /// The client's session id: nonzero, chosen at random by the client before its
     /// get-spec and sent in every request; the response echoes it.
     pub session: u64,
-    /// Zero; room for later versions.
-    pub reserved: u64,
+    /// Step-envs: the first env of the range (a multiple of 8); 0 otherwise.
+    pub first_env: u32,
+    /// Step-envs: the envs in the range (≥ 1; a multiple of 8 unless the range ends at N);
+    /// 0 otherwise.
+    pub env_count: u32,
 }
 
 /// The header of every response (server → client). 72 bytes.
@@ -118,8 +124,11 @@ pub struct ResponseHeader {
     pub n_terms: u32,
     /// The request's session id.
     pub session: u64,
-    /// Zero; room for later versions.
-    pub reserved: u64,
+    /// The request's `first_env`, echoed (step-envs: the reply's rows are envs
+    /// `first_env..first_env + env_count`).
+    pub first_env: u32,
+    /// The request's `env_count`, echoed.
+    pub env_count: u32,
 }
 
 /// What a request asks for.
@@ -136,6 +145,9 @@ pub enum Command {
     GetParams = 4,
     /// End this client's session (the server keeps serving).
     Close = 5,
+    /// Step the envs `first_env..first_env + env_count` alone with the payload's actions
+    /// (their rows); the reply holds their outputs, in the step layout for `env_count`.
+    StepEnvs = 6,
 }
 
 impl Command {
@@ -147,6 +159,7 @@ impl Command {
             3 => Self::Step,
             4 => Self::GetParams,
             5 => Self::Close,
+            6 => Self::StepEnvs,
             _ => return None,
         })
     }
@@ -158,6 +171,7 @@ impl Command {
             Self::Step => "step",
             Self::GetParams => "get-params",
             Self::Close => "close",
+            Self::StepEnvs => "step-envs",
         }
     }
 }
@@ -249,7 +263,8 @@ pub struct StepLayout {
 }
 
 impl StepLayout {
-    /// THE layout of a step response; every other place derives from this.
+    /// THE layout of a step response (of `num_envs` rows: N for a step, `env_count` for a
+    /// step-envs); every other place derives from this.
     pub fn new(num_envs: usize, obs_dim: usize, n_terms: usize, final_obs: bool) -> Self {
         let n = num_envs;
         let mut at = 0usize;
@@ -328,7 +343,8 @@ impl ResetLayout {
     }
 }
 
-/// Bytes of a step request's payload (the actions, f32, at offset 0).
+/// Bytes of a step (or step-envs) request's payload for `num_envs` rows (N, or the
+/// range's `env_count`): the actions, f32, at offset 0.
 pub fn step_request_bytes(num_envs: usize, action_dim: usize) -> usize {
     align_up((num_envs * action_dim * 4).max(1))
 }
@@ -350,7 +366,8 @@ pub fn header_layout_json() -> serde_json::Value {
                 "seed": offset_of!(RequestHeader, seed),
                 "n_values": offset_of!(RequestHeader, n_values),
                 "session": offset_of!(RequestHeader, session),
-                "reserved": offset_of!(RequestHeader, reserved),
+                "first_env": offset_of!(RequestHeader, first_env),
+                "env_count": offset_of!(RequestHeader, env_count),
             }
         },
         "ResponseHeader": {
@@ -368,7 +385,8 @@ pub fn header_layout_json() -> serde_json::Value {
                 "action_dim": offset_of!(ResponseHeader, action_dim),
                 "n_terms": offset_of!(ResponseHeader, n_terms),
                 "session": offset_of!(ResponseHeader, session),
-                "reserved": offset_of!(ResponseHeader, reserved),
+                "first_env": offset_of!(ResponseHeader, first_env),
+                "env_count": offset_of!(ResponseHeader, env_count),
             }
         },
     })

@@ -31,7 +31,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut::SampleMut;
 
-use crate::check::{Expect, Reject, check, reset_request};
+use crate::check::{Expect, Reject, check, reset_request, step_range};
 use crate::error::{ShmError, ipc};
 use crate::info::ServerInfo;
 use crate::protocol::*;
@@ -366,7 +366,8 @@ impl<T: BlockTask> Server<T> {
             action_dim: spec.action_dim() as u32,
             n_terms: spec.n_terms() as u32,
             session: req.session,
-            reserved: 0,
+            first_env: req.first_env,
+            env_count: req.env_count,
         }
     }
 
@@ -429,7 +430,9 @@ impl<T: BlockTask> Server<T> {
     /// Runs a checked request and sends its reply.
     fn dispatch(&mut self, command: Command, req: &RequestHeader, payload: &[u8]) -> Result<(), Reject> {
         let n = self.engine.num_envs();
-        if let (Some(why), Command::Reset | Command::Step | Command::GetParams) = (&self.poisoned, command) {
+        if let (Some(why), Command::Reset | Command::Step | Command::StepEnvs | Command::GetParams) =
+            (&self.poisoned, command)
+        {
             return Err(Reject(Status::Internal, format!("the engine panicked earlier ({why}); restart the server")));
         }
         match command {
@@ -456,7 +459,8 @@ impl<T: BlockTask> Server<T> {
                 self.log(&format!("session {:#x} closed", req.session));
                 self.reply(req, 1, |_| Ok(0))
             }
-            Command::Step => self.step(req, payload),
+            Command::Step => self.step(req, payload, 0..n),
+            Command::StepEnvs => self.step(req, payload, step_range(req)),
             Command::Reset => self.reset(req, payload),
             Command::GetParams => {
                 let np = self.engine.task().param_names().len();
@@ -517,20 +521,26 @@ impl<T: BlockTask> Server<T> {
         self.send(req, sample)
     }
 
-    fn step(&mut self, req: &RequestHeader, payload: &[u8]) -> Result<(), Reject> {
-        let n = self.engine.num_envs();
+    /// A step of the envs of `envs` (all N for a step): the engine writes their outputs
+    /// into the loaned reply, in the step layout for `envs.len()` rows.
+    fn step(&mut self, req: &RequestHeader, payload: &[u8], envs: std::ops::Range<usize>) -> Result<(), Reject> {
+        let n = envs.len();
         let ad = self.engine.spec().action_dim();
         // SAFETY: offset 0 of a 64-byte aligned payload holds n·ad f32 (checked: n_values
         // and the payload size).
         let actions = unsafe { view::<f32>(payload, 0, n * ad) };
-        let l = self.layout;
+        let l = if n == self.engine.num_envs() {
+            self.layout
+        } else {
+            StepLayout::new(n, self.layout.obs_dim, self.layout.n_terms, self.layout.final_obs.is_some())
+        };
         let (od, nt) = (l.obs_dim, l.n_terms);
         let mut sample = self
             .responses
             .loan_slice_uninit(l.total_blocks())
             .map_err(|e| Reject(Status::Internal, format!("cannot loan a step reply: {e:?}")))?;
         let bytes = uninit_bytes(sample.payload_mut());
-        // The flags become `&mut [bool]`: give them valid bits first (2N bytes, no copy).
+        // The flags become `&mut [bool]`: give them valid bits first (2n bytes, no copy).
         bytes[l.terminated..l.terminated + n].fill(0);
         bytes[l.truncated..l.truncated + n].fill(0);
         let base = bytes.as_mut_ptr();
@@ -547,12 +557,12 @@ impl<T: BlockTask> Server<T> {
                 final_obs: l.final_obs.map(|o| std::slice::from_raw_parts_mut(base.add(o).cast::<f32>(), n * od)),
             }
         };
-        self.guarded("step", |e| e.step(actions, out))?;
+        self.guarded("step", |e| e.step_envs(envs, actions, out))?;
         let mut hdr = self.header(req, Status::Ok);
         hdr.payload_bytes = l.total_bytes as u64;
         *sample.user_header_mut() = hdr;
-        // SAFETY: the engine wrote obs, reward, flags, terms, status of every env; final_obs
-        // rows are read only for envs that ended (which the engine wrote).
+        // SAFETY: the engine wrote obs, reward, flags, terms, status of every env of the
+        // range; final_obs rows are read only for envs that ended (which the engine wrote).
         let sample = unsafe { sample.assume_init() };
         self.send(req, sample)
     }

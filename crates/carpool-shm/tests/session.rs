@@ -206,12 +206,14 @@ fn flags_and_fields_a_command_does_not_use_are_rejected() {
         Err(ShmError::Remote { status: Status::InvalidInput, .. }) => {}
         other => panic!("expected invalid-input, got {other:?}"),
     }
-    // A version-1 request: a clear version error (the reply is still attributed).
+    // A request of the previous version: a clear version error (the reply is still
+    // attributed).
     let mut h = c.header(Command::GetSpec, 0);
-    h.version = 1;
+    h.version = PROTOCOL_VERSION - 1;
     let (s, m) = remote(c.raw_request(h, &[]));
     assert_eq!(s, Status::VersionMismatch);
-    assert!(m.contains("protocol version 1") && m.contains("version 2"), "{m}");
+    let (old, new) = (format!("protocol version {}", PROTOCOL_VERSION - 1), format!("version {PROTOCOL_VERSION}"));
+    assert!(m.contains(&old) && m.contains(&new), "{m}");
     // Nothing changed.
     let a = vec![0.05f32; n];
     let (mut rew, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);

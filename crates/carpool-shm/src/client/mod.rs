@@ -1,14 +1,15 @@
 //! The Rust client: opens a server's services (it never creates them), one request at
-//! a time, replies read in place from the received sample.
+//! a time (or up to [`limits::MAX_IN_FLIGHT`] step-envs requests, answered in order),
+//! replies read in place from the received sample.
 //!
 //! Each connect picks a fresh random session id; a reply is taken only if it carries
 //! this session and the seq of the request waited for. Any other (a reply to a client
 //! that left with requests queued, or to an abandoned request of this one) is dropped and
 //! counted ([`Client::dropped_replies`]).
 
+use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use carpool_batch::Seeds;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -16,6 +17,10 @@ use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+
+mod commands;
+
+pub use commands::StepView;
 
 use crate::error::{ShmError, ipc};
 use crate::info::ServerInfo;
@@ -49,26 +54,6 @@ impl Default for ConnectOptions {
     }
 }
 
-/// The outputs of one step, borrowed from the received sample (valid until the next
-/// request of the client).
-#[derive(Debug)]
-pub struct StepView<'a> {
-    /// `N × obs_dim`.
-    pub obs: &'a [f32],
-    /// `N`.
-    pub reward: &'a [f32],
-    /// `N`.
-    pub terminated: &'a [bool],
-    /// `N`.
-    pub truncated: &'a [bool],
-    /// `N × n_terms`.
-    pub terms: &'a [f32],
-    /// `N` task status bits.
-    pub status: &'a [u8],
-    /// SAME_STEP: `N × obs_dim`; only rows of envs that ended are meaningful.
-    pub final_obs: Option<&'a [f32]>,
-}
-
 /// A connected client.
 pub struct Client {
     service: String,
@@ -84,6 +69,8 @@ pub struct Client {
     seq: u64,
     dropped: u64,
     last: Option<Sample<Ipc, [Block64], ResponseHeader>>,
+    /// Step-envs requests sent and not yet received, oldest first.
+    in_flight: VecDeque<RequestHeader>,
     opts: ConnectOptions,
     closed: bool,
 }
@@ -203,6 +190,7 @@ impl Client {
             seq: 0,
             dropped: 0,
             last: None,
+            in_flight: VecDeque::new(),
             opts,
             closed: false,
         };
@@ -277,7 +265,8 @@ impl Client {
             seed: 0,
             n_values: 0,
             session: self.session,
-            reserved: 0,
+            first_env: 0,
+            env_count: 0,
         }
     }
 
@@ -321,6 +310,14 @@ impl Client {
     /// Sends `hdr` with a payload of `blocks` written by `fill`; waits for the reply and
     /// keeps its sample as the client's current one.
     fn roundtrip(&mut self, hdr: RequestHeader, blocks: usize, fill: impl FnOnce(&mut [u8])) -> Result<(), ShmError> {
+        if !self.in_flight.is_empty() {
+            // Its wait would take their replies for strays and drop them.
+            return Err(ShmError::Protocol(format!(
+                "{} while {} step-envs request(s) are in flight; receive them first (recv_step_envs)",
+                Self::command_name(&hdr),
+                self.in_flight.len()
+            )));
+        }
         self.send_request(hdr, blocks, fill)?;
         self.wait_reply(&hdr)
     }
@@ -431,108 +428,6 @@ impl Client {
         }
     }
 
-    /// Resets the envs of `mask` (all when `None`). Returns the observations, `N × obs_dim`;
-    /// with a mask only the rows of reset envs are meaningful.
-    pub fn reset(&mut self, seeds: Seeds<'_>, mask: Option<&[bool]>) -> Result<&[f32], ShmError> {
-        let n = self.info.num_envs;
-        if let Some(m) = mask
-            && m.len() != n
-        {
-            return Err(ShmError::Protocol(format!("reset mask has {} entries, num_envs is {n}", m.len())));
-        }
-        if let Seeds::PerEnv(s) = seeds
-            && s.len() != n
-        {
-            return Err(ShmError::Protocol(format!("{} per-env seeds, num_envs is {n}", s.len())));
-        }
-        let mut flags = 0;
-        let mut seed = 0;
-        match seeds {
-            Seeds::Continue => {}
-            Seeds::Base(s) => {
-                flags |= FLAG_SEED;
-                seed = s;
-            }
-            Seeds::PerEnv(_) => flags |= FLAG_PER_ENV_SEEDS,
-        }
-        if mask.is_some() {
-            flags |= FLAG_MASK;
-        }
-        let mut hdr = self.header(Command::Reset, flags);
-        hdr.seed = seed;
-        let rl = ResetLayout::new(n);
-        let blocks = if flags & (FLAG_PER_ENV_SEEDS | FLAG_MASK) != 0 { rl.total_bytes / ALIGN } else { 1 };
-        self.roundtrip(hdr, blocks, |b| {
-            if let Seeds::PerEnv(s) = seeds {
-                // SAFETY: offset 0, aligned, n u64 within total_bytes.
-                unsafe { view_mut::<u64>(b, rl.seeds, n) }.copy_from_slice(s);
-            }
-            if let Some(m) = mask {
-                for (d, &v) in b[rl.mask..rl.mask + n].iter_mut().zip(m) {
-                    *d = u8::from(v);
-                }
-            }
-        })?;
-        let s = self.last.as_ref().expect("reply kept");
-        // SAFETY: obs at 0 of the reset reply, n·od f32.
-        Ok(unsafe { view::<f32>(as_bytes(s.payload()), self.layout.obs, n * self.layout.obs_dim) })
-    }
-
-    /// Steps with `actions` (`N × action_dim`), copied into the request sample.
-    pub fn step(&mut self, actions: &[f32]) -> Result<StepView<'_>, ShmError> {
-        let expected = self.info.num_envs * self.info.action_dim();
-        if actions.len() != expected {
-            return Err(ShmError::Protocol(format!(
-                "actions must have num_envs × action_dim = {expected} values, got {}",
-                actions.len()
-            )));
-        }
-        self.step_with(|a| a.copy_from_slice(actions))
-    }
-
-    /// Steps with actions written by `write` straight into the request sample.
-    pub fn step_with(&mut self, write: impl FnOnce(&mut [f32])) -> Result<StepView<'_>, ShmError> {
-        let (n, ad) = (self.info.num_envs, self.info.action_dim());
-        let mut hdr = self.header(Command::Step, 0);
-        hdr.n_values = (n * ad) as u64;
-        self.roundtrip(hdr, step_request_bytes(n, ad) / ALIGN, |b| {
-            // SAFETY: offset 0, aligned, n·ad f32 within the payload.
-            write(unsafe { view_mut::<f32>(b, 0, n * ad) })
-        })?;
-        Ok(self.last_step())
-    }
-
-    /// The outputs of the last step reply.
-    fn last_step(&self) -> StepView<'_> {
-        let l = &self.layout;
-        let n = l.num_envs;
-        let s = self.last.as_ref().expect("reply kept");
-        let b = as_bytes(s.payload());
-        // SAFETY: the server wrote a step reply of this layout: aligned, in bounds; the
-        // flags hold 0/1 written as bool.
-        unsafe {
-            StepView {
-                obs: view::<f32>(b, l.obs, n * l.obs_dim),
-                reward: view::<f32>(b, l.reward, n),
-                terminated: view::<bool>(b, l.terminated, n),
-                truncated: view::<bool>(b, l.truncated, n),
-                terms: view::<f32>(b, l.terms, n * l.n_terms),
-                status: view::<u8>(b, l.status, n),
-                final_obs: l.final_obs.map(|o| view::<f32>(b, o, n * l.obs_dim)),
-            }
-        }
-    }
-
-    /// Every env's current parameters, `N × param_names.len()`, row-major.
-    pub fn params(&mut self) -> Result<Vec<f64>, ShmError> {
-        let count = self.info.num_envs * self.info.param_names.len();
-        let hdr = self.header(Command::GetParams, 0);
-        self.roundtrip(hdr, 1, |_| {})?;
-        let s = self.last.as_ref().expect("reply kept");
-        // SAFETY: f64 × count at offset 0 of the reply.
-        Ok(unsafe { view::<f64>(as_bytes(s.payload()), 0, count) }.to_vec())
-    }
-
     /// Leaves without a close, as a killed client would (replies to requests still queued
     /// go to nobody): for tests of the next client's session.
     pub fn leave(mut self) {
@@ -544,6 +439,15 @@ impl Client {
     pub fn close(&mut self) -> Result<(), ShmError> {
         if self.closed {
             return Ok(());
+        }
+        // Replies still due are received and dropped: the close's wait must not meet them.
+        while !self.in_flight.is_empty() {
+            if let Err(e) = self.recv_step_envs()
+                && !matches!(e, ShmError::Remote { .. })
+            {
+                self.in_flight.clear();
+                break;
+            }
         }
         let hdr = self.header(Command::Close, 0);
         let r = self.roundtrip(hdr, 1, |_| {});

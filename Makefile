@@ -17,10 +17,12 @@ STAMP  := $(VENV)/.installed
 
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
-# The extension is built in its own target dir: maturin and plain cargo set
-# different flags/env for pyo3, so sharing target/ would rebuild pyo3 and
-# everything above it on every switch.
-PY_TARGET_DIR := target-py
+# The extension builds in target/ with the tests and the CLI: carpool-py has no Rust
+# tests (`test = false`), so `cargo test` never builds pyo3 and maturin's pyo3 settings
+# never invalidate the test build, and maturin compiles only pyo3, numpy and the crates
+# above them on top of what the tests built (measured: 1 min, against 10.7 min in a
+# target dir of its own on a fresh CI clone).
+PY_TARGET_DIR := target
 
 # Keep BLAS/OpenMP single-threaded in tests; the 2-core CI box is shared with
 # the Rust rayon pool.
@@ -45,12 +47,12 @@ puffer:
 	test -x $(VPY) || $(MAKE) $(STAMP)
 	bash scripts/install_pufferlib.sh $(VPY)
 
-# The CLI (target/) and the extension (target-py/) build side by side under make's
-# jobserver (the `+` passes it on, so cargo and maturin's cargo share its jobs): each
-# build spends minutes in single crates that keep one core busy, and the other fills it.
-# Only the extension needs the venv, so on a fresh machine the CLI compiles while pip
-# downloads and installs it (mostly waiting on the network and the disk): three jobs on
-# two cores, so that the CLI has two while pip holds one.
+# The CLI and the extension under make's jobserver (the `+` passes it on to cargo and
+# maturin's cargo). Only the extension needs the venv, so on a fresh machine the CLI
+# compiles while pip downloads and installs it (mostly waiting on the network and the
+# disk): three jobs on two cores, so that cargo has two while pip holds one. The two
+# cargo builds share target/ and take turns (cargo locks it); the second reuses the
+# first's crates.
 build:
 	+$(MAKE) -j3 build-cli build-py
 
@@ -66,8 +68,8 @@ build-py: $(STAMP)
 # Release: the physics tests are heavy. `cargo test` builds the `carpool` binary too
 # (the CLI's tests run it), with the features the tests' dev-dependencies unify, so a
 # separate build-cli here would compile the carpool crates once more for nothing; the
-# Python tests run that binary. The test build, the venv and the extension build side by
-# side (see build: on a fresh machine the tests compile while pip installs the venv).
+# Python tests run that binary. The test build runs while pip installs the venv; the
+# extension then builds on top of it (see build).
 # Rust first, then Python; either failing fails the target.
 test:
 	+$(MAKE) -j3 build-py build-tests
@@ -120,7 +122,7 @@ lint-py: $(STAMP)
 
 clean:
 	cargo clean
-	rm -rf $(PY_TARGET_DIR) .pytest_cache
+	rm -rf target-py .pytest_cache  # target-py: where older checkouts built the extension
 	rm -f python/carpool/_core*.so python/carpool/_core*.pyd
 	find python tests -name __pycache__ -type d -prune -exec rm -rf {} + 2>/dev/null || true
 

@@ -103,8 +103,8 @@ def test_a_wheel_in_a_fresh_venv_has_the_command_line(tmp_path: Path) -> None:
     maturin = Path(sys.executable).parent / "maturin"
     if not maturin.exists():
         pytest.skip("maturin is not installed")
-    # The extension's own target dir: the wheel reuses what `make build-py` compiled.
-    env = {**os.environ, "CARGO_TARGET_DIR": str(ROOT / "target-py")}
+    # The target dir `make build-py` builds the extension in: the wheel reuses it.
+    env = {**os.environ, "CARGO_TARGET_DIR": str(ROOT / "target")}
     env.pop("VIRTUAL_ENV", None)
     wheels = tmp_path / "wheels"
     r = subprocess.run(

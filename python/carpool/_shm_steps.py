@@ -28,6 +28,7 @@ import numpy.typing as npt
 from carpool import _shm_layout as L
 from carpool._async_steps import SIMD_BLOCK
 from carpool._shm_errors import REPLY_ERRORS, ShmProtocolError
+from carpool._vector_infos import StepOutputs
 from carpool.errors import InputError, InputTypeError, StateError
 
 if TYPE_CHECKING:
@@ -35,27 +36,16 @@ if TYPE_CHECKING:
 
 __all__ = ["RangeSteps"]
 
+
 class _Sent(NamedTuple):
     seq: int
     first_env: int
     env_count: int
 
 
-class _Outputs(NamedTuple):
-    """A step's outputs: the caller's arrays to fill (None: not wanted), or the private
-    copies of a reply received before its ticket was collected."""
-
-    obs: np.ndarray
-    reward: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-    terms: np.ndarray | None
-    status: np.ndarray | None
-    final_obs: np.ndarray | None
-
-
-def _write(outs: _Outputs, got: _Outputs) -> None:
-    """Copies ``got`` into the arrays of ``outs`` that the caller wants (not None)."""
+def _write(outs: StepOutputs, got: StepOutputs) -> None:
+    """Copies ``got`` into the arrays of ``outs`` (the caller's arrays to fill) that the
+    caller wants (not None)."""
     for dst, src in zip(outs, got, strict=True):
         if dst is not None and src is not None:
             np.copyto(dst, src)
@@ -72,7 +62,7 @@ class RangeSteps:
         self._core = core
         self._sent: deque[_Sent] = deque()  # in flight, oldest first
         # Received before they were collected (or their error), by ticket.
-        self._done: dict[int, _Outputs | Exception] = {}
+        self._done: dict[int, StepOutputs | Exception] = {}
         self._layouts: dict[int, L.StepLayout] = {}
 
     def in_flight(self) -> int:
@@ -139,7 +129,7 @@ class RangeSteps:
         and writes its outputs (env_count rows) straight from the reply; raises the
         server's error for a rejected step. ``StateError`` for a ticket that is not
         outstanding."""
-        outs = _Outputs(obs_out, reward_out, terminated_out, truncated_out, terms_out, status_out, final_obs_out)
+        outs = StepOutputs(obs_out, reward_out, terminated_out, truncated_out, terms_out, status_out, final_obs_out)
         while ticket not in self._done:
             if not self._sent or all(s.seq != ticket for s in self._sent):
                 raise StateError(f"step ticket {ticket} is not in flight (collected already, or never sent)")
@@ -165,7 +155,7 @@ class RangeSteps:
         self._sent.clear()
         self._done.clear()
 
-    def _receive_oldest(self, outs: _Outputs | None, keep: bool = True) -> None:
+    def _receive_oldest(self, outs: StepOutputs | None, keep: bool = True) -> None:
         """Waits for the oldest request's reply and writes its outputs into ``outs``
         (raising the server's error), or, without ``outs``, keeps a copy of them (or the
         error) for its :meth:`collect` (``keep`` False: drops them)."""
@@ -197,7 +187,7 @@ class RangeSteps:
             if outs is None and not keep:
                 return
             k, d, t = sent.env_count, lay.obs_dim, lay.n_terms
-            views = _Outputs(
+            views = StepOutputs(
                 c._array(s, lay.obs, np.float32, (k, d)),
                 c._array(s, lay.reward, np.float32, (k,)),
                 c._array(s, lay.terminated, np.bool_, (k,)),
@@ -208,7 +198,7 @@ class RangeSteps:
             )
             if outs is None:
                 fin = views.final_obs
-                self._done[sent.seq] = _Outputs(
+                self._done[sent.seq] = StepOutputs(
                     views.obs.copy(),
                     views.reward.copy(),
                     views.terminated.copy(),

@@ -1,38 +1,18 @@
-//! Sessions, queued requests and strict fields over shared memory (protocol 2): no
+//! Sessions, queued requests and strict fields over shared memory: no
 //! client gets another's reply, every request read gets exactly one reply.
 
 mod common;
 
-use std::sync::Arc;
 use std::time::Duration;
 
-use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds};
-use carpool_env::{LaneKeeping, TaskConfig};
+use carpool_batch::{AutoresetMode, Seeds};
 use carpool_shm::protocol::*;
-use carpool_shm::{Client, ConnectOptions, ShmError};
-use common::{Proc, unique};
+use carpool_shm::{Client, ShmError};
+use common::{Proc, bits, opts, unique};
 
-fn opts() -> ConnectOptions {
-    ConnectOptions {
-        connect_timeout: Duration::from_secs(10),
-        reply_timeout: Duration::from_secs(20),
-        ..ConnectOptions::default()
-    }
-}
-
-/// The in-process engine the tool's server runs (max_episode_steps 50).
-fn reference(n: usize) -> Engine<LaneKeeping> {
-    let mut cfg = TaskConfig::default();
-    cfg.max_episode_steps = 50;
-    let task = Arc::new(LaneKeeping::new(cfg).unwrap());
-    let mut ec = EngineConfig::new(n);
-    ec.autoreset = AutoresetMode::NextStep;
-    ec.num_threads = Some(1);
-    Engine::new(task, &ec).unwrap()
-}
-
-fn bits(x: &[f32]) -> Vec<u32> {
-    x.iter().map(|v| v.to_bits()).collect()
+/// The in-process engine the tool's server runs, next_step mode.
+fn reference(n: usize) -> carpool_batch::Engine<carpool_env::LaneKeeping> {
+    common::reference(n, AutoresetMode::NextStep)
 }
 
 fn remote(r: Result<(ResponseHeader, Vec<u8>), ShmError>) -> (Status, String) {

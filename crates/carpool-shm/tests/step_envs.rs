@@ -4,41 +4,11 @@
 
 mod common;
 
-use std::sync::Arc;
-use std::time::Duration;
-
-use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds, StepBuffers};
-use carpool_env::{LaneKeeping, TaskConfig};
+use carpool_batch::{AutoresetMode, Engine, Seeds, StepBuffers};
+use carpool_env::LaneKeeping;
 use carpool_shm::protocol::*;
-use carpool_shm::{Client, ConnectOptions, ShmError};
-use common::{Proc, unique};
-
-fn opts() -> ConnectOptions {
-    ConnectOptions {
-        connect_timeout: Duration::from_secs(10),
-        reply_timeout: Duration::from_secs(10),
-        ..ConnectOptions::default()
-    }
-}
-
-/// The in-process engine the tool's server runs (max_episode_steps 50).
-fn reference(n: usize, mode: AutoresetMode) -> Engine<LaneKeeping> {
-    let mut cfg = TaskConfig::default();
-    cfg.max_episode_steps = 50;
-    let task = Arc::new(LaneKeeping::new(cfg).unwrap());
-    let mut ec = EngineConfig::new(n);
-    ec.autoreset = mode;
-    ec.num_threads = Some(1);
-    Engine::new(task, &ec).unwrap()
-}
-
-fn actions(n: usize, t: usize) -> Vec<f32> {
-    (0..n).map(|i| 0.3 * (((i * 7 + t * 3) % 11) as f32 / 5.0 - 1.0)).collect()
-}
-
-fn bits(x: &[f32]) -> Vec<u32> {
-    x.iter().map(|v| v.to_bits()).collect()
-}
+use carpool_shm::{Client, ShmError};
+use common::{Proc, actions, bits, opts, reference, unique};
 
 /// Whole-batch outputs of one reference step.
 struct Outputs {

@@ -1,11 +1,16 @@
-//! Test helpers: a server (or client) child process killed on drop, unique names.
+//! Test helpers: a server (or client) child process killed on drop, unique names, the
+//! in-process reference engine, client options, actions and bit views.
 
 #![allow(dead_code)]
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
+use std::sync::{Arc, mpsc};
 use std::time::Duration;
+
+use carpool_batch::{AutoresetMode, Engine, EngineConfig};
+use carpool_env::{LaneKeeping, TaskConfig};
+use carpool_shm::ConnectOptions;
 
 pub const TOOL: &str = env!("CARGO_BIN_EXE_carpool-shm-tool");
 
@@ -95,4 +100,34 @@ impl Drop for Proc {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// Client options with bounded waits (a reply later than 20 s fails the test).
+pub fn opts() -> ConnectOptions {
+    ConnectOptions {
+        connect_timeout: Duration::from_secs(10),
+        reply_timeout: Duration::from_secs(20),
+        ..ConnectOptions::default()
+    }
+}
+
+/// The in-process engine the tool's server runs (max_episode_steps 50), on one thread.
+pub fn reference(n: usize, mode: AutoresetMode) -> Engine<LaneKeeping> {
+    let mut cfg = TaskConfig::default();
+    cfg.max_episode_steps = 50;
+    let task = Arc::new(LaneKeeping::new(cfg).unwrap());
+    let mut ec = EngineConfig::new(n);
+    ec.autoreset = mode;
+    ec.num_threads = Some(1);
+    Engine::new(task, &ec).unwrap()
+}
+
+/// Actions of step `t`: every env its own, in [-0.3, 0.3].
+pub fn actions(n: usize, t: usize) -> Vec<f32> {
+    (0..n).map(|i| 0.3 * (((i * 7 + t * 3) % 11) as f32 / 5.0 - 1.0)).collect()
+}
+
+/// The bits of `x`, for exact comparisons.
+pub fn bits(x: &[f32]) -> Vec<u32> {
+    x.iter().map(|v| v.to_bits()).collect()
 }

@@ -32,6 +32,7 @@ from carpool._shm_errors import (
     ShmVersionError,
     remote_error,
 )
+from carpool._shm_services import node_alive, open_services
 from carpool._shm_steps import RangeSteps
 from carpool.errors import ClosedError, InputError, InputTypeError
 
@@ -54,10 +55,6 @@ _IOX_ERRORS = (
 def _new_session_id() -> int:
     """A random nonzero 64-bit session id."""
     return secrets.randbits(64) or 1
-
-
-def _sname(name: str) -> Any:
-    return iox2.ServiceName.new(name)
 
 
 def _text(s: Any, h: Any) -> str:
@@ -117,7 +114,7 @@ class ShmCore:
         )
         t0 = time.monotonic()
         while True:
-            opened = self._try_open(names)
+            opened = open_services(self._node, names)
             if opened is not None:
                 break
             if time.monotonic() - t0 >= timeout_s:
@@ -200,39 +197,9 @@ class ShmCore:
         self._step_values = n * self._ad
 
     # ------------------------------------------------------------- plumbing
-    def _try_open(self, names: dict[str, str]) -> tuple[Any, Any, Any, Any] | None:
-        try:
-            to_server = self._node.service_builder(_sname(names["to_server"])).event().open()
-            to_client = self._node.service_builder(_sname(names["to_client"])).event().open()
-            req = (
-                self._node.service_builder(_sname(names["request"]))
-                .publish_subscribe(iox2.Slice[L.Block64])
-                .user_header(L.RequestHeader)
-                .open()
-            )
-            resp = (
-                self._node.service_builder(_sname(names["response"]))
-                .publish_subscribe(iox2.Slice[L.Block64])
-                .user_header(L.ResponseHeader)
-                .open()
-            )
-        except Exception:  # noqa: BLE001 -- not there yet (any open error): retry until the timeout
-            return None
-        ready = (
-            to_server.dynamic_config.number_of_listeners >= 1
-            and req.dynamic_config.number_of_subscribers >= 1
-            and resp.dynamic_config.number_of_publishers >= 1
-        )
-        return (req, resp, to_server, to_client) if ready else None
-
     def server_alive(self) -> bool:
         """Whether the server's iceoryx2 node is alive."""
-        if self._server_node is None:
-            return True
-        for s in iox2.Node.list(iox2.ServiceType.Ipc, iox2.config.global_config()):
-            if isinstance(s, iox2.NodeState.Alive) and s._0.id.value == self._server_node:
-                return True
-        return False
+        return self._server_node is None or node_alive(self._server_node)
 
     def _check_open(self) -> None:
         if self.closed:

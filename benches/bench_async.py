@@ -173,16 +173,16 @@ def main() -> None:
             served = stack.enter_context(shm_server(n, t))
             loops[f"shm sync, server {t} threads"] = lambda: sync_loop(served, a.steps, policy)
             loops[f"shm async 2 halves, server {t} threads"] = lambda: async_loop(served, n, a.steps, policy)
-        run_all(a, loops, policy_is_mlp=a.sleep_us is None)
+        run_all(a, loops)
 
 
-def run_all(a: argparse.Namespace, loops: dict[str, Callable[[], float]], policy_is_mlp: bool) -> None:
+def run_all(a: argparse.Namespace, loops: dict[str, Callable[[], float]]) -> None:
     """Runs ``loops`` alternating, ``a.repeats`` times per torch thread count; prints
     and (``a.json``) writes the medians and the ratios to the first loop."""
     import torch
 
     results: dict[str, Any] = {}
-    for torch_threads in a.torch_threads if policy_is_mlp else [1]:
+    for torch_threads in a.torch_threads if a.sleep_us is None else [1]:
         torch.set_num_threads(torch_threads)
         runs: dict[str, list[float]] = {name: [] for name in loops}
         for _ in range(a.repeats):  # alternate the loops, so drifts in the machine's load hit all

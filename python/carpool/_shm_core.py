@@ -231,8 +231,8 @@ class ShmCore:
     def _send(self, command: int, flags: int, blocks: int, fill: Any, **fields: int) -> tuple[int, int]:
         """Sends one request (after receiving the step-envs replies still due: its wait
         would drop them as strays); returns its (session, seq)."""
-        self._check_open()
-        self._ranges.wait()
+        if not self.closed:
+            self._ranges.wait()
         return self._post(command, flags, blocks, fill, **fields)
 
     def _post(self, command: int, flags: int, blocks: int, fill: Any, **fields: int) -> tuple[int, int]:
@@ -528,7 +528,6 @@ class ShmCore:
     def submit_step(self, actions: F32, first_env: int, env_count: int, /) -> int:
         """Sends the step of envs ``[first_env, first_env + env_count)`` (actions float32
         (env_count, A)); its ticket, at once (:meth:`carpool._shm_steps.RangeSteps.submit`)."""
-        self._check_open()
         return self._ranges.submit(actions, first_env, env_count)
 
     def collect_step(

@@ -26,7 +26,6 @@ import numpy as np
 import numpy.typing as npt
 
 from carpool import _shm_layout as L
-from carpool._async_steps import SIMD_BLOCK
 from carpool._shm_errors import REPLY_ERRORS, ShmProtocolError
 from carpool._vector_infos import StepOutputs
 from carpool.errors import InputError, InputTypeError, StateError
@@ -81,20 +80,18 @@ class RangeSteps:
         """Sends the step of envs ``[first_env, first_env + env_count)`` with ``actions``
         (float32 (env_count, A), C order); returns its ticket at once (after receiving
         the oldest reply, when ``MAX_IN_FLIGHT`` are in flight). ``InputError`` /
-        ``InputTypeError`` for a bad range or array, nothing sent."""
+        ``InputTypeError`` for a bad array, nothing sent. The range is the server's to
+        check (the engine's one rule, whole SIMD blocks): a bad one is a bad-request,
+        raised by :meth:`collect`."""
         c = self._core
-        n, ad = c.num_envs, len(c.action_names)
+        ad = len(c.action_names)
         first, count = int(first_env), int(env_count)
-        end = first + count
-        if count < 1 or first < 0 or end > n or first % SIMD_BLOCK or (end % SIMD_BLOCK and end != n):
-            raise InputError(
-                f"env range {first}..{end} of a server of {n} envs must be non-empty, start at a multiple of "
-                f"{SIMD_BLOCK} (a SIMD block) and end at one or at num_envs"
-            )
         if not isinstance(actions, np.ndarray) or actions.dtype != np.float32:
             raise InputTypeError(f"actions must be a float32 numpy array, got {type(actions).__name__}")
         if actions.shape != (count, ad):
-            raise InputError(f"actions must have shape ({count}, {ad}) for envs {first}..{end}, got {actions.shape}")
+            raise InputError(
+                f"actions must have shape ({count}, {ad}) for envs {first}..{first + count}, got {actions.shape}"
+            )
         if len(self._sent) >= L.MAX_IN_FLIGHT:
             self._receive_oldest(None)
         data = np.ascontiguousarray(actions)

@@ -97,6 +97,9 @@ pub struct Engine<T: BlockTask> {
     zeroed_actions: Vec<f32>,
     /// Set by a panic inside a parallel section; see the module docs.
     poison: Option<Poison>,
+    /// Whether every env has been reset since the engine was made (or since
+    /// [`Engine::require_reset`]): steps are refused until then.
+    reset_done: bool,
 }
 
 /// What poisoned the engine, and which envs have not been reset since.
@@ -186,6 +189,7 @@ impl<T: BlockTask> Engine<T> {
             num_threads,
             pool,
             poison: None,
+            reset_done: false,
             task,
         })
     }
@@ -258,10 +262,24 @@ impl<T: BlockTask> Engine<T> {
         BatchError::Panicked { op, message }
     }
 
+    /// Whether every env has been reset (steps are refused before; see
+    /// [`Engine::require_reset`]).
+    pub fn is_reset(&self) -> bool {
+        self.reset_done
+    }
+
+    /// Makes the next step wait for a reset of every env again, as for a new engine: what
+    /// a server does when a new client's session opens (each client starts its own
+    /// episodes, as a new in-process env does).
+    pub fn require_reset(&mut self) {
+        self.reset_done = false;
+    }
+
     /// Resets the envs selected by `mask` (all when `None`), writing their first
     /// observations into their rows of `obs` (`N × obs_dim`; other rows untouched).
-    /// Also the way out of a poisoned state: once every env has been reset, the engine
-    /// steps again.
+    /// The first reset (of a new engine, or after [`Engine::require_reset`]) must reset
+    /// every env. Also the way out of a poisoned state: once every env has been reset,
+    /// the engine steps again.
     pub fn reset(&mut self, seeds: Seeds<'_>, mask: Option<&[bool]>, obs: &mut [f32]) -> Result<(), BatchError> {
         let n = self.num_envs;
         let od = self.spec().obs_dim();
@@ -270,6 +288,14 @@ impl<T: BlockTask> Engine<T> {
             && m.len() != n
         {
             return Err(BatchError::PerEnvLength { name: "reset_mask", expected: n, got: m.len() });
+        }
+        if !self.reset_done
+            && let Some(m) = mask
+        {
+            let unreset = m.iter().filter(|&&b| !b).count();
+            if unreset > 0 {
+                return Err(BatchError::FirstResetMasked { unreset, num_envs: n });
+            }
         }
         if let Seeds::PerEnv(s) = seeds
             && s.len() != n
@@ -304,6 +330,7 @@ impl<T: BlockTask> Engine<T> {
                 self.poison = None;
             }
         }
+        self.reset_done = true;
         Ok(())
     }
 
@@ -323,6 +350,9 @@ impl<T: BlockTask> Engine<T> {
     /// nothing.
     pub fn step_envs(&mut self, envs: Range<usize>, actions: &[f32], out: StepBuffers<'_>) -> Result<(), BatchError> {
         self.refuse_if_poisoned("step")?;
+        if !self.reset_done {
+            return Err(BatchError::NotReset { op: "step" });
+        }
         check_env_range(self.num_envs, &envs)?;
         let n = envs.len();
         let spec = self.task.spec();
@@ -389,6 +419,9 @@ impl<T: BlockTask> Engine<T> {
     /// reward, no resets): the baseline the full step is compared with.
     pub fn integrate_only(&mut self) -> Result<(), BatchError> {
         self.refuse_if_poisoned("integrate_only")?;
+        if !self.reset_done {
+            return Err(BatchError::NotReset { op: "integrate_only" });
+        }
         let task = &*self.task;
         let simd = self.simd;
         let ran = run_shards(&mut self.pool, self.state.parts(), self.chunk_blocks, |_, shard| {

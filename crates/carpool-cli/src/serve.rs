@@ -110,8 +110,8 @@ pub fn run(args: Args) -> Result<(), CliError> {
     drop(server);
     if !args.quiet {
         eprintln!(
-            "carpool serve: stopped `{service}` after {} requests ({} errors, {} undelivered replies) in {} sessions; services removed",
-            stats.requests, stats.errors, stats.undelivered, stats.sessions
+            "carpool serve: stopped `{service}` after {} requests ({} errors, {} undelivered replies, {} requests or replies of clients that had left) in {} sessions; services removed",
+            stats.requests, stats.errors, stats.undelivered, stats.departed, stats.sessions
         );
     }
     Ok(())

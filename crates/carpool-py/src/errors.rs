@@ -227,6 +227,7 @@ fn batch_kind(e: &BatchError) -> ErrorKind {
         | BatchError::PerEnvLength { .. }
         | BatchError::EnvRange { .. } => ErrorKind::Input,
         BatchError::InvalidSetting { .. } => ErrorKind::Config,
+        BatchError::NotReset { .. } | BatchError::FirstResetMasked { .. } => ErrorKind::State,
         BatchError::ThreadPool(_) | BatchError::Panicked { .. } | BatchError::Poisoned { .. } => ErrorKind::Internal,
     }
 }

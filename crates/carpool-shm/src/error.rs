@@ -34,6 +34,23 @@ pub enum ShmError {
         /// The name.
         service: String,
     },
+    /// The server's services are full of attached processes (its node limit): other
+    /// clients, connected or still trying, hold every place.
+    #[error(
+        "the carpool server on `{service}` has reached its limit of {max_nodes} attached processes (the server \
+         and clients that opened its services, connected or still trying; a crashed one counts until it is \
+         cleaned up): close the other clients of `{service}` or start another server"
+    )]
+    NodeLimit {
+        /// The name.
+        service: String,
+        /// The limit (the server's, `limits::NODES`).
+        max_nodes: usize,
+    },
+    /// The client refused a request's values before sending them, by the engine's own
+    /// rule (a non-finite action, a bad range or length): the server never saw it.
+    #[error(transparent)]
+    Rejected(#[from] carpool_batch::BatchError),
     /// The server process died (or left) while this client waited.
     #[error("the carpool server on `{service}` died or went away while this client waited for its reply to {command}")]
     ServerDied {

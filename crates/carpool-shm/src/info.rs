@@ -1,6 +1,7 @@
 //! The get-spec reply: what a client needs to know about a server, as JSON.
 
 use carpool_env::EnvSpec;
+use carpool_env::config::NonFiniteAction;
 use serde::{Deserialize, Serialize};
 
 use crate::protocol::{PROTOCOL_VERSION, ResetLayout, StepLayout, header_layout_json};
@@ -46,6 +47,10 @@ pub struct ServerInfo {
     pub max_episode_steps: u32,
     /// Control period, s.
     pub dt_s: f64,
+    /// What the engine does with a non-finite action (`"error"`: refuses the step;
+    /// `"zero"`: steps with 0 in its place): clients check actions by this rule before
+    /// they send, so that a bad action is refused where it is given, as in process.
+    pub non_finite_actions: NonFiniteAction,
     /// Names of the columns of get-params.
     pub param_names: Vec<String>,
     /// [`StepLayout::to_json`] for this server.
@@ -68,6 +73,7 @@ impl ServerInfo {
         num_envs: usize,
         num_threads: usize,
         autoreset: &str,
+        non_finite_actions: NonFiniteAction,
         param_names: &[&str],
     ) -> Self {
         let final_obs = autoreset == "same_step";
@@ -89,6 +95,7 @@ impl ServerInfo {
             reward_terms: spec.reward_terms.clone(),
             max_episode_steps: spec.max_episode_steps,
             dt_s: spec.dt_s,
+            non_finite_actions,
             param_names: param_names.iter().map(|s| (*s).to_owned()).collect(),
             layout: StepLayout::new(num_envs, spec.obs_dim(), spec.n_terms(), final_obs).to_json(),
             reset_layout: ResetLayout::new(num_envs).to_json(),
@@ -117,6 +124,7 @@ impl ServerInfo {
             reward_terms: vec![],
             max_episode_steps: 0,
             dt_s: 0.0,
+            non_finite_actions: NonFiniteAction::Error,
             param_names: vec![],
             layout: serde_json::Value::Null,
             reset_layout: serde_json::Value::Null,

@@ -30,7 +30,11 @@ use iceoryx2::prelude::*;
 /// does not use must be 0), [`Status::SessionMismatch`], no silent overflow.
 /// 3: [`Command::StepEnvs`] (a step of a range of envs) and its `first_env`/`env_count`
 /// header fields, in place of the `reserved` word.
-pub const PROTOCOL_VERSION: u32 = 3;
+/// 4: [`Status::NotReset`] (a step before the session's first reset of every env is
+/// refused, as in process); get-spec carries `non_finite_actions` (clients check actions
+/// by the engine's rule before sending); a request of a client that has left is not run
+/// and its reply is never sent to the next client.
+pub const PROTOCOL_VERSION: u32 = 4;
 /// First field of every header: `"CPL1"` little-endian.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"CPL1");
 /// Alignment (and size) of one payload element, bytes.
@@ -193,6 +197,10 @@ pub enum Status {
     /// The request's session is not the server's current one (none is open, or a later
     /// get-spec opened another); nothing was done. A session begins with get-spec.
     SessionMismatch = 5,
+    /// The engine's state does not allow the request: a step (or step-envs) before the
+    /// session's first reset of every env, or a masked first reset; nothing changed. The
+    /// in-process engine's own rule (`StateError` in Python).
+    NotReset = 6,
 }
 
 impl Status {
@@ -205,6 +213,7 @@ impl Status {
             3 => Self::InvalidInput,
             4 => Self::Internal,
             5 => Self::SessionMismatch,
+            6 => Self::NotReset,
             _ => return None,
         })
     }
@@ -217,6 +226,7 @@ impl Status {
             Self::InvalidInput => "invalid-input",
             Self::Internal => "internal",
             Self::SessionMismatch => "session-mismatch",
+            Self::NotReset => "not-reset",
         }
     }
 }

@@ -14,6 +14,11 @@
 //!   it is restarted; get-spec and close still work.
 //! * It never blocks on a client: replies to a client whose queue is full are not
 //!   delivered (counted in [`ServeStats::undelivered`] and logged), never waited for.
+//! * A request whose client has left (its ports are gone: it exited, or was killed and
+//!   cleaned up) is not run, and no reply is ever sent for a client that has left
+//!   ([`ServeStats::departed`]): the next client's queue holds its own replies only.
+//! * A session starts un-reset ([`Engine::require_reset`]): its steps are refused with
+//!   [`Status::NotReset`] until it resets every env, as a new in-process env.
 
 use std::mem::MaybeUninit;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -23,6 +28,7 @@ use std::time::{Duration, Instant};
 
 use carpool_batch::{AutoresetMode, Engine, Seeds, StepBuffers};
 use carpool_env::BlockTask;
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::listener::{Listener, ListenerCreateError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -30,6 +36,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut::SampleMut;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
 use crate::check::{Expect, Reject, check, reset_request, step_range};
 use crate::error::{ShmError, ipc};
@@ -78,6 +85,8 @@ pub struct ServeStats {
     pub sessions: u64,
     /// Replies iceoryx2 could not deliver (the client's queue was full or it was gone).
     pub undelivered: u64,
+    /// Requests dropped unanswered, or replies not sent, because their client had left.
+    pub departed: u64,
 }
 
 type Ipc = ipc::Service;
@@ -90,12 +99,17 @@ pub struct Server<T: BlockTask> {
     info_json: Vec<u8>,
     layout: StepLayout,
     node: Node<Ipc>,
+    /// The services themselves: who is attached to them (a request's client, by node).
+    request_service: PubSubFactory<Ipc, [Block64], RequestHeader>,
+    response_service: PubSubFactory<Ipc, [Block64], ResponseHeader>,
     requests: Subscriber<Ipc, [Block64], RequestHeader>,
     responses: Publisher<Ipc, [Block64], ResponseHeader>,
     listener: Listener<Ipc>,
     notifier: Notifier<Ipc>,
     poisoned: Option<String>,
     session: Option<u64>,
+    /// The publisher of the request being served: its reply goes to that client only.
+    requester: Option<UniquePublisherId>,
     stop: Arc<AtomicBool>,
     stats: ServeStats,
 }
@@ -214,6 +228,7 @@ impl<T: BlockTask> Server<T> {
             engine.num_envs(),
             engine.num_threads(),
             autoreset.name(),
+            engine.non_finite_policy(),
             engine.task().param_names(),
         );
         info.config_toml = cfg.config_toml.clone();
@@ -242,12 +257,15 @@ impl<T: BlockTask> Server<T> {
             info_json,
             layout,
             node,
+            request_service,
+            response_service,
             requests,
             responses,
             listener,
             notifier,
             poisoned: None,
             session: None,
+            requester: None,
             stop: Arc::new(AtomicBool::new(false)),
             stats: ServeStats::default(),
         })
@@ -371,8 +389,38 @@ impl<T: BlockTask> Server<T> {
         }
     }
 
-    /// Sends a filled reply; counts (and logs) one iceoryx2 could not deliver.
+    /// Whether the client that published through `publisher` is still attached: its
+    /// publisher on `NAME/request` exists and its node has a subscriber on
+    /// `NAME/response` (a client's ports come and go together).
+    fn client_present(&self, publisher: UniquePublisherId) -> bool {
+        let mut node = None;
+        self.request_service.dynamic_config().list_publishers(|p| {
+            if p.publisher_id == publisher {
+                node = Some(p.node_id);
+                return CallbackProgression::Stop;
+            }
+            CallbackProgression::Continue
+        });
+        let Some(node) = node else { return false };
+        let mut present = false;
+        self.response_service.dynamic_config().list_subscribers(|s| {
+            present = s.node_id == node;
+            if present { CallbackProgression::Stop } else { CallbackProgression::Continue }
+        });
+        present
+    }
+
+    /// Sends a filled reply to the client of the request being served; counts (and logs)
+    /// one iceoryx2 could not deliver. A reply whose client has left is not sent: it would
+    /// land in the next client's queue.
     fn send(&mut self, req: &RequestHeader, sample: SampleMut<Ipc, [Block64], ResponseHeader>) -> Result<(), Reject> {
+        if let Some(p) = self.requester
+            && !self.client_present(p)
+        {
+            self.stats.departed += 1;
+            self.log(&format!("reply to seq {} of session {:#x} not sent: its client has left", req.seq, req.session));
+            return Ok(());
+        }
         match sample.send() {
             Ok(0) => {
                 self.stats.undelivered += 1;
@@ -413,6 +461,17 @@ impl<T: BlockTask> Server<T> {
     fn handle(&mut self, sample: Sample<Ipc, [Block64], RequestHeader>) {
         self.stats.requests += 1;
         let req = *sample.user_header();
+        let publisher = sample.header().publisher_id();
+        self.requester = Some(publisher);
+        if !self.client_present(publisher) {
+            // Its client left with it queued: nothing to run, nobody to answer.
+            self.stats.departed += 1;
+            if self.session == Some(req.session) {
+                self.session = None;
+                self.log(&format!("session {:#x} ended: its client left", req.session));
+            }
+            return;
+        }
         let payload = as_bytes(sample.payload());
         let expect = Expect {
             num_envs: self.engine.num_envs(),
@@ -444,6 +503,8 @@ impl<T: BlockTask> Server<T> {
                     }
                     self.session = Some(req.session);
                     self.stats.sessions += 1;
+                    // Each client starts its own episodes, as a new in-process env does.
+                    self.engine.require_reset();
                 }
                 let json = std::mem::take(&mut self.info_json);
                 let r = self.reply(req, blocks_for(json.len()), |bytes| {
@@ -456,6 +517,7 @@ impl<T: BlockTask> Server<T> {
             Command::Close => {
                 self.stats.closes += 1;
                 self.session = None;
+                self.engine.require_reset();
                 self.log(&format!("session {:#x} closed", req.session));
                 self.reply(req, 1, |_| Ok(0))
             }
@@ -491,6 +553,9 @@ impl<T: BlockTask> Server<T> {
                 self.poisoned = Some(msg.clone());
                 Err(Reject(Status::Internal, msg))
             }
+            Ok(Err(
+                e @ (carpool_batch::BatchError::NotReset { .. } | carpool_batch::BatchError::FirstResetMasked { .. }),
+            )) => Err(Reject(Status::NotReset, e.to_string())),
             Ok(Err(e)) => Err(Reject(Status::InvalidInput, e.to_string())),
             Err(p) => {
                 let msg = format!("engine panicked in {what}: {}", panic_text(&*p));

@@ -90,9 +90,19 @@ fn requests_of_another_session_change_nothing() {
         }
         other => panic!("expected session-mismatch, got {other:?}"),
     }
-    // Its own get-spec takes the session back; the state is the reference's.
+    // Its own get-spec takes the session back, as a new session: un-reset, as a new
+    // in-process env (a step is refused until a reset of every env); then the state is
+    // the reference's.
     let h = c.header(Command::GetSpec, 0);
     c.raw_request(h, &[]).unwrap();
+    match c.step(&[0.0; 8]) {
+        Err(ShmError::Remote { status: Status::NotReset, message, .. }) => {
+            assert!(message.contains("reset()"), "{message}")
+        }
+        other => panic!("expected not-reset, got {other:?}"),
+    }
+    c.reset(Seeds::Base(2), None).unwrap();
+    e.reset(Seeds::Base(2), None, &mut obs).unwrap();
     let mut a = vec![0.0f32; n];
     let (mut rew, mut te, mut tr) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
     for t in 0..3 {

@@ -188,15 +188,22 @@ fn bad_input_gets_error_replies_and_changes_nothing() {
     let (s, m) = remote(c.raw_request(h, &p));
     assert_eq!(s, Status::BadRequest);
     assert!(m.contains("entry 2 is 7"), "{m}");
-    // Non-finite action: the engine's message names env and value.
+    // Non-finite action: the client refuses it by the engine's rule before sending, and
+    // the server refuses one sent raw; both with the engine's message (env and value).
     let mut a = actions(n, 0);
     a[5] = f32::NAN;
     match c.step(&a) {
-        Err(ShmError::Remote { status: Status::InvalidInput, message, .. }) => {
-            assert!(message.contains("NaN") && message.contains("env 5"), "{message}")
+        Err(e @ ShmError::Rejected(carpool_batch::BatchError::NonFiniteAction { env: 5, .. })) => {
+            assert!(e.to_string().contains("NaN") && e.to_string().contains("env 5"), "{e}")
         }
-        other => panic!("expected invalid input, got {other:?}"),
+        other => panic!("expected the client's refusal, got {other:?}"),
     }
+    let mut h = c.header(Command::Step, 0);
+    h.n_values = n as u64;
+    let nan_actions: Vec<u8> = a.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let (s, m) = remote(c.raw_request(h, &nan_actions));
+    assert_eq!(s, Status::InvalidInput);
+    assert!(m.contains("NaN") && m.contains("env 5"), "{m}");
     // State untouched: the next steps equal the reference that saw none of the above.
     let (mut rew, mut term, mut trunc) = (vec![0.0f32; n], vec![false; n], vec![false; n]);
     for t in 0..5 {

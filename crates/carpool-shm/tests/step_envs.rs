@@ -144,7 +144,7 @@ fn bad_ranges_and_misuse_are_refused_and_change_nothing() {
     // Refused by the client, nothing sent: not on a block, past N, empty, ragged.
     for (first, count, why) in [(4, 8, "multiple of 8"), (16, 16, "within"), (8, 0, "positive whole number")] {
         let err = c.send_step_envs(first, &vec![0.0; count]).unwrap_err();
-        assert!(matches!(&err, ShmError::Protocol(m) if m.contains(why)), "{first}+{count}: {err}");
+        assert!(err.to_string().contains(why), "{first}+{count}: {err}");
     }
     assert_eq!(c.step_envs_in_flight(), 0);
     // Refused by the server (a raw request past the client's checks): bad-request, named.
@@ -161,37 +161,40 @@ fn bad_ranges_and_misuse_are_refused_and_change_nothing() {
     let err = c.raw_request(h, &[0u8; 96]).unwrap_err();
     assert!(matches!(&err, ShmError::Remote { message, .. } if message.contains("carries 24 action values")), "{err}");
 
-    // Two in flight at most; no other request meanwhile.
+    // More than two outstanding, and another request meanwhile: the replies in the way
+    // are received into copies first and handed out in order (docs/shm-protocol.md §8).
     let zeros = vec![0.0f32; 8];
-    c.send_step_envs(0, &zeros).unwrap();
-    c.send_step_envs(8, &zeros).unwrap();
-    let err = c.send_step_envs(16, &zeros).unwrap_err();
-    assert!(matches!(&err, ShmError::Protocol(m) if m.contains("at most 2")), "{err}");
-    let err = c.params().unwrap_err();
-    assert!(matches!(&err, ShmError::Protocol(m) if m.contains("get-params while 2 step-envs")), "{err}");
-    c.recv_step_envs().unwrap();
-    c.recv_step_envs().unwrap();
+    let seqs: Vec<u64> = (0..3).map(|g| c.send_step_envs(8 * g, &zeros).unwrap()).collect();
+    assert_eq!(c.step_envs_in_flight(), 3);
+    assert_eq!(c.next_step_envs_seq(), Some(seqs[0]));
+    let params = c.params().unwrap();
+    assert_eq!(params.len(), n * c.info().param_names.len());
+    let a = vec![0.0f32; n];
+    let want = step_reference(&mut e, &a, false);
+    for g in 0..3 {
+        let (envs, v) = c.recv_step_envs().unwrap();
+        assert_eq!(envs, 8 * g..8 * g + 8);
+        assert_eq!(bits(v.obs), bits(&want.obs[envs.start * od..envs.end * od]), "group {g}");
+    }
     let err = c.recv_step_envs().unwrap_err();
     assert!(matches!(&err, ShmError::Protocol(m) if m.contains("no step-envs request in flight")), "{err}");
-    c.send_step_envs(16, &zeros).unwrap();
-    c.recv_step_envs().unwrap();
-    let a = vec![0.0f32; n];
-    step_reference(&mut e, &a, false);
 
-    // A NaN action: the server rejects that step (the engine's message, naming the env)
-    // and steps nothing of it; the other request in flight is served.
+    // A NaN action: the client refuses it by the engine's rule (nothing sent), and the
+    // server refuses one sent raw (the engine's message, naming the env), stepping nothing.
     let mut bad = vec![0.1f32; 8];
     bad[3] = f32::NAN;
-    c.send_step_envs(8, &bad).unwrap();
-    c.send_step_envs(0, &zeros).unwrap();
-    let err = c.recv_step_envs().unwrap_err();
+    let err = c.send_step_envs(8, &bad).unwrap_err();
+    assert!(matches!(&err, ShmError::Rejected(carpool_batch::BatchError::NonFiniteAction { env: 11, .. })), "{err}");
+    assert_eq!(c.step_envs_in_flight(), 0);
+    let mut h = c.header(Command::StepEnvs, 0);
+    (h.first_env, h.env_count, h.n_values) = (8, 8, 8);
+    let raw: Vec<u8> = bad.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let err = c.raw_request(h, &raw).unwrap_err();
     assert!(
         matches!(&err, ShmError::Remote { status: Status::InvalidInput, message, .. } if message.contains("env 11")),
         "{err}"
     );
-    let (envs, v) = c.recv_step_envs().unwrap();
-    assert_eq!(envs, 0..8);
-    let a = vec![0.0f32; n];
+    let v = c.step_envs(0, &zeros).unwrap();
     let want = step_reference(&mut e, &a, false);
     assert_eq!(bits(v.obs), bits(&want.obs[..8 * od]));
     // Envs 8..24 were not stepped by the rejected request: stepping them now matches the

@@ -1,11 +1,11 @@
-//! The client's commands: reset, step (all N envs, or a range with up to
-//! [`limits::MAX_IN_FLIGHT`] in flight), get-params; each reply read in place.
+//! The client's commands: reset, step (all N envs, or a range with step-envs requests in
+//! flight), get-params; each reply read in place.
 
 use std::ops::Range;
 
-use carpool_batch::Seeds;
+use carpool_batch::{Seeds, check_step_actions};
 
-use super::Client;
+use super::{Client, Current, InFlight};
 use crate::error::ShmError;
 use crate::protocol::*;
 
@@ -72,42 +72,32 @@ impl Client {
                 }
             }
         })?;
-        let s = self.last.as_ref().expect("reply kept");
         // SAFETY: obs at 0 of the reset reply, n·od f32.
-        Ok(unsafe { view::<f32>(as_bytes(s.payload()), self.layout.obs, n * self.layout.obs_dim) })
+        Ok(unsafe { view::<f32>(self.current_bytes(), self.layout.obs, n * self.layout.obs_dim) })
     }
 
-    /// Steps with `actions` (`N × action_dim`), copied into the request sample.
+    /// Steps with `actions` (`N × action_dim`, checked by the engine's rule: a non-finite
+    /// one is refused here under the `error` policy), copied into the request sample.
     pub fn step(&mut self, actions: &[f32]) -> Result<StepView<'_>, ShmError> {
-        let expected = self.info.num_envs * self.info.action_dim();
-        if actions.len() != expected {
-            return Err(ShmError::Protocol(format!(
-                "actions must have num_envs × action_dim = {expected} values, got {}",
-                actions.len()
-            )));
-        }
-        self.step_with(|a| a.copy_from_slice(actions))
-    }
-
-    /// Steps with actions written by `write` straight into the request sample.
-    pub fn step_with(&mut self, write: impl FnOnce(&mut [f32])) -> Result<StepView<'_>, ShmError> {
         let (n, ad) = (self.info.num_envs, self.info.action_dim());
+        check_step_actions(n, ad, self.info.non_finite_actions, 0..n, actions)?;
         let mut hdr = self.header(Command::Step, 0);
         hdr.n_values = (n * ad) as u64;
         self.roundtrip(hdr, step_request_bytes(n, ad) / ALIGN, |b| {
             // SAFETY: offset 0, aligned, n·ad f32 within the payload.
-            write(unsafe { view_mut::<f32>(b, 0, n * ad) })
+            unsafe { view_mut::<f32>(b, 0, n * ad) }.copy_from_slice(actions)
         })?;
-        self.last_step()
+        self.step_view(&self.layout)
     }
 
     /// Sends a step of envs `first_env..first_env + k` alone, `actions` holding their
-    /// `k × action_dim` values, without waiting for it: at most
-    /// [`limits::MAX_IN_FLIGHT`] may be in flight, and the server steps them in the order
-    /// sent. The range must be whole SIMD blocks (start at a multiple of 8, end at one or
-    /// at N), as for [`carpool_batch::Engine::step_envs`]. Receive the replies, oldest
-    /// first, with [`Client::recv_step_envs`]; no other request may be sent meanwhile.
-    /// Returns the request's seq.
+    /// `k × action_dim` values (checked by the engine's rule, as for [`Client::step`]),
+    /// without waiting for it. The range must be whole SIMD blocks (start at a multiple of
+    /// 8, end at one or at N), as for [`carpool_batch::Engine::step_envs`]. The server steps
+    /// them in the order sent; receive the replies, oldest first, with
+    /// [`Client::recv_step_envs`]. Any number may be outstanding: beyond
+    /// [`limits::MAX_IN_FLIGHT`] on the wire, the oldest reply is first received into a
+    /// copy (as any other request does with every reply due). Returns the request's seq.
     pub fn send_step_envs(&mut self, first_env: usize, actions: &[f32]) -> Result<u64, ShmError> {
         let (n, ad) = (self.info.num_envs, self.info.action_dim());
         if ad == 0 || actions.is_empty() || !actions.len().is_multiple_of(ad) {
@@ -117,13 +107,11 @@ impl Client {
             )));
         }
         let envs = first_env..first_env + actions.len() / ad;
-        carpool_batch::check_env_range(n, &envs).map_err(|e| ShmError::Protocol(format!("step-envs: {e}")))?;
-        if self.in_flight.len() >= limits::MAX_IN_FLIGHT {
-            return Err(ShmError::Protocol(format!(
-                "at most {} step-envs requests may be in flight; receive one first (recv_step_envs)",
-                limits::MAX_IN_FLIGHT
-            )));
+        check_step_actions(n, ad, self.info.non_finite_actions, envs.clone(), actions)?;
+        if self.closed {
+            return Err(ShmError::Closed { service: self.service.clone() });
         }
+        self.receive_in_flight(limits::MAX_IN_FLIGHT - 1)?;
         let mut hdr = self.header(Command::StepEnvs, 0);
         hdr.n_values = actions.len() as u64;
         // The range is within N, which is far below u32::MAX (the engine's memory).
@@ -133,30 +121,45 @@ impl Client {
             // SAFETY: offset 0, aligned, k·ad f32 within the payload.
             unsafe { view_mut::<f32>(b, 0, actions.len()) }.copy_from_slice(actions)
         })?;
-        self.in_flight.push_back(hdr);
+        self.in_flight.push_back(InFlight { hdr, received: None });
         Ok(hdr.seq)
     }
 
-    /// Step-envs requests sent and not yet received.
+    /// Step-envs requests sent and not yet handed out by [`Client::recv_step_envs`].
     pub fn step_envs_in_flight(&self) -> usize {
         self.in_flight.len()
     }
 
-    /// Waits for the reply of the oldest step-envs request in flight: its envs and their
-    /// outputs (rows of those envs alone). A request the server rejected is received as
-    /// its error; either way it is no longer in flight.
+    /// The seq of the oldest step-envs request not yet handed out (what the next
+    /// [`Client::recv_step_envs`] returns), if any.
+    pub fn next_step_envs_seq(&self) -> Option<u64> {
+        self.in_flight.front().map(|f| f.hdr.seq)
+    }
+
+    /// The reply of the oldest step-envs request not yet handed out (waiting for it if it
+    /// was not received early): its envs and their outputs (rows of those envs alone). A
+    /// request the server rejected is handed out as its error; either way it is no longer
+    /// outstanding.
     pub fn recv_step_envs(&mut self) -> Result<(Range<usize>, StepView<'_>), ShmError> {
-        let Some(hdr) = self.in_flight.pop_front() else {
+        let Some(f) = self.in_flight.pop_front() else {
             return Err(ShmError::Protocol("recv_step_envs with no step-envs request in flight".into()));
         };
-        self.last = None;
-        self.wait_reply(&hdr)?;
-        let rh = *self.last.as_ref().expect("reply kept").user_header();
-        if (rh.first_env, rh.env_count) != (hdr.first_env, hdr.env_count) {
-            return Err(ShmError::Protocol(format!(
-                "the reply to step-envs seq {} is for envs {}+{}, the request for {}+{}",
-                hdr.seq, rh.first_env, rh.env_count, hdr.first_env, hdr.env_count
-            )));
+        self.release_current();
+        let hdr = f.hdr;
+        match f.received {
+            Some(Ok(buf)) => self.current = Current::Copy(buf),
+            Some(Err(e)) => return Err(e),
+            None => {
+                let s = self.wait_reply(&hdr)?;
+                let rh = *s.user_header();
+                self.current = Current::Sample(s);
+                if (rh.first_env, rh.env_count) != (hdr.first_env, hdr.env_count) {
+                    return Err(ShmError::Protocol(format!(
+                        "the reply to step-envs seq {} is for envs {}+{}, the request for {}+{}",
+                        hdr.seq, rh.first_env, rh.env_count, hdr.first_env, hdr.env_count
+                    )));
+                }
+            }
         }
         let first = hdr.first_env as usize;
         let count = hdr.env_count as usize;
@@ -171,17 +174,11 @@ impl Client {
         Ok(self.recv_step_envs()?.1)
     }
 
-    /// The outputs of the last step reply.
-    fn last_step(&self) -> Result<StepView<'_>, ShmError> {
-        self.step_view(&self.layout)
-    }
-
     /// The outputs of the last reply, a step reply of layout `l` (a protocol error if
     /// the reply is shorter than the layout).
     fn step_view(&self, l: &StepLayout) -> Result<StepView<'_>, ShmError> {
         let n = l.num_envs;
-        let s = self.last.as_ref().expect("reply kept");
-        let b = as_bytes(s.payload());
+        let b = self.current_bytes();
         if b.len() < l.total_bytes {
             return Err(ShmError::Protocol(format!(
                 "a step reply of {} bytes, its layout for {n} envs needs {}",
@@ -209,8 +206,11 @@ impl Client {
         let count = self.info.num_envs * self.info.param_names.len();
         let hdr = self.header(Command::GetParams, 0);
         self.roundtrip(hdr, 1, |_| {})?;
-        let s = self.last.as_ref().expect("reply kept");
-        // SAFETY: f64 × count at offset 0 of the reply.
-        Ok(unsafe { view::<f64>(as_bytes(s.payload()), 0, count) }.to_vec())
+        let b = self.current_bytes();
+        if b.len() < count * 8 {
+            return Err(ShmError::Protocol(format!("a get-params reply of {} bytes, {count} f64 expected", b.len())));
+        }
+        // SAFETY: f64 × count at offset 0 of the reply (length checked).
+        Ok(unsafe { view::<f64>(b, 0, count) }.to_vec())
     }
 }

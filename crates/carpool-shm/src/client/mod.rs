@@ -1,11 +1,23 @@
-//! The Rust client: opens a server's services (it never creates them), one request at
-//! a time (or up to [`limits::MAX_IN_FLIGHT`] step-envs requests, answered in order),
-//! replies read in place from the received sample.
+//! The Rust client, the one client of every language: Rust programs use it directly,
+//! Python through the extension (`carpool._core.ShmClient`), C and C++ through
+//! `carpool-capi`. It opens a server's services (it never creates them), sends one request
+//! at a time or step-envs requests with up to [`limits::MAX_IN_FLIGHT`] on the wire, and
+//! reads replies in place from the received sample.
 //!
 //! Each connect picks a fresh random session id; a reply is taken only if it carries
 //! this session and the seq of the request waited for. Any other (a reply to a client
 //! that left with requests queued, or to an abandoned request of this one) is dropped and
 //! counted ([`Client::dropped_replies`]).
+//!
+//! Step-envs requests in flight (the protocol's one behaviour, docs/shm-protocol.md §8):
+//! any other request, and a step-envs send beyond [`limits::MAX_IN_FLIGHT`] on the wire,
+//! first receives the replies in the way (the oldest first) into copies of the client's
+//! own, which [`Client::recv_step_envs`] then hands out in order: nothing is dropped and
+//! no call is refused for it.
+//!
+//! Actions are checked here by the engine's own rule ([`carpool_batch::check_step_actions`]
+//! with the server's `non_finite_actions` policy) before they are sent, so a bad action is
+//! refused by the call that gives it, as in process.
 
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
@@ -17,6 +29,8 @@ use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+use iceoryx2::service::builder::event::EventOpenError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 
 mod commands;
 
@@ -27,7 +41,29 @@ use crate::info::ServerInfo;
 use crate::protocol::*;
 use crate::reply::{Verdict, new_session_id, verdict};
 
-type Ipc = ipc::Service;
+/// The client's service type: iceoryx2's inter-process services with thread-safe ports,
+/// so that a client may be moved between threads (a Python object, a C handle).
+type Ipc = ipc_threadsafe::Service;
+
+/// A received reply, copied out of its sample (64-byte aligned, as in the segment).
+type Copied = Vec<Block64>;
+
+/// The reply the client's last views point into.
+enum Current {
+    None,
+    /// Still in the shared-memory segment (zero copy).
+    Sample(Sample<Ipc, [Block64], ResponseHeader>),
+    /// A step-envs reply received early into a copy (see the module docs).
+    Copy(Copied),
+}
+
+/// A step-envs request sent and not yet handed out by [`Client::recv_step_envs`].
+struct InFlight {
+    hdr: RequestHeader,
+    /// Its reply, once received early (into a copy) because another request needed the
+    /// wire: the outputs, or the error the server answered with.
+    received: Option<Result<Copied, ShmError>>,
+}
 
 /// How a client connects and waits.
 #[derive(Debug, Clone)]
@@ -68,9 +104,11 @@ pub struct Client {
     session: u64,
     seq: u64,
     dropped: u64,
-    last: Option<Sample<Ipc, [Block64], ResponseHeader>>,
-    /// Step-envs requests sent and not yet received, oldest first.
-    in_flight: VecDeque<RequestHeader>,
+    current: Current,
+    /// Step-envs requests sent and not yet handed out, oldest first.
+    in_flight: VecDeque<InFlight>,
+    /// Buffers of earlier copies, reused (no allocation per step once warm).
+    spare: Vec<Copied>,
     opts: ConnectOptions,
     closed: bool,
 }
@@ -88,7 +126,7 @@ fn service_name(name: &str) -> Result<ServiceName, ShmError> {
 /// Whether the node with id `id` is alive.
 pub fn node_alive(id: u128) -> bool {
     let mut alive = false;
-    let _ = Node::<Ipc>::list(Config::global_config(), |s| {
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |s| {
         if let NodeState::Alive(v) = &s
             && v.id().value() == id
         {
@@ -117,28 +155,45 @@ impl Client {
             service_name(&names.response)?,
         );
         let t0 = Instant::now();
-        // Wait for the server's services and its ports on them.
+        let node_limit = || ShmError::NodeLimit { service: service.to_owned(), max_nodes: limits::NODES };
+        // Wait for the server's services and its ports on them. A service that exists but
+        // is full of nodes is not waited for: the limit is the server's, and named.
         let (request_service, response_service, to_server, to_client) = loop {
-            let opened = (|| {
-                let to_server = node.service_builder(&sn_to_server).event().open().ok()?;
-                let to_client = node.service_builder(&sn_to_client).event().open().ok()?;
-                let req = node
+            let event = |name: &ServiceName| match node.service_builder(name).event().open() {
+                Ok(s) => Ok(Some(s)),
+                Err(EventOpenError::ExceedsMaxNumberOfNodes) => Err(node_limit()),
+                Err(_) => Ok(None),
+            };
+            let pubsub_err = |e: PublishSubscribeOpenError| match e {
+                PublishSubscribeOpenError::ExceedsMaxNumberOfNodes => Err(node_limit()),
+                _ => Ok(None),
+            };
+            let opened = (|| -> Result<Option<_>, ShmError> {
+                let Some(to_server) = event(&sn_to_server)? else { return Ok(None) };
+                let Some(to_client) = event(&sn_to_client)? else { return Ok(None) };
+                let req = match node
                     .service_builder(&sn_request)
                     .publish_subscribe::<[Block64]>()
                     .user_header::<RequestHeader>()
                     .open()
-                    .ok()?;
-                let resp = node
+                {
+                    Ok(s) => s,
+                    Err(e) => return pubsub_err(e),
+                };
+                let resp = match node
                     .service_builder(&sn_response)
                     .publish_subscribe::<[Block64]>()
                     .user_header::<ResponseHeader>()
                     .open()
-                    .ok()?;
+                {
+                    Ok(s) => s,
+                    Err(e) => return pubsub_err(e),
+                };
                 let ready = to_server.dynamic_config().number_of_listeners() >= 1
                     && req.dynamic_config().number_of_subscribers() >= 1
                     && resp.dynamic_config().number_of_publishers() >= 1;
-                ready.then_some((req, resp, to_server, to_client))
-            })();
+                Ok(ready.then_some((req, resp, to_server, to_client)))
+            })()?;
             if let Some(s) = opened {
                 break s;
             }
@@ -189,8 +244,9 @@ impl Client {
             session,
             seq: 0,
             dropped: 0,
-            last: None,
+            current: Current::None,
             in_flight: VecDeque::new(),
+            spare: Vec::new(),
             opts,
             closed: false,
         };
@@ -274,6 +330,30 @@ impl Client {
         Command::from_u32(hdr.command).map_or("an unknown command", Command::name)
     }
 
+    /// Releases the reply the last views pointed into (a copy's buffer is kept for reuse).
+    fn release_current(&mut self) {
+        if let Current::Copy(buf) = std::mem::replace(&mut self.current, Current::None) {
+            self.spare.push(buf);
+        }
+    }
+
+    /// The bytes of the current reply (empty when there is none).
+    pub(crate) fn current_bytes(&self) -> &[u8] {
+        match &self.current {
+            Current::None => &[],
+            Current::Sample(s) => as_bytes(s.payload()),
+            Current::Copy(buf) => as_bytes(buf),
+        }
+    }
+
+    /// The header of the current reply, if it is still the received sample.
+    pub(crate) fn current_header(&self) -> Option<ResponseHeader> {
+        match &self.current {
+            Current::Sample(s) => Some(*s.user_header()),
+            _ => None,
+        }
+    }
+
     /// Sends `hdr` with a payload of `blocks` written by `fill` (the previous reply is
     /// released first). Fails with [`ShmError::NotDelivered`] when iceoryx2 did not
     /// deliver it.
@@ -286,7 +366,7 @@ impl Client {
         if self.closed {
             return Err(ShmError::Closed { service: self.service.clone() });
         }
-        self.last = None;
+        self.release_current();
         let command = Self::command_name(&hdr);
         let mut sample = self.requests.loan_slice_uninit(blocks).map_err(ipc(format!("loan a {command} request")))?;
         *sample.user_header_mut() = hdr;
@@ -308,22 +388,44 @@ impl Client {
     }
 
     /// Sends `hdr` with a payload of `blocks` written by `fill`; waits for the reply and
-    /// keeps its sample as the client's current one.
+    /// keeps its sample as the client's current one. Step-envs replies still due are
+    /// received first, into copies (see the module docs).
     fn roundtrip(&mut self, hdr: RequestHeader, blocks: usize, fill: impl FnOnce(&mut [u8])) -> Result<(), ShmError> {
-        if !self.in_flight.is_empty() {
-            // Its wait would take their replies for strays and drop them.
-            return Err(ShmError::Protocol(format!(
-                "{} while {} step-envs request(s) are in flight; receive them first (recv_step_envs)",
-                Self::command_name(&hdr),
-                self.in_flight.len()
-            )));
-        }
+        self.receive_in_flight(0)?;
         self.send_request(hdr, blocks, fill)?;
-        self.wait_reply(&hdr)
+        let s = self.wait_reply(&hdr)?;
+        self.current = Current::Sample(s);
+        Ok(())
+    }
+
+    /// Receives, oldest first, the replies of step-envs requests on the wire (sent, not
+    /// received) into copies until at most `keep` are left on the wire. A reply the
+    /// server answered with an error is kept as that error (for its `recv_step_envs`);
+    /// a failure of the connection itself is returned.
+    fn receive_in_flight(&mut self, keep: usize) -> Result<(), ShmError> {
+        loop {
+            let on_wire = self.in_flight.iter().filter(|f| f.received.is_none()).count();
+            if on_wire <= keep {
+                return Ok(());
+            }
+            let i = self.in_flight.iter().position(|f| f.received.is_none()).expect("counted above");
+            let hdr = self.in_flight[i].hdr;
+            let got = match self.wait_reply(&hdr) {
+                Ok(s) => {
+                    let mut buf = self.spare.pop().unwrap_or_default();
+                    buf.clear();
+                    buf.extend_from_slice(s.payload());
+                    Ok(buf)
+                }
+                Err(e @ ShmError::Remote { .. }) => Err(e),
+                Err(e) => return Err(e),
+            };
+            self.in_flight[i].received = Some(got);
+        }
     }
 
     /// Waits for the reply of `hdr` (its session and seq), dropping any other.
-    fn wait_reply(&mut self, hdr: &RequestHeader) -> Result<(), ShmError> {
+    fn wait_reply(&mut self, hdr: &RequestHeader) -> Result<Sample<Ipc, [Block64], ResponseHeader>, ShmError> {
         let command = Self::command_name(hdr);
         let t0 = Instant::now();
         loop {
@@ -357,8 +459,7 @@ impl Client {
                         )),
                     });
                 }
-                self.last = Some(s);
-                return Ok(());
+                return Ok(s);
             }
             if !self.opts.spin.is_zero() {
                 let ts = Instant::now();
@@ -397,8 +498,8 @@ impl Client {
         fill: impl FnOnce(&mut [u8]),
     ) -> Result<(ResponseHeader, Vec<u8>), ShmError> {
         self.roundtrip(hdr, blocks, fill)?;
-        let s = self.last.as_ref().expect("roundtrip keeps its reply");
-        Ok((*s.user_header(), as_bytes(s.payload()).to_vec()))
+        let rh = self.current_header().expect("roundtrip keeps its reply's sample");
+        Ok((rh, self.current_bytes().to_vec()))
     }
 
     /// Sends a raw request (any header, any payload bytes, padded to whole blocks) and
@@ -432,27 +533,30 @@ impl Client {
     /// go to nobody): for tests of the next client's session.
     pub fn leave(mut self) {
         self.closed = true;
-        self.last = None;
+        self.current = Current::None;
     }
 
-    /// Ends the session; the server goes on serving the next client.
+    /// Whether [`Client::close`] was called (or the connection was left).
+    pub fn is_closed(&self) -> bool {
+        self.closed
+    }
+
+    /// Ends the session; the server goes on serving the next client. Step-envs replies
+    /// still due are received and dropped first. Closing a closed client does nothing.
     pub fn close(&mut self) -> Result<(), ShmError> {
         if self.closed {
             return Ok(());
         }
-        // Replies still due are received and dropped: the close's wait must not meet them.
-        while !self.in_flight.is_empty() {
-            if let Err(e) = self.recv_step_envs()
-                && !matches!(e, ShmError::Remote { .. })
-            {
-                self.in_flight.clear();
-                break;
-            }
-        }
-        let hdr = self.header(Command::Close, 0);
-        let r = self.roundtrip(hdr, 1, |_| {});
+        // The replies still due are received (their errors ignored) before the close's
+        // own wait could meet them; a broken connection ends the close at once.
+        let due = self.receive_in_flight(0);
+        self.in_flight.clear();
+        let r = due.and_then(|()| {
+            let hdr = self.header(Command::Close, 0);
+            self.roundtrip(hdr, 1, |_| {})
+        });
         self.closed = true;
-        self.last = None;
+        self.current = Current::None;
         r
     }
 }

@@ -4,11 +4,14 @@
     .venv/bin/python benches/bench_shm.py [--threads 2] [--quick] [--spin-us 50] [--floor] [--json out.json]
 
 Needs ``target/release/carpool`` and ``target/release/carpool-shm-tool``
-(``cargo build --release -p carpool-cli -p carpool-shm``). For each N a fresh
-``carpool serve`` is started; the Rust client (carpool-shm-tool bench), the Python
-client (``carpool.shm.connect``, copy=True as the in-process default) and the
-in-process env step the same default task with the same thread count. Latency: one
-``step`` call, median and p99; throughput: env-steps/s over the timed steps.
+(``cargo build --release -p carpool-cli -p carpool-shm``), and for the ``c-shm`` row
+``target/c/shm_bench`` (``make c-examples``; the row is left out when it is missing).
+For each N a fresh ``carpool serve`` is started; the one client, from each language,
+steps it: from Rust (``carpool-shm-tool bench``), from Python (``carpool.shm.connect``,
+``VectorEnv.step``, copy=True as the in-process default) and from C (the C API); and the
+in-process env steps the same default task with the same thread count. Latency: one
+``step`` call, median and p99; throughput: env-steps/s over the timed steps. ``--floor``
+adds a bare iceoryx2 request/reply of a step's sizes from Rust (no carpool code).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import carpool.shm as shm
 ROOT = Path(__file__).resolve().parents[1]
 CARPOOL = ROOT / "target" / "release" / "carpool"
 TOOL = ROOT / "target" / "release" / "carpool-shm-tool"
+C_BENCH = ROOT / "target" / "c" / "shm_bench"
 
 
 def steps_for(n: int, quick: bool) -> int:
@@ -92,8 +96,7 @@ def main() -> None:
     ap.add_argument("--spin-us", type=int, default=0,
                     help="busy-poll budget of the server and both clients, µs (default 0: block at once)")
     ap.add_argument("--floor", action="store_true",
-                    help="also a bare iceoryx2 request/reply of the same sizes, from Rust "
-                         "(carpool-shm-tool floor) and from Python (benches/bench_shm_floor.py)")
+                    help="also a bare iceoryx2 request/reply of the same sizes, from Rust (carpool-shm-tool floor)")
     args = ap.parse_args()
     rows = []
     for n in args.sizes:
@@ -101,13 +104,19 @@ def main() -> None:
         service = f"carpool-bench/{os.getpid()}/{n}"
         srv = start_server(service, n, args.threads, args.spin_us)
         try:
-            out = subprocess.run([str(TOOL), "bench", service, str(steps), str(steps // 10 + 10), str(args.spin_us)],
+            warmup = str(steps // 10 + 10)
+            out = subprocess.run([str(TOOL), "bench", service, str(steps), warmup, str(args.spin_us)],
                                  capture_output=True, text=True, timeout=600)
             rust = json.loads(out.stdout.strip().splitlines()[-1])
             rows.append({"client": "rust-shm", "num_envs": n, **{k: rust[k] for k in ("median_us", "p99_us", "env_steps_per_s")}})
             env = shm.connect(service, timeout_s=10, spin_us=args.spin_us)
             rows.append({"client": "python-shm", "num_envs": n, **time_env(env, n, steps)})
             env.close()
+            if C_BENCH.exists():
+                out = subprocess.run([str(C_BENCH), service, str(steps), warmup, str(args.spin_us)],
+                                     capture_output=True, text=True, timeout=600)
+                c = json.loads(out.stdout.strip().splitlines()[-1])
+                rows.append({"client": "c-shm", "num_envs": n, **{k: c[k] for k in ("median_us", "p99_us", "env_steps_per_s")}})
         finally:
             srv.terminate()
             srv.wait(10)
@@ -115,17 +124,11 @@ def main() -> None:
         rows.append({"client": "in-process", "num_envs": n, **time_env(env, n, steps)})
         env.close()
         if args.floor:
-            out = subprocess.run(
-                [sys.executable, str(ROOT / "benches" / "bench_shm_floor.py"), "--num-envs", str(n), "--steps", str(steps),
-                 "--spin-us", str(args.spin_us)], capture_output=True, text=True, timeout=600,
-            )
-            floor = json.loads(out.stdout.strip().splitlines()[-1])
             out = subprocess.run([str(TOOL), "floor", str(n), str(steps), str(args.spin_us)],
                                  capture_output=True, text=True, timeout=600)
             rust_floor = json.loads(out.stdout.strip().splitlines()[-1])
-            for row in (rust_floor, floor):
-                row["env_steps_per_s"] = float("nan")
-                rows.append(row)
+            rust_floor["env_steps_per_s"] = float("nan")
+            rows.append(rust_floor)
     print(f"| client | N | median µs | p99 µs | env-steps/s | vs in-process |")
     print("|---|---|---|---|---|---|")
     inproc = {r["num_envs"]: r["env_steps_per_s"] for r in rows if r["client"] == "in-process"}

@@ -19,10 +19,11 @@ from pathlib import Path
 from typing import Any, Self
 
 import iceoryx2 as iox2
-from carpool import _shm_layout as L
+import shm_layout as L
 
 ROOT = Path(__file__).resolve().parents[1]
 CARPOOL = Path(os.environ.get("CARPOOL_BIN", ROOT / "target" / "release" / "carpool"))
+TOOL = ROOT / "target" / "release" / "carpool-shm-tool"
 
 _counter = itertools.count()
 
@@ -35,13 +36,26 @@ class Server:
     """A `carpool serve` process; killed on exit."""
 
     def __init__(
-        self, service: str, n: int, *extra: str, timeout_s: float = 20.0, command: list[str] | None = None
+        self,
+        service: str,
+        n: int,
+        *extra: str,
+        timeout_s: float = 20.0,
+        command: list[str] | None = None,
+        threads: int = 2,
+        plain: bool = False,
     ) -> None:
-        """``command`` runs the command line (default: the checkout's binary)."""
+        """``command`` runs the command line (default: the checkout's binary); with
+        ``plain``, ``command`` is the whole command (no ``serve`` arguments added)."""
         self.service = service
+        args = (
+            list(command or [])
+            if plain
+            else [*(command or [str(CARPOOL)]), "serve", "--service", service, "--num-envs", str(n)]
+            + ["--threads", str(threads), *extra]
+        )
         self.proc = subprocess.Popen(
-            [*(command or [str(CARPOOL)]), "serve", "--service", service, "--num-envs", str(n), "--threads", "2"]
-            + list(extra),
+            args,
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,

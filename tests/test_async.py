@@ -89,7 +89,7 @@ def async_trajectories(
     terms: np.ndarray | None = None
     k = np.zeros(N, np.int64)  # steps each env has taken
     env.async_reset()
-    outstanding = N // batch_size  # groups readied or sent, not yet received
+    outstanding = -(-N // batch_size)  # groups readied or sent, not yet received
     held: list[np.ndarray] = []
     while True:
         o, r, te, tr, info = env.recv()
@@ -158,6 +158,20 @@ def test_async_reward_terms_and_one_group_of_all_envs() -> None:
     assert_same(whole, ref)
 
 
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_a_last_group_holding_the_rest_gives_the_sync_bits(mode: AutoresetMode) -> None:
+    # B = 24 does not divide N = 64: groups [0, 24), [24, 48), [48, 64) (the engine's rule
+    # for a range: whole blocks of 8, or ending at N).
+    acts = per_env_actions(STEPS, N, seed=13)
+    ref = sync_trajectories(mode, acts)
+    env = carpool.VectorEnv(N, TASK, seed=3, autoreset_mode=mode, batch_size=24, **SHORT)
+    env.async_reset()
+    sizes = [len(env.recv()[4]["env_id"]) for _ in range(3)]
+    assert sizes == [24, 24, 16]
+    env.close()
+    assert_same(async_trajectories(mode, acts, 3, batch_size=24), ref)
+
+
 def test_num_envs_not_a_multiple_of_8_with_one_group() -> None:
     env = carpool.VectorEnv(13, seed=1)
     ref = carpool.VectorEnv(13, seed=1)
@@ -184,7 +198,7 @@ def make_async(**kw: Any) -> carpool.VectorEnv:
 
 
 def test_bad_batch_sizes() -> None:
-    for bad in (0, -8, 65, 12, 24, 40):  # out of range, not a multiple of 8, not dividing 64
+    for bad in (0, -8, 65, 12, 20):  # out of range, not a multiple of 8
         with pytest.raises(carpool.InputError, match=f"batch_size={bad}|batch_size must be in"):
             carpool.VectorEnv(N, batch_size=bad)
     for bad_type in (16.0, "16", True):

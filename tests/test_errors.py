@@ -266,12 +266,11 @@ def test_both_engines_have_every_member_of_the_protocol() -> None:
     assert {"num_envs", "reset", "step", "params", "close", "obs_names", "autoreset"} <= set(members)
     core = carpool.BatchEngine(1, num_threads=1)
     assert check_engine(core) is core
-    from carpool.shm import ShmCore
+    from carpool.shm import ShmClient
 
-    # ShmCore sets its spec attributes from the server's reply; its methods are on the class.
-    methods = [m for m in members if callable(getattr(Engine, m, None))]
-    assert all(callable(getattr(ShmCore, m, None)) for m in methods)
-    assert callable(ShmCore.step_views)
+    # Both are Rust classes: every member of the protocol is on the class.
+    assert all(hasattr(ShmClient, m) for m in members), [m for m in members if not hasattr(ShmClient, m)]
+    assert all(hasattr(carpool.BatchEngine, m) for m in members)
 
 
 # --------------------------------------------------------------- the Ray fleet

@@ -19,7 +19,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.wrappers.vector import RecordEpisodeStatistics
 
 import carpool
-from carpool import _shm_layout as L
+import shm_layout as L
 
 shm = pytest.importorskip("carpool.shm")
 
@@ -76,7 +76,8 @@ def test_same_seed_same_bits_as_in_process(mode: str, short_config: Path) -> Non
         remote = shm.connect(srv.service, timeout_s=10, info_keys=ALL_INFO)
         local = carpool.VectorEnv(n, config=str(short_config), autoreset_mode=mode, num_threads=1, info_keys=ALL_INFO)
         try:
-            assert remote.core.info["layout"] == remote.core.layout.to_json()
+            lay = remote.core.layout
+            assert lay == L.StepLayout.new(n, lay["obs_dim"], lay["n_terms"], mode == "same_step").to_json()
             assert remote.single_observation_space == local.single_observation_space
             assert remote.single_action_space == local.single_action_space
             assert remote.obs_names == local.obs_names and remote.param_names == local.param_names

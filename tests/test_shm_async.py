@@ -2,9 +2,9 @@
 
 Each ``send`` is one step-envs request (that group's actions alone), up to two in
 flight. Asserted: every env's trajectory is the bits of synchronous in-process steps
-(shuffled send orders, two and four groups, every autoreset mode the server has);
-a rejected step raises at the ``recv`` of its group and changes nothing; reads and
-close with steps in flight neither lose replies nor hang.
+(shuffled send orders, two and four groups, a last group holding the rest, every
+autoreset mode the server has); a rejected step raises at its ``send``, as in process,
+and changes nothing; reads and close with steps in flight neither lose replies nor hang.
 
 Each server runs in ``with Server(...)`` (killed even when a test fails) and every
 wait is bounded (reply timeouts, pytest timeout).
@@ -56,11 +56,44 @@ def test_async_over_shm_is_the_sync_bits(mode: AutoresetMode, task_file: Path) -
                 return shm.connect(srv.service, timeout_s=10, seed=3, batch_size=b)
 
             assert_same(async_trajectories(mode, acts, order_seed, batch_size, make=make), ref)
+            # B = 24 does not divide N = 64: the last group is envs [48, 64), the rule
+            # the engine (and so the server) applies to a range of envs.
+        assert_same(async_trajectories(mode, acts, 2, 24, make=lambda: shm.connect(srv.service, seed=3, batch_size=24)), ref)
         # The server served every session and stays up.
         assert srv.proc.poll() is None
 
 
-def test_rejected_steps_raise_at_recv_and_reads_and_close_wait_for_steps_in_flight(task_file: Path) -> None:
+def test_batch_size_8_of_37_envs_steps_the_tail_range() -> None:
+    # Groups [0, 8), ..., [32, 37): the server serves the tail range, and so does the one
+    # client (it once refused it).
+    n = 37
+    with Server(unique("async-37"), n) as srv:
+        env = shm.connect(srv.service, timeout_s=10, seed=5, batch_size=8)
+        ref = carpool.VectorEnv(n, seed=5, num_threads=1)
+        try:
+            env.async_reset()
+            ref_obs, _ = ref.reset()
+            got = np.zeros_like(ref_obs)
+            for _ in range(5):
+                o, *_, info = env.recv()
+                got[info["env_id"]] = o
+            np.testing.assert_array_equal(got, ref_obs)
+            a = np.linspace(-0.5, 0.5, n, dtype=np.float32).reshape(n, 1)
+            for g in range(5):
+                ids = np.arange(8 * g, min(8 * g + 8, n))
+                env.send(a[ids], ids)
+            ro, rr, *_ = ref.step(a)
+            for _ in range(5):
+                o, r, *_, info = env.recv()
+                np.testing.assert_array_equal(o, ro[info["env_id"]])
+                np.testing.assert_array_equal(r, rr[info["env_id"]])
+            assert len(info["env_id"]) == 5
+        finally:
+            env.close()
+            ref.close()
+
+
+def test_rejected_steps_raise_at_send_and_reads_and_close_wait_for_steps_in_flight(task_file: Path) -> None:
     b = N // 4
     with Server(unique("async-bad"), N, "--config", str(task_file)) as srv:
         env = shm.connect(srv.service, timeout_s=10, seed=3, batch_size=b, info_keys=("reward_terms",))
@@ -73,19 +106,21 @@ def test_rejected_steps_raise_at_recv_and_reads_and_close_wait_for_steps_in_flig
             for g, w in zip(got, want):
                 np.testing.assert_array_equal(g[0], w[0])
             zeros = np.zeros((b, 1), np.float32)
-            # A NaN action: the server rejects that group's step; the other groups in
-            # flight step on. The error names the env, as in process.
+            # A NaN action is refused at send, as in process (the client checks it by the
+            # engine's rule): nothing is sent, the other groups in flight step on. The
+            # error names the env.
             bad = zeros.copy()
             bad[5, 0] = np.nan
             env.send(zeros, np.arange(0, b))
-            env.send(bad, np.arange(b, 2 * b))
+            with pytest.raises(carpool.InputError, match=f"env {b + 5}"):
+                env.send(bad, np.arange(b, 2 * b))
+            with pytest.raises(carpool.InputError, match=f"env {b + 5}"):
+                ref.send(bad, np.arange(b, 2 * b))
             env.send(zeros, np.arange(2 * b, 3 * b))
             ref.send(zeros, np.arange(0, b))
             ref.send(zeros, np.arange(2 * b, 3 * b))
             o, *_ = env.recv()
             np.testing.assert_array_equal(o, ref.recv()[0])
-            with pytest.raises(carpool.InputError, match=f"env {b + 5}"):
-                env.recv()
             o, r, *_, info = env.recv()
             o_ref, r_ref, *_, info_ref = ref.recv()
             np.testing.assert_array_equal(o, o_ref)

@@ -23,7 +23,7 @@ import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
 import carpool
-from carpool import _shm_layout as L
+import shm_layout as L
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 

@@ -1,5 +1,6 @@
-"""Shared-memory protocol 2: sessions, kept exceptions, strict fields, queued requests,
-the status-to-exception map, and a server of another version.
+"""Shared-memory sessions (protocol 4): sessions and clients that leave, kept exceptions,
+strict fields, queued requests, the status-to-exception map, the node limit, and a
+server of another version.
 
 Every test uses its own service name, bounds every wait, and shuts its server down in
 a `with`/`finally`. Nothing binds to the network.
@@ -7,19 +8,20 @@ a `with`/`finally`. Nothing binds to the network.
 
 from __future__ import annotations
 
-import ctypes
 import re
-import threading
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import carpool
-import iceoryx2 as iox2
 import numpy as np
 import pytest
-from carpool import _shm_layout as L
+import shm_layout as L
 
 shm = pytest.importorskip("carpool.shm")
 
-from shm_helpers import CARPOOL, RawClient, Server, unique
+from shm_helpers import CARPOOL, TOOL, RawClient, Server, unique
 
 if not CARPOOL.exists():
     pytest.skip(f"{CARPOOL} not built (make build-cli)", allow_module_level=True)
@@ -62,6 +64,106 @@ def test_client_leaving_with_slow_steps_queued_never_disturbs_the_next_connect()
         assert srv.proc.poll() is None
 
 
+def test_replies_to_a_departed_client_never_fill_the_next_clients_queue() -> None:
+    # A client leaves (without a close) with two slow steps queued; the next one, a raw
+    # client such as one written in another language, sends get-spec and get-params back
+    # to back and reads late: its queue must hold its own two replies, not the departed
+    # client's (which once took both places, so that its own were "not delivered").
+    n = 131072
+    with Server(unique("departed"), n, threads=1) as srv:
+        for trial in range(3):
+            a = RawClient(srv.service)
+            sa = 500 + trial
+            assert a.send(RawClient.header(L.CMD_GET_SPEC, sa, 1)) == 1
+            assert a.receive(20).header.status == L.STATUS_OK
+            assert a.send(RawClient.header(L.CMD_RESET, sa, 2, num_envs=n)) == 1
+            assert a.receive(30).header.status == L.STATUS_OK
+            acts = np.zeros(n, np.float32).tobytes()
+            for seq in (3, 4):
+                assert a.send(step_fields(sa, seq, n), acts) == 1
+            a.close()  # leaves with both steps queued
+            t0 = time.monotonic()
+            while True:
+                try:
+                    b = RawClient(srv.service, timeout_s=10)
+                    break
+                except Exception:  # noqa: BLE001 -- its ports are still taken: retry, bounded
+                    assert time.monotonic() - t0 < 10, "the departed client's place was never freed"
+                    time.sleep(0.01)
+            try:
+                sb = 900 + trial
+                assert b.send(RawClient.header(L.CMD_GET_SPEC, sb, 1)) == 1
+                assert b.send(RawClient.header(L.CMD_GET_PARAMS, sb, 2, num_envs=n)) == 1
+                time.sleep(0.4)
+                got = [b.receive(20), b.receive(20)]
+                assert all(r is not None for r in got), f"trial {trial}: a reply did not arrive: {got}"
+                assert [(r.header.session, r.header.seq, r.header.status) for r in got] == [
+                    (sb, 1, L.STATUS_OK),
+                    (sb, 2, L.STATUS_OK),
+                ], f"trial {trial}"
+                assert b.receive(0.2) is None
+            finally:
+                b.close()
+        log = srv.stop()
+        assert "not delivered" not in log, log
+
+
+HOLDERS = """
+import sys, time
+import iceoryx2 as iox2
+sys.path.insert(0, sys.argv[3])
+import shm_layout as L
+names = L.service_names(sys.argv[1])
+held = []
+for _ in range(int(sys.argv[2])):
+    node = iox2.NodeBuilder.new().signal_handling_mode(iox2.SignalHandlingMode.Disabled).create(iox2.ServiceType.Ipc)
+    sb = node.service_builder
+    held.append((node, [
+        sb(iox2.ServiceName.new(names["to_server"])).event().open(),
+        sb(iox2.ServiceName.new(names["to_client"])).event().open(),
+        sb(iox2.ServiceName.new(names["request"])).publish_subscribe(iox2.Slice[L.Block64])
+        .user_header(L.RequestHeader).open(),
+        sb(iox2.ServiceName.new(names["response"])).publish_subscribe(iox2.Slice[L.Block64])
+        .user_header(L.ResponseHeader).open(),
+    ]))
+print("holding", flush=True)
+sys.stdin.read()
+"""
+
+
+def test_half_connected_clients_beyond_the_node_limit_give_a_clear_error() -> None:
+    # Processes that opened the server's services (attached, connected or not) count
+    # against its node limit; past it the next connect is refused at once, naming it.
+    # The holders live in another process: iceoryx2 takes nodes of its own process
+    # whose library copy is another (the iceoryx2 package here) for dead ones.
+    with Server(unique("nodes"), 4) as srv:
+        holders = subprocess.Popen(
+            [sys.executable, "-c", HOLDERS, srv.service, str(L.NODES - 1), str(Path(__file__).parent)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            assert holders.stdout is not None and "holding" in holders.stdout.readline()
+            t0 = time.monotonic()
+            with pytest.raises(shm.ServerBusyError, match=f"limit of {L.NODES} attached processes"):
+                shm.connect(srv.service, timeout_s=5)
+            assert time.monotonic() - t0 < 3
+        finally:
+            holders.kill()
+            holders.wait(5)
+        t0 = time.monotonic()
+        while True:  # the killed holders' nodes are cleaned up by the next node made
+            try:
+                env = shm.connect(srv.service, timeout_s=10)
+                break
+            except shm.ServerBusyError:
+                assert time.monotonic() - t0 < 10
+                time.sleep(0.05)
+        env.reset(seed=0)
+        env.close()
+
+
 def test_requests_of_another_session_are_refused_and_change_nothing() -> None:
     n = 8
     with Server(unique("session"), n) as srv:
@@ -76,11 +178,16 @@ def test_requests_of_another_session_are_refused_and_change_nothing() -> None:
             with pytest.raises(shm.SessionError, match=f"{other:#x}.*current one is {core.session:#x}"):
                 core.raw_request(L.CMD_STEP, acts, n_values=n, session=other)
             # Another session's get-spec takes over; this client is refused until it
-            # sends its own get-spec again.
+            # sends its own get-spec again, which opens a new session: un-reset, as a new
+            # in-process env, so a step is refused (StateError) until a reset.
             core.raw_request(L.CMD_GET_SPEC, session=other)
             with pytest.raises(shm.SessionError, match="session-mismatch"):
                 env.step(np.zeros((n, 1), np.float32))
             core.raw_request(L.CMD_GET_SPEC)
+            with pytest.raises(carpool.StateError, match=r"reset\(\)"):
+                env.step(np.zeros((n, 1), np.float32))
+            env.reset(seed=1)
+            ref.reset(seed=1)
             rng = np.random.default_rng(2)
             for _ in range(3):
                 a = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
@@ -179,17 +286,28 @@ def test_every_status_maps_to_a_carpool_error() -> None:
                 with pytest.raises(cls, match=text) as e:
                     core.raw_request(L.CMD_GET_PARAMS, **fields)
                 assert isinstance(e.value, carpool.CarpoolError)
+            # A step before this session's first reset: not-reset, a StateError as in process.
+            acts = np.zeros(n, np.float32).tobytes()
+            with pytest.raises(carpool.StateError, match=r"step before reset: call reset\(\)"):
+                core.raw_request(L.CMD_STEP, acts, n_values=n, num_envs=n)
             env.reset(seed=0)
             bad = np.full((n, 1), np.inf, np.float32)
-            with pytest.raises(carpool.InputError):
-                env.step(bad)
-            from carpool._shm_errors import remote_error
+            with pytest.raises(carpool.InputError, match="env 0"):
+                env.step(bad)  # refused by the client, by the engine's rule
+            with pytest.raises(carpool.InputError, match="env 0"):
+                core.raw_request(L.CMD_STEP, bad.tobytes(), n_values=n, num_envs=n)  # and by the server
+            # Every status a reply can carry, unknown ones too, maps to a CarpoolError.
+            from carpool._core import _shm_status_error
 
-            for status in range(7):
-                err = remote_error(status, "step", "msg")
-                assert isinstance(err, carpool.CarpoolError), status
-            assert isinstance(remote_error(L.STATUS_INTERNAL, "step", "m"), carpool.InternalError)
-            assert "unknown to protocol" in str(remote_error(99, "step", "m"))
+            classes = {s: type(_shm_status_error(s, "m")) for s in range(8)}
+            assert all(issubclass(c, carpool.CarpoolError) for c in classes.values())
+            assert classes[L.STATUS_VERSION_MISMATCH] is shm.ShmVersionError
+            assert classes[L.STATUS_BAD_REQUEST] is shm.ShmProtocolError
+            assert classes[L.STATUS_INVALID_INPUT] is carpool.InputError
+            assert classes[L.STATUS_INTERNAL] is carpool.InternalError
+            assert classes[L.STATUS_SESSION_MISMATCH] is shm.SessionError
+            assert classes[L.STATUS_NOT_RESET] is carpool.StateError
+            assert classes[7] is shm.ShmProtocolError and "unknown to protocol" in str(_shm_status_error(7, "m"))
         finally:
             env.close()
 
@@ -203,8 +321,10 @@ def test_queued_requests_are_answered_in_order() -> None:
             s = 42
             assert raw.send(RawClient.header(L.CMD_GET_SPEC, s, 1)) == 1
             assert raw.receive(10).header.status == L.STATUS_OK
+            assert raw.send(RawClient.header(L.CMD_RESET, s, 2, num_envs=n, flags=L.FLAG_SEED, seed=1)) == 1
+            assert raw.receive(10).header.status == L.STATUS_OK
             acts = np.zeros(n, np.float32).tobytes()
-            seq = 1
+            seq = 2
             for _ in range(10):
                 sent = [step_fields(s, seq + 1, n), RawClient.header(L.CMD_GET_PARAMS, s, seq + 2, num_envs=n)]
                 seq += 2
@@ -228,9 +348,11 @@ def test_requests_beyond_the_limit_are_refused_or_counted_never_lost_silently() 
             s = 7
             assert raw.send(RawClient.header(L.CMD_GET_SPEC, s, 1)) == 1
             assert raw.receive(10) is not None
+            assert raw.send(RawClient.header(L.CMD_RESET, s, 2, num_envs=n)) == 1
+            assert raw.receive(10).header.status == L.STATUS_OK
             acts = np.zeros(n, np.float32).tobytes()
             seqs = []
-            for seq in range(2, 12):  # 10 requests, no reply read in between
+            for seq in range(3, 13):  # 10 requests, no reply read in between
                 if raw.send(step_fields(s, seq, n), acts) == 1:
                     delivered += 1
                     seqs.append(seq)
@@ -249,75 +371,19 @@ def test_requests_beyond_the_limit_are_refused_or_counted_never_lost_silently() 
         log = srv.stop()
         m = re.search(r"after (\d+) requests \((\d+) errors, (\d+) undelivered", log)
         assert m, log
-        assert int(m.group(1)) == delivered + 1
+        assert int(m.group(1)) == delivered + 2
         # Every request the server read was answered; what did not arrive was counted.
         assert int(m.group(3)) == delivered - received, log
 
 
 # --------------------------------------------------- server of another version
-class FakeServer:
-    """Answers every request with a header of protocol ``version`` (a server of another
-    carpool release), status version-mismatch and a message."""
-
-    def __init__(self, service: str, version: int) -> None:
-        self.service = service
-        names = L.service_names(service)
-        self.node = iox2.NodeBuilder.new().signal_handling_mode(iox2.SignalHandlingMode.Disabled).create(
-            iox2.ServiceType.Ipc
-        )
-        sb = self.node.service_builder
-
-        def pubsub(name: str, header: type) -> object:
-            return (
-                sb(iox2.ServiceName.new(name))
-                .publish_subscribe(iox2.Slice[L.Block64])
-                .user_header(header)
-                .max_publishers(1)
-                .max_subscribers(1)
-                .create()
-            )
-
-        self.req = pubsub(names["request"], L.RequestHeader)
-        self.resp = pubsub(names["response"], L.ResponseHeader)
-        self.to_server = sb(iox2.ServiceName.new(names["to_server"])).event().create()
-        self.to_client = sb(iox2.ServiceName.new(names["to_client"])).event().create()
-        self.sub = self.req.subscriber_builder().create()
-        self.pub = self.resp.publisher_builder().initial_max_slice_len(4).create()
-        self.listener = self.to_server.listener_builder().create()
-        self.notifier = self.to_client.notifier_builder().default_event_id(iox2.EventId.new(1)).create()
-        self.version = version
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self.serve, daemon=True)
-        self.thread.start()
-
-    def serve(self) -> None:
-        msg = b"protocol version 3 is not this server's version 4"
-        while not self.stop.is_set():
-            self.listener.timed_wait(iox2.Duration.from_millis(20))
-            s = self.sub.receive()
-            while s is not None:
-                seq = L.RequestHeader.from_address(s.user_header_ptr).seq
-                s.delete()
-                out = self.pub.loan_slice_uninit(1)
-                h = L.ResponseHeader.from_address(out.user_header_ptr)
-                h.magic, h.version, h.status, h.seq, h.payload_bytes = L.MAGIC, self.version, 1, seq, len(msg)
-                h.session = 0  # another layout: not where this client looks
-                ctypes.memmove(out.payload_ptr, msg, len(msg))
-                out.assume_init().send()
-                self.notifier.notify()
-                s = self.sub.receive()
-
-    def close(self) -> None:
-        self.stop.set()
-        self.thread.join(5)
-        for port in (self.notifier, self.listener, self.pub, self.sub):
-            port.delete()
-
-
 def test_a_server_of_another_version_gives_a_clear_error() -> None:
-    fake = FakeServer(unique("v4"), L.PROTOCOL_VERSION + 1)
+    # carpool-shm-tool's server answering every request as one of the next version would.
+    v = L.PROTOCOL_VERSION
+    service = unique("v-next")
+    fake = Server(service, 4, command=[str(TOOL), "serve-as-version", service, str(v + 1)], plain=True)
     try:
-        with pytest.raises(shm.ShmVersionError, match="speaks protocol version 4, this client version 3"):
-            shm.connect(fake.service, timeout_s=10, reply_timeout_s=10)
+        with pytest.raises(shm.ShmVersionError, match=f"speaks protocol version {v + 1}, this client version {v}"):
+            shm.connect(service, timeout_s=10, reply_timeout_s=10)
     finally:
-        fake.close()
+        fake.kill()

@@ -1,9 +1,11 @@
 """Asynchronous stepping of a :class:`carpool.VectorEnv` in groups of envs, after
 EnvPool's ``send``/``recv`` interface.
 
-The N envs are cut into N / B fixed **groups** of B = ``batch_size`` consecutive envs
-(group g holds envs ``[g·B, (g+1)·B)``; B a multiple of 8, so that a group is whole SIMD
-blocks). A group is in one of three states:
+The N envs are cut into ⌈N / B⌉ fixed **groups** of B = ``batch_size`` consecutive envs
+(group g holds envs ``[g·B, min((g+1)·B, N))``: the last one holds the rest when B does
+not divide N). B is a multiple of 8 (or N), so that every group is whole SIMD blocks or
+ends at N: the engine's own rule for a range of envs (``check_env_range``). A group is in
+one of three states:
 
 * ``IDLE``: its last results were received; the caller may :meth:`AsyncSteps.send`
   actions to it;
@@ -13,8 +15,8 @@ blocks). A group is in one of three states:
   :meth:`AsyncSteps.recv`.
 
 The engine's stepping thread (a Rust thread that never takes the GIL, so a policy
-running in Python cannot hold a step up; over shared memory, the server, with up to two
-requests in flight: ``carpool._shm_steps``) runs the sent groups one after another, in
+running in Python cannot hold a step up; over shared memory, the server, with the Rust
+client keeping up to two requests on the wire) runs the sent groups one after another, in
 the order they were sent, each on all of the engine's threads (``num_threads``);
 :meth:`AsyncSteps.recv` returns the group sent (or readied) longest ago, which is thus
 the first to finish. A step in flight writes buffers of the engine's own; ``recv``
@@ -46,7 +48,8 @@ SIMD_BLOCK = 8
 
 
 class AsyncEngine(Engine, Protocol):
-    """An engine with a stepping thread that steps ranges of its envs (``BatchEngine``)."""
+    """An engine that steps ranges of its envs while the caller goes on (``BatchEngine``
+    on its stepping thread, ``ShmClient`` with the server)."""
 
     def submit_step(self, actions: F32, first_env: int, env_count: int, /) -> int:
         """Checks ``actions`` (float32 (env_count, A)) and queues the step of envs
@@ -92,9 +95,9 @@ def async_engine(engine: Engine, info_keys: tuple[str, ...]) -> AsyncEngine:
 
 
 def check_batch_size(batch_size: Any, num_envs: int) -> int:
-    """``batch_size`` checked for ``num_envs`` envs: an int B with 1 <= B <= N that
-    divides N and is a multiple of 8 unless B = N. None: N. Raises ``InputError`` /
-    ``InputTypeError`` naming the value."""
+    """``batch_size`` checked for ``num_envs`` envs: an int B with 1 <= B <= N, a multiple
+    of 8 unless B = N (the last group holds the rest when B does not divide N). None: N.
+    Raises ``InputError`` / ``InputTypeError`` naming the value."""
     if batch_size is None:
         return num_envs
     if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)):
@@ -102,10 +105,10 @@ def check_batch_size(batch_size: Any, num_envs: int) -> int:
     b = int(batch_size)
     if not 1 <= b <= num_envs:
         raise InputError(f"batch_size must be in [1, num_envs={num_envs}], got {b}")
-    if b != num_envs and (num_envs % b != 0 or b % SIMD_BLOCK != 0):
+    if b != num_envs and b % SIMD_BLOCK != 0:
         raise InputError(
-            f"batch_size={b} must divide num_envs={num_envs} and be a multiple of {SIMD_BLOCK} (envs are stepped "
-            f"in whole SIMD blocks of {SIMD_BLOCK}), or equal num_envs"
+            f"batch_size={b} must be a multiple of {SIMD_BLOCK} (envs are stepped in whole SIMD blocks of "
+            f"{SIMD_BLOCK}; the last group may end at num_envs={num_envs}), or equal num_envs"
         )
     return b
 
@@ -120,9 +123,9 @@ class GroupResults(NamedTuple):
     """One group's outputs, as :meth:`AsyncSteps.recv` hands them out."""
 
     group: int
-    """The group's index g (envs [g·B, (g+1)·B))."""
+    """The group's index g (envs [g·B, min((g+1)·B, N)))."""
     obs: F32
-    """(B, D) observations."""
+    """(B, D) observations (fewer rows for a last group that holds the rest)."""
     reward: F32
     """(B,) rewards."""
     terminated: Bools
@@ -171,11 +174,13 @@ class AsyncSteps:
     ) -> None:
         n = engine.num_envs
         self._engine = engine
+        self._num_envs = n
         self.batch_size = check_batch_size(batch_size, n)
         d, t = len(engine.obs_names), len(engine.reward_terms)
         self._action_dim = len(engine.action_names)
+        b = self.batch_size
         self._groups = [
-            _Group(self.batch_size, d, t, want_terms, want_status, same_step) for _ in range(n // self.batch_size)
+            _Group(min(b, n - start), d, t, want_terms, want_status, same_step) for start in range(0, n, b)
         ]
         # Groups READY or IN_FLIGHT, oldest first: what recv() returns next.
         self._order: deque[int] = deque()
@@ -183,12 +188,12 @@ class AsyncSteps:
 
     @property
     def num_groups(self) -> int:
-        """N / B."""
+        """⌈N / B⌉."""
         return len(self._groups)
 
     def group_envs(self, g: int) -> range:
         """The envs of group ``g``."""
-        return range(g * self.batch_size, (g + 1) * self.batch_size)
+        return range(g * self.batch_size, min((g + 1) * self.batch_size, self._num_envs))
 
     def outstanding(self) -> int:
         """Groups sent or readied and not yet received."""
@@ -202,25 +207,32 @@ class AsyncSteps:
         ids = np.asarray(env_ids)
         if ids.dtype.kind not in "iu":
             raise InputTypeError(f"env_ids must be integers, got dtype {ids.dtype}")
-        b, n = self.batch_size, self.num_groups * self.batch_size
-        if ids.shape != (b,):
-            raise InputError(f"env_ids must have shape ({b},) (one group of batch_size envs), got {ids.shape}")
+        b, n = self.batch_size, self._num_envs
+        if ids.ndim != 1 or ids.size == 0:
+            raise InputError(f"env_ids must have shape (batch_size,) = ({b},) (one group of envs), got {ids.shape}")
         out = (ids < 0) | (ids >= n)
         if out.any():
             raise InputError(f"env id {int(ids[np.argmax(out)])} is out of range [0, {n})")
         g = int(ids[0]) // b
-        if ids[0] == g * b and (np.diff(ids) == 1).all():  # the group, in order: the usual case
+        envs = self.group_envs(g)
+        if ids.shape != (len(envs),):
+            raise InputError(
+                f"env_ids must have shape ({len(envs)},) (group [{envs.start}, {envs.stop}) of batch_size={b} envs, "
+                f"env {int(ids[0])}'s), got {ids.shape}"
+            )
+        if ids[0] == envs.start and (np.diff(ids) == 1).all():  # the group, in order: the usual case
             self._check_idle(g, int(ids[0]))
             return g, None
         order = np.argsort(ids, kind="stable")
         ranked = ids[order]
-        if ranked[0] != g * b or not np.array_equal(ranked, np.arange(g * b, (g + 1) * b)):
+        if not np.array_equal(ranked, np.arange(envs.start, envs.stop)):
             rep = ranked[1:][ranked[1:] == ranked[:-1]]
             if rep.size:
                 raise InputError(f"env id {int(rep[0])} is repeated in env_ids")
             raise InputError(
                 f"env_ids must be the ids of one group of batch_size={b} envs, as recv() returned them "
-                f"([{g * b}, {(g + 1) * b}) for env {int(ids[0])}); got ids from {int(ranked[0])} to {int(ranked[-1])}"
+                f"([{envs.start}, {envs.stop}) for env {int(ids[0])}); got ids from {int(ranked[0])} to "
+                f"{int(ranked[-1])}"
             )
         self._check_idle(g, int(ids[0]))
         return g, order
@@ -228,19 +240,20 @@ class AsyncSteps:
     def _check_idle(self, g: int, env: int) -> None:
         state = self._groups[g].state
         if state is not _State.IDLE:
-            b = self.batch_size
+            envs = self.group_envs(g)
             what = "has a step in flight" if state is _State.IN_FLIGHT else "has results waiting: recv() them first"
-            raise StateError(f"env {env} (group [{g * b}, {(g + 1) * b})) {what}; nothing was sent")
+            raise StateError(f"env {env} (group [{envs.start}, {envs.stop})) {what}; nothing was sent")
 
     def send(self, g: int, actions: F32) -> None:
-        """Starts group ``g``'s step with ``actions`` (float32 (B, A), in the group's env
-        order; checked by the engine now: a bad action raises, and nothing is sent)."""
+        """Starts group ``g``'s step with ``actions`` (float32 (group size, A), in the
+        group's env order; checked by the engine now: a bad action raises, and nothing is
+        sent)."""
         grp = self._groups[g]
-        b = self.batch_size
+        envs = self.group_envs(g)
         with self._lock:
             if grp.state is not _State.IDLE:  # another thread sent it meanwhile
-                raise StateError(f"group [{g * b}, {(g + 1) * b}) is not waiting for actions; nothing was sent")
-            grp.ticket = self._engine.submit_step(actions, g * b, b)
+                raise StateError(f"group [{envs.start}, {envs.stop}) is not waiting for actions; nothing was sent")
+            grp.ticket = self._engine.submit_step(actions, envs.start, len(envs))
             grp.state = _State.IN_FLIGHT
             grp.stepped = True
             self._order.append(g)
@@ -293,9 +306,9 @@ class AsyncSteps:
     def last_obs(self, obs: F32) -> None:
         """Writes every group's last observations into ``obs`` (N, D): when no step is in
         flight, each group's buffer holds its envs' latest ones."""
-        b = self.batch_size
         for g, grp in enumerate(self._groups):
-            obs[g * b : (g + 1) * b] = grp.obs
+            envs = self.group_envs(g)
+            obs[envs.start : envs.stop] = grp.obs
 
     def wait(self) -> None:
         """Waits until no step is in flight (results are kept for recv): what every
@@ -307,10 +320,10 @@ class AsyncSteps:
         """After a reset of every env: each group's first observations (rows of ``obs``,
         (N, D)) wait for recv, in group order, as if just stepped (rewards 0, flags
         False). The caller has discarded what was outstanding (:meth:`discard`)."""
-        b = self.batch_size
         for g, grp in enumerate(self._groups):
+            envs = self.group_envs(g)
             # New arrays: the old ones may be held by the caller (handed out by recv).
-            grp.obs = np.array(obs[g * b : (g + 1) * b], dtype=np.float32)
+            grp.obs = np.array(obs[envs.start : envs.stop], dtype=np.float32)
             grp.reward = np.zeros_like(grp.reward)
             grp.terminated = np.zeros_like(grp.terminated)
             grp.truncated = np.zeros_like(grp.truncated)

@@ -1,26 +1,27 @@
 """The engine interface: what :class:`carpool.VectorEnv` needs from the object that
 steps its envs.
 
-Two implementations satisfy it:
+Two implementations satisfy it, both Rust classes of the extension:
 
-* ``carpool._core.BatchEngine``: the Rust engine, in this process (pyo3);
-* :class:`carpool.shm.ShmCore`: a ``carpool serve`` server, over shared memory.
+* ``carpool._core.BatchEngine``: the batch engine, in this process;
+* ``carpool._core.ShmClient``: a ``carpool serve`` server, over shared memory (the Rust
+  client, ``carpool.shm``).
 
 ``VectorEnv(..., _core=engine)`` accepts any object with the members of
 :class:`Engine` (checked by :func:`check_engine`: anything else raises
-``carpool.InputTypeError`` naming what is missing). An engine that also has the
-members of :class:`ViewEngine` is stepped through :meth:`ViewEngine.step_views`.
+``carpool.InputTypeError`` naming what is missing).
 
 Who owns which buffer:
 
 * :meth:`Engine.reset`, :meth:`Engine.step`, :meth:`Engine.params` write into
-  arrays the **caller** owns and passes in (VectorEnv allocates them: fresh ones per
-  call when ``copy=True``, the same ones every call when ``copy=False``). The engine
-  keeps no reference to them after the call returns, and a rejected call
-  (``carpool.InputError``...) writes nothing.
-* :meth:`ViewEngine.step_views` returns read-only arrays the **engine** owns (views
-  on the shared-memory reply for ``ShmCore``). They are valid until the next call on
-  that engine; the caller copies what it keeps. VectorEnv never writes into them.
+  arrays the **caller** owns and passes in. The engine keeps no reference to them
+  after the call returns, and a rejected call (``carpool.InputError``...) writes
+  nothing.
+* :meth:`Engine.step_outputs` (what ``VectorEnv.step`` calls) returns arrays the
+  **engine** makes: new ones per call with ``copy=True``; with ``copy=False`` the same
+  ones at every call (the in-process engine's own, overwritten by the next step) or
+  read-only views on the shared-memory reply (``ShmClient``), valid until the next
+  call on that engine. VectorEnv never writes into them.
 
 Shapes use N = ``num_envs``, D = ``len(obs_names)``, A = ``len(action_names)``,
 T = ``len(reward_terms)``, P = ``len(param_names)``. Every array is C-contiguous.
@@ -36,7 +37,7 @@ Optional members, used when present: ``diagnostic_names`` + ``diagnostics(out)``
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -50,16 +51,18 @@ __all__ = [
     "DiagnosticsEngine",
     "Engine",
     "RenderEngine",
-    "StepViews",
-    "ViewEngine",
+    "StepOutputTuple",
     "check_engine",
     "engine_members",
-    "view_engine",
 ]
 
 F32 = npt.NDArray[np.float32]
 F64 = npt.NDArray[np.float64]
 Bools = npt.NDArray[np.bool_]
+
+StepOutputTuple = tuple[F32, F32, Bools, Bools, F32 | None, npt.NDArray[np.uint8] | None, F32 | None]
+"""What :meth:`Engine.step_outputs` returns: ``(obs (N, D), reward (N,), terminated (N,),
+truncated (N,), terms (N, T) | None, status (N,) | None, final_obs (N, D) | None)``."""
 
 
 class Engine(Protocol):
@@ -183,6 +186,17 @@ class Engine(Protocol):
         final observations (N, D) of the envs that ended (only their rows)."""
         ...
 
+    def step_outputs(
+        self, actions: npt.ArrayLike, copy: bool = True, terms: bool = False, status: bool = False
+    ) -> StepOutputTuple:
+        """One control period for every env (as :meth:`step`), returning the outputs in
+        arrays the engine makes (see the module docs for ``copy``). ``actions``: float32
+        (N, A) (float64 and sequences are converted; other dtypes and shapes refused).
+        ``terms``/``status``: also return the reward terms and status bits (else None);
+        ``final_obs`` is returned in same_step mode (the rows of envs that ended), else
+        None. ``StateError`` before the first reset of every env."""
+        ...
+
     def params(self, out: F64, /) -> None:
         """Every env's current physical parameters into ``out`` (float64 (N, P),
         caller-owned), in SI units as :attr:`param_names` names them."""
@@ -194,37 +208,6 @@ class Engine(Protocol):
 
     def close(self) -> None:
         """Releases the engine (threads, or the server session); idempotent."""
-        ...
-
-
-class StepViews(NamedTuple):
-    """The outputs of one :meth:`ViewEngine.step_views`: read-only arrays the engine
-    owns, valid until the next call on it."""
-
-    obs: F32
-    """(N, D) observations after the step (the next episode's first one for envs
-    that were reset in the step)."""
-    reward: F32
-    """(N,) rewards."""
-    terminated: Bools
-    """(N,) terminations."""
-    truncated: Bools
-    """(N,) truncations."""
-    terms: F32
-    """(N, T) reward terms."""
-    status: npt.NDArray[np.uint8]
-    """(N,) status bits (``carpool.STATUS_*``)."""
-    final_obs: F32 | None
-    """(N, D) final observations of the envs that ended (same_step mode; rows of
-    other envs undefined); None in the other modes."""
-
-
-class ViewEngine(Engine, Protocol):
-    """An engine that can step without copying its outputs (``ShmCore``)."""
-
-    def step_views(self, actions: F32, /) -> StepViews:
-        """Steps like :meth:`Engine.step` and returns the outputs as engine-owned
-        read-only views (:class:`StepViews`), valid until the next call."""
         ...
 
 
@@ -280,15 +263,10 @@ def check_engine(obj: Any) -> Engine:
     missing = _missing(obj, Engine)
     if missing:
         raise InputTypeError(
-            f"_core must be a carpool engine (carpool._core.BatchEngine, carpool.shm.ShmCore or an object with "
+            f"_core must be a carpool engine (carpool._core.BatchEngine, carpool._core.ShmClient or an object with "
             f"the members of carpool._engine.Engine); got {type(obj).__name__} {obj!r:.80}, which lacks {missing}"
         )
     return obj  # type: ignore[no-any-return]
-
-
-def view_engine(engine: Engine) -> ViewEngine | None:
-    """``engine`` as a :class:`ViewEngine` when it has ``step_views``, else None."""
-    return engine if callable(getattr(engine, "step_views", None)) else None  # type: ignore[return-value]
 
 
 def render_engine(engine: Engine) -> RenderEngine:
@@ -303,5 +281,10 @@ def render_engine(engine: Engine) -> RenderEngine:
 
 if TYPE_CHECKING:  # mypy checks that the in-process engine satisfies the interfaces
 
+    from carpool._core import ShmClient
+
     def _batch_engine_is_an_engine(e: BatchEngine) -> tuple[DiagnosticsEngine, RenderEngine]:
         return e, e
+
+    def _shm_client_is_an_engine(c: ShmClient) -> Engine:
+        return c

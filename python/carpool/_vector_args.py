@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 
-from carpool._core import BatchEngine
+from carpool._core import BatchEngine, check_actions
 from carpool._engine import Engine, check_engine
 from carpool.errors import ConfigError, InputError, InputTypeError
 
@@ -219,27 +219,9 @@ def _entropy_seed() -> int:
     return int(np.random.SeedSequence().generate_state(1, np.uint64)[0])
 
 
-def _check_actions(actions: Any, shape: tuple[int, int]) -> np.ndarray:
+def _check_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:
     """``actions`` as a C-contiguous float32 array of ``shape`` (float64 is converted);
-    ``InputError``/``InputTypeError`` naming what is wrong. Finiteness is the engine's
-    check."""
-    a = actions
-    if type(a) is np.ndarray and a.dtype == np.float32:
-        if a.shape != shape:
-            raise InputError(f"actions must have shape {shape}, got {a.shape}")
-        return a  # the engine checks C order and finiteness
-    if isinstance(a, np.ndarray):
-        if not a.flags.c_contiguous:
-            raise InputError(
-                "actions must be a C-contiguous array; got a non-contiguous view, pass numpy.ascontiguousarray(actions)"
-            )
-    else:
-        try:
-            a = np.asarray(a)
-        except Exception as e:  # ragged lists and the like
-            raise InputError(f"actions could not be converted to an array: {e}") from e
-    if a.dtype.kind != "f":
-        raise InputTypeError(f"actions must be a float array (float32; float64 is converted), got dtype {a.dtype}")
-    if a.shape != shape:
-        raise InputError(f"actions must have shape {shape}, got {a.shape}")
-    return np.ascontiguousarray(a, dtype=np.float32)
+    ``InputError``/``InputTypeError`` naming what is wrong: the engine's own check
+    (``carpool._core.check_actions``, the one every step applies). Finiteness is the
+    engine's check."""
+    return check_actions(actions, list(shape))

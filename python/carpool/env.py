@@ -38,7 +38,7 @@ from carpool._vector_args import (
     _new_core,
     make_spaces,
 )
-from carpool.errors import ClosedError, InputError, InputTypeError, StateError
+from carpool.errors import ClosedError, InputError, InputTypeError
 from carpool.vector_env import CoreSpec
 
 __all__ = ["LaneKeepingEnv", "gymnasium_entry_point"]
@@ -93,14 +93,15 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
         self._ad = len(self._core.action_names)
         self._term_names = tuple(self._core.reward_terms)
         self._param_names = tuple(self._core.param_names)
-        self._obs = np.zeros((1, self._od), np.float32)
-        self._terms = np.zeros((1, len(self._term_names)), np.float32) if "reward_terms" in self._info_keys else None
-        self._status = np.zeros(1, np.uint8) if "status" in self._info_keys else None
+        self._want_terms = "reward_terms" in self._info_keys
+        self._want_status = "status" in self._info_keys
         self._was_reset = False
         self._closed = False
         self._recorder: _PathRecorder | None = None
         if render_mode == "rgb_array":
             self._recorder = _PathRecorder(self._core, 0, render_path_length, *render_size, render_view_m)
+        # Nothing to add to a step's outputs: the step is one call into the engine.
+        self._plain = not self._info_keys and self._recorder is None
 
     def get_params(self) -> dict[str, float]:
         """The vehicle's current physical parameters (keys as ``VectorEnv.get_params``)."""
@@ -134,7 +135,6 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
             self._core.reset(obs)
         else:
             self._core.reset(obs, seed=int(seed))
-        self._obs = obs
         self._was_reset = True
         info: dict[str, Any] = {}
         if "params" in self._info_keys:
@@ -145,38 +145,26 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
         return obs[0], info
 
     def step(self, action: npt.ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """One control period with ``action`` (float (action_dim,), finite)."""
+        """One control period with ``action`` (float (action_dim,), finite).
+
+        Returns ``(obs float32 (obs_dim,), reward, terminated, truncated, info)``. A bad
+        action raises (``InputError``/``InputTypeError``, naming it) and changes
+        nothing; a step before ``reset`` raises ``StateError`` (the engine's rule)."""
         if self._closed:
             raise ClosedError("step() called on a closed carpool.LaneKeepingEnv")
-        if not self._was_reset:
-            raise StateError("call reset() before step() on a carpool.LaneKeepingEnv")
-        a = action
-        if isinstance(a, np.ndarray):
-            if not a.flags.c_contiguous:
-                raise InputError("action must be a C-contiguous array; pass numpy.ascontiguousarray(action)")
-        else:
-            a = np.asarray(a)
-        if a.dtype.kind != "f":
-            raise InputTypeError(f"action must be a float array (float32; float64 is converted), got dtype {a.dtype}")
-        if a.shape != (self._ad,):
-            raise InputError(f"action must have shape ({self._ad},), got {a.shape}")
-        a = np.ascontiguousarray(a, dtype=np.float32).reshape(1, self._ad)
-        obs = np.empty((1, self._od), np.float32)
-        rew = np.empty(1, np.float32)
-        term = np.empty(1, np.bool_)
-        trunc = np.empty(1, np.bool_)
-        self._core.step(a, obs, rew, term, trunc, self._terms, self._status)
-        self._obs = obs
+        obs, rew, term, trunc, terms, status = self._core.step_single(action, self._want_terms, self._want_status)
+        if self._plain:
+            return obs, rew, term, trunc, {}
         info: dict[str, Any] = {}
-        if self._terms is not None:
-            info["reward_terms"] = {k: float(self._terms[0, j]) for j, k in enumerate(self._term_names)}
+        if terms is not None:
+            info["reward_terms"] = {k: float(terms[j]) for j, k in enumerate(self._term_names)}
         if "params" in self._info_keys:
             info["params"] = self.get_params()
-        if self._status is not None:
-            info["status"] = int(self._status[0])
+        if status is not None:
+            info["status"] = status
         if self._recorder is not None:
             self._recorder.record()
-        return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), info
+        return obs, rew, term, trunc, info
 
     def render(self) -> np.ndarray | None:  # type: ignore[override]  # Gymnasium's RenderFrame is unbound
         """With ``render_mode="rgb_array"``: a top-down picture (uint8 (H, W, 3)) of the

@@ -1,70 +1,63 @@
-"""The shared-memory client: a ``carpool serve`` server as a ``carpool.VectorEnv``.
+"""The shared-memory face: a ``carpool serve`` server as a ``carpool.VectorEnv``.
 
 ::
 
-    $ target/release/carpool serve --num-envs 4096 --service lk0 &
+    $ carpool serve --num-envs 4096 --service lk0 &
     >>> import carpool.shm
     >>> env = carpool.shm.connect("lk0", timeout_s=10)
     >>> obs, info = env.reset(seed=0)
     >>> obs, rew, term, trunc, info = env.step(actions)
 
-:func:`connect` returns a :class:`ShmVectorEnv`, a subclass of
-:class:`carpool.VectorEnv` (so a ``gymnasium.vector.VectorEnv``) with the same
-interface, infos and autoreset behaviour; only the engine lives in the server
-process. It is built on the ``iceoryx2`` package (PyPI); the server creates every
-service and this client only opens them.
+:func:`connect` returns a :class:`ShmVectorEnv`, a :class:`carpool.VectorEnv` (so a
+``gymnasium.vector.VectorEnv``) with the same interface, infos, seeding and autoreset
+behaviour; only the engine lives in the server process. The connection is
+``carpool._core.ShmClient``: carpool's one shared-memory client, written in Rust
+(``carpool_shm::Client``, the same one Rust and C programs use), with the GIL released
+while it waits. The protocol: ``docs/shm-protocol.md``.
 
 Zero copy: the server's engine writes its outputs straight into a shared-memory
-sample; with ``copy=False`` :meth:`~ShmVectorEnv.step` returns read-only numpy views
-on that sample, valid until the next call (as the in-process env's buffers are
-overwritten by the next step). ``copy=True`` (the default) copies them once.
-Observations of :meth:`~ShmVectorEnv.reset` are always copied.
-
-Sessions: each connection picks a random session id that the server echoes in
-every reply; replies of other sessions (a client that left with requests queued)
-or of other requests are dropped and counted in :attr:`ShmCore.dropped_replies`.
-No received sample outlives the call that received it, except the one the
-``copy=False`` views point into (released at the next call), and none is kept
-alive by an exception.
+sample; with ``copy=False`` :meth:`~ShmVectorEnv.step` returns read-only numpy views on
+that sample, valid until the next call (as the in-process env's buffers are
+overwritten by the next step), not after :meth:`~ShmVectorEnv.close`. ``copy=True``
+(the default) copies them once. Observations of ``reset`` are always copied.
 
 Failures: a server that dies while the client waits raises :class:`ServerDiedError`
 within the client's poll slice; no reply within ``reply_timeout_s`` raises
-:class:`ReplyTimeoutError`; no server on the name raises :class:`NoServerError`;
-a server that already has a client raises :class:`ServerBusyError`. Rejected input
-raises the same ``carpool.InputError`` as in process, naming the value. Error
-replies map to exception classes by their status (``docs/shm-protocol.md``):
-version-mismatch :class:`ShmVersionError`, bad-request :class:`ShmProtocolError`,
-invalid-input ``carpool.InputError``, internal ``carpool.InternalError``,
-session-mismatch :class:`SessionError`.
+:class:`ReplyTimeoutError`; no server on the name raises :class:`NoServerError`; a
+server that already has a client, or whose services hold as many processes as they
+allow, raises :class:`ServerBusyError`. Bad input raises what it raises in process
+(``carpool.InputError`` naming the value, refused before anything is sent), a step
+before the first reset ``carpool.StateError``. Error replies map to classes by their
+status: version-mismatch :class:`ShmVersionError`, bad-request :class:`ShmProtocolError`,
+session-mismatch :class:`SessionError`, internal ``carpool.InternalError``.
 
 Asynchronous stepping: ``connect(..., batch_size=B)`` gives EnvPool's
-``async_reset``/``send``/``recv`` as in process (:class:`carpool.VectorEnv`): each
-``send`` is one step-envs request carrying that group's actions alone, and up to two
-are in flight, so the server steps one group while the caller computes the next one's
-actions. Same bits as in process.
+``async_reset``/``send``/``recv`` as in process: each ``send`` is one step-envs request
+carrying that group's actions alone, and the server steps one group while the caller
+computes the next one's actions. Same bits as in process.
 
-Shared-memory segments are readable only by the user who runs the server: run
-server and client as the same user.
+Shared-memory segments are readable only by the user who runs the server: run server
+and client as the same user.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from carpool._shm_core import ShmCore
-from carpool._shm_errors import (
+from carpool._core import (
     NoServerError,
     ReplyTimeoutError,
     RequestNotDeliveredError,
     ServerBusyError,
     ServerDiedError,
     SessionError,
+    ShmClient,
     ShmError,
     ShmProtocolError,
     ShmVersionError,
 )
-from carpool._vector_args import _MODES
 from carpool.errors import InputTypeError
+from carpool._vector_args import _autoreset_mode as autoreset_mode
 from carpool.vector_env import VectorEnv
 
 __all__ = [
@@ -74,6 +67,7 @@ __all__ = [
     "ServerBusyError",
     "ServerDiedError",
     "SessionError",
+    "ShmClient",
     "ShmCore",
     "ShmError",
     "ShmProtocolError",
@@ -82,34 +76,35 @@ __all__ = [
     "connect",
 ]
 
+ShmCore = ShmClient
+"""The connection's former name (the Python client of earlier releases): the same class."""
+
 
 class ShmVectorEnv(VectorEnv):
     """:class:`carpool.VectorEnv` whose engine runs in a ``carpool serve`` process.
 
-    Same interface, spaces, infos, seeding and autoreset as the in-process env (the
-    autoreset mode is the server's). ``copy=False``: ``step`` returns read-only views
-    on the shared-memory reply, valid until the next call.
+    Args:
+        core: The connection (:func:`connect` makes it).
+        copy, seed, info_keys, batch_size: As for :class:`carpool.VectorEnv`; the
+            autoreset mode is the server's.
     """
 
     def __init__(
         self,
-        core: ShmCore,
+        core: ShmClient,
         copy: bool = True,
         seed: int | Sequence[int | None] | None = None,
         info_keys: Sequence[str] | None = (),
         batch_size: int | None = None,
     ) -> None:
-        if not isinstance(core, ShmCore):
+        if not isinstance(core, ShmClient):
             raise InputTypeError(
-                f"core must be a carpool.shm.ShmCore (see carpool.shm.connect), got {type(core).__name__}"
+                f"core must be a carpool.shm.ShmClient (see carpool.shm.connect), got {type(core).__name__}"
             )
-        mode = _MODES[core.autoreset]
-        # ShmCore is a carpool._engine.ViewEngine: VectorEnv reads its step outputs
-        # through ShmCore.step_views (views on the reply the core owns).
         super().__init__(
             core.num_envs,
             seed=seed,
-            autoreset_mode=mode,
+            autoreset_mode=autoreset_mode(core.autoreset),
             copy=copy,
             info_keys=info_keys,
             batch_size=batch_size,
@@ -118,8 +113,8 @@ class ShmVectorEnv(VectorEnv):
         self._shm = core
 
     @property
-    def core(self) -> ShmCore:
-        """The shared-memory connection (:class:`ShmCore`)."""
+    def core(self) -> ShmClient:
+        """The shared-memory connection (:class:`ShmClient`)."""
         return self._shm
 
     def __repr__(self) -> str:
@@ -144,18 +139,21 @@ def connect(
     """Connects to the ``carpool serve`` server on ``service``.
 
     Args:
-        service: the server's ``--service`` name.
-        timeout_s: how long to wait for the server to appear (:class:`NoServerError`).
-        copy, seed, info_keys: as for :class:`carpool.VectorEnv`.
-        reply_timeout_s: how long one request waits for its reply (default
+        service: The server's ``--service`` name.
+        timeout_s: How long to wait for the server to appear (:class:`NoServerError`).
+        copy, seed, info_keys: As for :class:`carpool.VectorEnv`.
+        reply_timeout_s: How long one request waits for its reply (default
             ``max(timeout_s, 30)``); a server that dies is reported sooner, within
             ``poll_s``.
-        poll_s: longest single block on the event between liveness checks.
-        spin_us: poll this long for a reply before blocking (0: block at once).
-        batch_size: as for :class:`carpool.VectorEnv`: B < N steps groups of B envs
-            with ``send``/``recv``, two step-envs requests in flight (None: N).
+        poll_s: Longest single block on the event between liveness checks, s.
+        spin_us: Poll this long for a reply before blocking, µs (0: block at once).
+        batch_size: As for :class:`carpool.VectorEnv`: B < N steps groups of B envs
+            with ``send``/``recv`` (None: N).
+
+    Returns:
+        The env, reset by nobody yet: call ``reset`` first.
     """
-    core = ShmCore(service, timeout_s=timeout_s, reply_timeout_s=reply_timeout_s, poll_s=poll_s, spin_us=spin_us)
+    core = ShmClient(service, timeout_s=timeout_s, reply_timeout_s=reply_timeout_s, poll_s=poll_s, spin_us=spin_us)
     try:
         return ShmVectorEnv(core, copy=copy, seed=seed, info_keys=info_keys, batch_size=batch_size)
     except BaseException:

@@ -29,7 +29,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from carpool._async_steps import AsyncSteps, async_engine, check_batch_size
-from carpool._engine import Engine, ViewEngine, render_engine, view_engine
+from carpool._engine import Engine, render_engine
 from carpool._env_jacobians import env_jacobians, model_config
 from carpool._render_path import RenderFrames, _PathRecorder, mosaic
 from carpool._vector_args import (
@@ -139,8 +139,9 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             ``num_threads=1`` it is unused.
         batch_size: B, the envs :meth:`recv` returns at a time in asynchronous
             stepping (EnvPool's ``batch_size``; see Asynchronous stepping below): a
-            multiple of 8 that divides ``num_envs``, or ``num_envs`` (None, the
-            default). :meth:`step` steps every env whatever B.
+            multiple of 8, or ``num_envs`` (None, the default); when B does not divide
+            ``num_envs`` the last group holds the rest. :meth:`step` steps every env
+            whatever B.
         **overrides: Config keys set on top of ``config``: dotted paths such as
             ``**{"reward.lateral": 2.0}``, plain keys such as ``speed_mps=15.0``, or
             nested dicts such as ``reward={"lateral": 2.0}`` (merged key by key; a dict
@@ -167,8 +168,8 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
     Rewards are float32 (N,); terminations and truncations bool (N,). The engine
     truncates episodes at ``max_episode_steps`` itself (``truncations`` True).
 
-    Asynchronous stepping (EnvPool's interface): the envs form N / B fixed groups of
-    B = ``batch_size`` consecutive envs. :meth:`async_reset` resets every env and
+    Asynchronous stepping (EnvPool's interface): the envs form ⌈N / B⌉ fixed groups of
+    B = ``batch_size`` consecutive envs (the last holds the rest). :meth:`async_reset` resets every env and
     readies every group; :meth:`recv` returns the next group's ``(obs, rewards,
     terminations, truncations, infos)`` (B rows; ``infos["env_id"]`` its env ids);
     :meth:`send` starts that group's step and returns at once: the engine steps it (GIL
@@ -222,8 +223,6 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             )
         else:
             self._core = _check_given_engine(_core, num_envs, mode)
-        # An engine that owns its step outputs (ShmCore) is read through its views.
-        self._views: ViewEngine | None = view_engine(self._core)
         n = self._core.num_envs
         self.num_envs = n
         self.metadata = {**type(self).metadata, "autoreset_mode": mode, "render_fps": round(1.0 / self._core.dt_s)}
@@ -239,22 +238,30 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         self._act_shape = (n, len(self._core.action_names))
         self._term_names: tuple[str, ...] = tuple(self._core.reward_terms)
         self._param_names: tuple[str, ...] = tuple(self._core.param_names)
-        # Buffers the engine writes into (reused when copy=False); an engine with views
-        # needs none of the step's (its views are read instead).
+        # The last observations (a masked reset keeps the rows it does not reset); the
+        # step's outputs are made by the engine (new arrays, or with copy=False the same
+        # ones each step: its own, or views on a shared-memory reply).
         self._obs = np.zeros(self._obs_shape, np.float32)
-        self._rew = np.zeros(n, np.float32)
-        self._term = np.zeros(n, np.bool_)
-        self._trunc = np.zeros(n, np.bool_)
         want = self._info_keys
         self._want_terms = "reward_terms" in want
         self._want_status = "status" in want
-        own = self._views is None
-        self._final_obs = np.zeros(self._obs_shape, np.float32) if own and mode == AutoresetMode.SAME_STEP else None
-        self._terms_buf = np.zeros((n, len(self._term_names)), np.float32) if own and self._want_terms else None
-        self._status_buf = np.zeros(n, np.uint8) if own and self._want_status else None
+        keep = getattr(self._core, "keep_outputs", None)
+        if not self.copy and keep is not None:
+            # copy=False in process: one set of buffers for resets and steps alike, which
+            # the engine writes into at every step.
+            keep(
+                self._obs,
+                np.zeros(n, np.float32),
+                np.zeros(n, np.bool_),
+                np.zeros(n, np.bool_),
+                np.zeros((n, len(self._term_names)), np.float32) if self._want_terms else None,
+                np.zeros(n, np.uint8) if self._want_status else None,
+                np.zeros(self._obs_shape, np.float32) if mode == AutoresetMode.SAME_STEP else None,
+            )
         self._params_buf = np.zeros((n, len(self._param_names)), np.float64) if "params" in want else None
         self._infos = StepInfos(self._term_names, self._params_dict if self._params_buf is not None else None)
-        # Envs whose last step ended (NEXT_STEP: the engine resets them at the next step).
+        # Envs whose last step ended (NEXT_STEP: the engine resets them at the next step),
+        # kept for the infos' masks (the engine keeps its own: will_reset).
         self._pending = np.zeros(n, np.bool_)
         self._was_reset = False
         self._pending_seed: Seed = _check_seed(seed, n)
@@ -272,6 +279,9 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         # Set by recv(): the envs' latest observations are in the groups' buffers, not in
         # self._obs (a masked reset gathers them first).
         self._obs_in_groups = False
+        # A step with nothing to report beside its outputs (no infos to build, no path to
+        # record, no groups in flight) is one call into the engine: the small-batch path.
+        self._plain = not want and self._recorder is None and self._async is None and mode != AutoresetMode.SAME_STEP
 
     # ------------------------------------------------------------------ spec
     @property
@@ -461,7 +471,9 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         self._check_open("jacobians")
         a = self._actions(actions)
         out = env_jacobians(self._core, self._model_config(), a, self._params_dict(), self.dt_s)
-        out["will_reset"] = self._pending.copy()
+        will_reset = np.zeros(self.num_envs, np.bool_)
+        self._core.will_reset(will_reset)
+        out["will_reset"] = will_reset
         return out
 
     def reset(
@@ -480,8 +492,10 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         self._refuse_if_outstanding("reset", "or async_reset() to start over")
         mask = self._reset_mask(options)
         if self._obs_in_groups and self._async is not None:
-            # Rows a masked reset leaves keep their last observation: gather them.
-            self._obs = np.empty(self._obs_shape, np.float32)
+            # Rows a masked reset leaves keep their last observation: gather them (into
+            # the env's own buffer with copy=False; never into an array handed out).
+            if self.copy or not self._obs.flags.writeable:
+                self._obs = np.empty(self._obs_shape, np.float32)
             self._async.last_obs(self._obs)
             self._obs_in_groups = False
         if not self._obs.flags.writeable:
@@ -538,14 +552,19 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         Returns ``(obs (N, obs_dim) float32, rewards (N,) float32, terminations (N,)
         bool, truncations (N,) bool, infos)``. Wrong shapes, dtypes, non-contiguous
         arrays or NaN actions raise (``InputError``/``InputTypeError``, subclasses of
-        ValueError/TypeError) and change nothing.
+        ValueError/TypeError) and change nothing; a step before the first ``reset``
+        raises ``StateError`` (the engine's rule, in process and over shared memory).
         """
+        if self._plain:
+            if self.closed:
+                raise ClosedError("step() called on a closed carpool.VectorEnv")
+            obs, rew, term, trunc, _, _, _ = self._core.step_outputs(actions, self.copy)
+            self._obs = obs
+            return obs, rew, term, trunc, {}
         if self.closed:
             raise ClosedError("step() called on a closed carpool.VectorEnv")
-        if not self._was_reset:
-            raise StateError("call reset() before step() on a carpool.VectorEnv")
         self._refuse_if_outstanding("step")
-        out = self._step_outputs(self._actions(actions))
+        out = self._step_outputs(actions)
         obs, rew, term, trunc = out.obs, out.reward, out.terminated, out.truncated
         self._obs = obs
         self._obs_in_groups = False
@@ -571,34 +590,11 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             self._recorder.record()
         return obs, rew, term, trunc, infos
 
-    def _step_outputs(self, a: np.ndarray) -> StepOutputs:
-        """Runs the engine on checked actions. obs, rewards and flags are fresh arrays
-        when ``copy``, else the reused buffers (or, with a ViewEngine, its read-only
-        views); the info sources are the buffers or views, read by the info helpers."""
-        n = self.num_envs
-        if self._views is not None:
-            v = self._views.step_views(a)
-            obs, rew, term, trunc = v.obs, v.reward, v.terminated, v.truncated
-            if self.copy:
-                obs, rew, term, trunc = obs.copy(), rew.copy(), term.copy(), trunc.copy()
-            return StepOutputs(
-                obs,
-                rew,
-                term,
-                trunc,
-                v.terms if self._want_terms else None,
-                v.status if self._want_status else None,
-                v.final_obs,
-            )
-        if self.copy:
-            obs = np.empty(self._obs_shape, np.float32)
-            rew = np.empty(n, np.float32)
-            term = np.empty(n, np.bool_)
-            trunc = np.empty(n, np.bool_)
-        else:
-            obs, rew, term, trunc = self._obs, self._rew, self._term, self._trunc
-        self._core.step(a, obs, rew, term, trunc, self._terms_buf, self._status_buf, self._final_obs)
-        return StepOutputs(obs, rew, term, trunc, self._terms_buf, self._status_buf, self._final_obs)
+    def _step_outputs(self, actions: npt.ArrayLike) -> StepOutputs:
+        """Runs the engine: obs, rewards and flags are new arrays when ``copy``, else the
+        ones the engine hands out at every step (its own, or read-only views on a
+        shared-memory reply); the info sources (terms, status, final_obs) likewise."""
+        return StepOutputs(*self._core.step_outputs(actions, self.copy, self._want_terms, self._want_status))
 
     # ----------------------------------------------------------------- async
     def _new_async_steps(self) -> AsyncSteps:
@@ -615,6 +611,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             raise ClosedError(f"{what}() called on a closed carpool.VectorEnv")
         if self._async is None:
             self._async = self._new_async_steps()
+            self._plain = False
         return self._async
 
     def _refuse_if_outstanding(self, what: str, hint: str = "") -> None:
@@ -670,7 +667,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
                 )
             env_ids = np.arange(self.num_envs)
         g, order = steps.group_of(env_ids)
-        a = _check_actions(actions, (self.batch_size, self._act_shape[1]))
+        a = _check_actions(actions, (len(steps.group_envs(g)), self._act_shape[1]))
         if order is not None:
             a = np.ascontiguousarray(a[order])
         steps.send(g, a)

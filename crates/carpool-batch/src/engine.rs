@@ -97,9 +97,39 @@ pub struct Engine<T: BlockTask> {
     zeroed_actions: Vec<f32>,
     /// Set by a panic inside a parallel section; see the module docs.
     poison: Option<Poison>,
-    /// Whether every env has been reset since the engine was made (or since
-    /// [`Engine::require_reset`]): steps are refused until then.
-    reset_done: bool,
+    /// The envs not reset since the engine was made (or since [`Engine::require_reset`]):
+    /// steps are refused until none is left.
+    never_reset: Unreset,
+}
+
+/// Which envs have not been reset since some point (a panic, the engine's start).
+#[derive(Debug)]
+struct Unreset {
+    /// Per env: not reset since.
+    envs: Vec<bool>,
+    /// How many entries of `envs` are true.
+    left: usize,
+}
+
+impl Unreset {
+    fn all(n: usize) -> Self {
+        Self { envs: vec![true; n], left: n }
+    }
+
+    /// Envs of `mask` (all when `None`) have just been reset.
+    fn mark_reset(&mut self, mask: Option<&[bool]>) {
+        let Some(m) = mask else {
+            self.envs.fill(false);
+            self.left = 0;
+            return;
+        };
+        for (u, &reset) in self.envs.iter_mut().zip(m) {
+            if *u && reset {
+                *u = false;
+                self.left -= 1;
+            }
+        }
+    }
 }
 
 /// What poisoned the engine, and which envs have not been reset since.
@@ -109,25 +139,13 @@ struct Poison {
     op: &'static str,
     /// The panic's message.
     message: String,
-    /// Per env: not reset since the panic.
-    unreset: Vec<bool>,
-    /// How many entries of `unreset` are true.
-    left: usize,
+    /// Envs not reset since the panic.
+    unreset: Unreset,
 }
 
 impl Poison {
     fn new(op: &'static str, message: String, n: usize) -> Self {
-        Self { op, message, unreset: vec![true; n], left: n }
-    }
-
-    /// Envs of `mask` (all when `None`) have just been reset.
-    fn mark_reset(&mut self, mask: Option<&[bool]>) {
-        for (i, u) in self.unreset.iter_mut().enumerate() {
-            if *u && mask.is_none_or(|m| m[i]) {
-                *u = false;
-                self.left -= 1;
-            }
-        }
+        Self { op, message, unreset: Unreset::all(n) }
     }
 }
 
@@ -189,7 +207,7 @@ impl<T: BlockTask> Engine<T> {
             num_threads,
             pool,
             poison: None,
-            reset_done: false,
+            never_reset: Unreset::all(n),
             task,
         })
     }
@@ -236,6 +254,11 @@ impl<T: BlockTask> Engine<T> {
     pub fn episode_steps(&self) -> &[u32] {
         &self.state.steps
     }
+    /// Per env: its episode ended in the last step and the next step resets it instead
+    /// of stepping it (next_step autoreset; always false in the other modes).
+    pub fn pending_resets(&self) -> &[bool] {
+        &self.state.pending_reset
+    }
     /// Env i's block, its lane within the block, and its bookkeeping.
     pub fn env(&self, i: usize) -> (&T::Block, usize, &T::Lane) {
         (&self.state.blocks[i / LANES], i % LANES, &self.state.lanes[i])
@@ -249,9 +272,17 @@ impl<T: BlockTask> Engine<T> {
                 op,
                 panicked_in: p.op,
                 message: p.message.clone(),
-                unreset: p.left,
+                unreset: p.unreset.left,
                 num_envs: self.num_envs,
             }),
+        }
+    }
+
+    /// `Err(NotReset)` for `op` while some env has never been reset.
+    fn refuse_if_not_reset(&self, op: &'static str) -> Result<(), BatchError> {
+        match self.never_reset.left {
+            0 => Ok(()),
+            unreset => Err(BatchError::NotReset { op, unreset, num_envs: self.num_envs }),
         }
     }
 
@@ -262,24 +293,24 @@ impl<T: BlockTask> Engine<T> {
         BatchError::Panicked { op, message }
     }
 
-    /// Whether every env has been reset (steps are refused before; see
-    /// [`Engine::require_reset`]).
+    /// Whether every env has been reset since the engine was made (or since
+    /// [`Engine::require_reset`]); steps are refused until then.
     pub fn is_reset(&self) -> bool {
-        self.reset_done
+        self.never_reset.left == 0
     }
 
     /// Makes the next step wait for a reset of every env again, as for a new engine: what
     /// a server does when a new client's session opens (each client starts its own
     /// episodes, as a new in-process env does).
     pub fn require_reset(&mut self) {
-        self.reset_done = false;
+        self.never_reset = Unreset::all(self.num_envs);
     }
 
     /// Resets the envs selected by `mask` (all when `None`), writing their first
     /// observations into their rows of `obs` (`N × obs_dim`; other rows untouched).
-    /// The first reset (of a new engine, or after [`Engine::require_reset`]) must reset
-    /// every env. Also the way out of a poisoned state: once every env has been reset,
-    /// the engine steps again.
+    /// Steps are refused until every env has been reset (in one reset or several masked
+    /// ones) since the engine was made or [`Engine::require_reset`]. Also the way out of
+    /// a poisoned state: once every env has been reset, the engine steps again.
     pub fn reset(&mut self, seeds: Seeds<'_>, mask: Option<&[bool]>, obs: &mut [f32]) -> Result<(), BatchError> {
         let n = self.num_envs;
         let od = self.spec().obs_dim();
@@ -289,14 +320,7 @@ impl<T: BlockTask> Engine<T> {
         {
             return Err(BatchError::PerEnvLength { name: "reset_mask", expected: n, got: m.len() });
         }
-        if !self.reset_done
-            && let Some(m) = mask
-        {
-            let unreset = m.iter().filter(|&&b| !b).count();
-            if unreset > 0 {
-                return Err(BatchError::FirstResetMasked { unreset, num_envs: n });
-            }
-        }
+
         if let Seeds::PerEnv(s) = seeds
             && s.len() != n
         {
@@ -325,12 +349,12 @@ impl<T: BlockTask> Engine<T> {
             return Err(self.poison("reset", message));
         }
         if let Some(p) = &mut self.poison {
-            p.mark_reset(mask);
-            if p.left == 0 {
+            p.unreset.mark_reset(mask);
+            if p.unreset.left == 0 {
                 self.poison = None;
             }
         }
-        self.reset_done = true;
+        self.never_reset.mark_reset(mask);
         Ok(())
     }
 
@@ -350,9 +374,6 @@ impl<T: BlockTask> Engine<T> {
     /// nothing.
     pub fn step_envs(&mut self, envs: Range<usize>, actions: &[f32], out: StepBuffers<'_>) -> Result<(), BatchError> {
         self.refuse_if_poisoned("step")?;
-        if !self.reset_done {
-            return Err(BatchError::NotReset { op: "step" });
-        }
         check_env_range(self.num_envs, &envs)?;
         let n = envs.len();
         let spec = self.task.spec();
@@ -375,6 +396,11 @@ impl<T: BlockTask> Engine<T> {
             }
             _ => {}
         }
+        if let (Some(i), NonFiniteAction::Error) = (first_bad, self.non_finite) {
+            return Err(non_finite_error(envs.start, ad, i, actions));
+        }
+        // The arguments are fine; the state must be too.
+        self.refuse_if_not_reset("step")?;
         let actions: &[f32] = match first_bad {
             None => actions,
             Some(i) => match self.non_finite {
@@ -419,9 +445,7 @@ impl<T: BlockTask> Engine<T> {
     /// reward, no resets): the baseline the full step is compared with.
     pub fn integrate_only(&mut self) -> Result<(), BatchError> {
         self.refuse_if_poisoned("integrate_only")?;
-        if !self.reset_done {
-            return Err(BatchError::NotReset { op: "integrate_only" });
-        }
+        self.refuse_if_not_reset("integrate_only")?;
         let task = &*self.task;
         let simd = self.simd;
         let ran = run_shards(&mut self.pool, self.state.parts(), self.chunk_blocks, |_, shard| {

@@ -22,17 +22,11 @@ pub enum BatchError {
     /// A range of envs that a partial step cannot take.
     #[error("env range {start}..{end} of an engine of {num_envs} envs {reason}")]
     EnvRange { start: usize, end: usize, num_envs: usize, reason: &'static str },
-    /// A step (or `op`) before the engine's first reset of every env: the envs hold no
-    /// episode yet. The same rule in every front end (in process, shared memory, C).
-    #[error("{op} before any reset: call reset() first (of every env: no mask, or an all-true one)")]
-    NotReset { op: &'static str },
-    /// A first reset with a mask that leaves envs out: before the first reset no env
-    /// holds an episode, so every env must be reset.
-    #[error(
-        "the first reset() must reset every env (no reset_mask, or an all-true one); {unreset} of {num_envs} \
-         envs were left out"
-    )]
-    FirstResetMasked { unreset: usize, num_envs: usize },
+    /// `op` (a step) before every env was reset (since the engine was made, or since a
+    /// new session of a server began): envs that never were hold no episode. The same
+    /// rule in every front end (in process, shared memory, C).
+    #[error("{op} before reset: call reset() first ({unreset} of {num_envs} envs have not been reset yet)")]
+    NotReset { op: &'static str, unreset: usize, num_envs: usize },
     /// An invalid engine setting.
     #[error("invalid engine setting `{name}` = {value}: {reason}")]
     InvalidSetting { name: &'static str, value: String, reason: &'static str },

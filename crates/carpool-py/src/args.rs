@@ -151,3 +151,71 @@ pub(crate) fn spin_budget(spin_us: Option<&Bound<'_, PyAny>>) -> PyResult<SpinBu
     }
     Ok(SpinBudget::uniform(spin_value(s, "spin_us")?))
 }
+
+/// The seeding and mask of a reset, checked: what `BatchEngine.reset` and
+/// `ShmClient.reset` take (`seed` int, `seeds` N ints or uint64 array, `mask` bool (N,)).
+pub(crate) struct ResetArgs<'py> {
+    /// Base seed: env i gets the stream of (seed, env_index_offset + i).
+    pub seed: Option<u64>,
+    /// Per-env seeds: env i gets the stream of (seeds[i], 0).
+    pub seeds: Option<Vec<u64>>,
+    /// The envs to reset (all when None).
+    pub mask: Option<PyReadonlyArrayDyn<'py, bool>>,
+}
+
+impl<'py> ResetArgs<'py> {
+    /// Checks the arguments of a reset of `n` envs; each error names the argument.
+    pub fn parse(
+        n: usize,
+        seed: Option<&Bound<'py, PyAny>>,
+        seeds: Option<&Bound<'py, PyAny>>,
+        mask: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Self> {
+        let seed = seed.filter(|s| !s.is_none()).map(|s| seed_u64(s, "seed")).transpose()?;
+        let seeds: Option<Vec<u64>> = match seeds.filter(|s| !s.is_none()) {
+            None => None,
+            Some(s) => {
+                let list = if s.cast::<PyUntypedArray>().is_ok() { s.call_method0("tolist")? } else { s.clone() };
+                let mut v = Vec::with_capacity(n);
+                for (i, item) in list
+                    .try_iter()
+                    .map_err(|_| CoreError::InputType(format!("`seeds` must be a list of ints, got {}", describe(s))))?
+                    .enumerate()
+                {
+                    v.push(seed_u64(&item?, &format!("seeds[{i}]"))?);
+                }
+                if v.len() != n {
+                    return Err(CoreError::Input(format!(
+                        "`seeds` must have {n} entries (one per env), got {}",
+                        v.len()
+                    ))
+                    .into());
+                }
+                Some(v)
+            }
+        };
+        if seed.is_some() && seeds.is_some() {
+            return Err(CoreError::Input("give `seed` or `seeds`, not both".into()).into());
+        }
+        let mask = mask.filter(|m| !m.is_none()).map(|m| readonly::<bool>(m, "mask", &[n])).transpose()?;
+        Ok(Self { seed, seeds, mask })
+    }
+
+    /// The seeding as the engine takes it.
+    pub fn seeds(&self) -> carpool_batch::Seeds<'_> {
+        match (self.seed, self.seeds.as_deref()) {
+            (Some(b), _) => carpool_batch::Seeds::Base(b),
+            (None, Some(v)) => carpool_batch::Seeds::PerEnv(v),
+            (None, None) => carpool_batch::Seeds::Continue,
+        }
+    }
+
+    /// The mask's values (C order).
+    pub fn mask(&self) -> PyResult<Option<&[bool]>> {
+        self.mask
+            .as_ref()
+            .map(|m| m.as_slice())
+            .transpose()
+            .map_err(|_| CoreError::Input("`mask` must be C-contiguous".into()).into())
+    }
+}

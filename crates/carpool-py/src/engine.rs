@@ -11,15 +11,16 @@
 
 use std::sync::{Arc, Mutex, TryLockError};
 
-use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds, SpinBudget, StepBuffers, check_step_actions};
+use carpool_batch::{AutoresetMode, Engine, EngineConfig, SpinBudget, check_step_actions};
 use carpool_env::config::NonFiniteAction;
 use carpool_env::{BlockTask, EnvSpec, LaneKeeping};
-use numpy::PyUntypedArray;
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyInt};
 
+use crate::actions::actions_f32;
 use crate::args::*;
 use crate::errors::{CoreError, ErrorKind, call_detached};
+use crate::step_outputs::{CallerArrays, KeptOutputs, OutputArrays, OutputSlices, Wanted};
 use crate::stepper::{JobOutputs, SharedEngine, Stepper};
 use crate::task_config::{build_config, describe, resolve_config};
 
@@ -32,6 +33,8 @@ pub struct BatchEngine {
     engine: SharedEngine,
     /// The stepping thread of asynchronous steps, started by the first `submit_step`.
     stepper: Mutex<Option<Arc<Stepper>>>,
+    /// The arrays `step_outputs(copy=False)` hands out at every step (made at its first).
+    kept: Mutex<Option<KeptOutputs>>,
     spec: EnvSpec,
     param_names: Vec<&'static str>,
     diagnostic_names: Vec<&'static str>,
@@ -60,57 +63,6 @@ pub struct BatchEngine {
 impl std::fmt::Debug for BatchEngine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("BatchEngine").field("num_envs", &self.num_envs).finish_non_exhaustive()
-    }
-}
-
-/// The output arrays of a step (`n` rows each), checked (dtype, shape, C order,
-/// writeable) and borrowed: the one place `step` and `collect_step` read them.
-struct StepArrays<'py> {
-    obs: numpy::PyReadwriteArrayDyn<'py, f32>,
-    reward: numpy::PyReadwriteArrayDyn<'py, f32>,
-    terminated: numpy::PyReadwriteArrayDyn<'py, bool>,
-    truncated: numpy::PyReadwriteArrayDyn<'py, bool>,
-    terms: Option<numpy::PyReadwriteArrayDyn<'py, f32>>,
-    status: Option<numpy::PyReadwriteArrayDyn<'py, u8>>,
-    final_obs: Option<numpy::PyReadwriteArrayDyn<'py, f32>>,
-}
-
-impl<'py> StepArrays<'py> {
-    #[allow(clippy::too_many_arguments)] // the step's seven output arrays
-    fn new(
-        spec: &EnvSpec,
-        n: usize,
-        obs: &Bound<'py, PyAny>,
-        reward: &Bound<'py, PyAny>,
-        terminated: &Bound<'py, PyAny>,
-        truncated: &Bound<'py, PyAny>,
-        terms: Option<&Bound<'py, PyAny>>,
-        status: Option<&Bound<'py, PyAny>>,
-        final_obs: Option<&Bound<'py, PyAny>>,
-    ) -> PyResult<Self> {
-        let od = spec.obs_dim();
-        Ok(Self {
-            obs: readwrite::<f32>(obs, "obs_out", &[n, od])?,
-            reward: readwrite::<f32>(reward, "reward_out", &[n])?,
-            terminated: readwrite::<bool>(terminated, "terminated_out", &[n])?,
-            truncated: readwrite::<bool>(truncated, "truncated_out", &[n])?,
-            terms: opt_readwrite::<f32>(terms, "terms_out", &[n, spec.n_terms()])?,
-            status: opt_readwrite::<u8>(status, "status_out", &[n])?,
-            final_obs: opt_readwrite::<f32>(final_obs, "final_obs_out", &[n, od])?,
-        })
-    }
-
-    /// The arrays' memory as the engine's step buffers.
-    fn buffers(&mut self) -> PyResult<StepBuffers<'_>> {
-        Ok(StepBuffers {
-            obs: slice_mut(&mut self.obs, "obs_out")?,
-            reward: slice_mut(&mut self.reward, "reward_out")?,
-            terminated: slice_mut(&mut self.terminated, "terminated_out")?,
-            truncated: slice_mut(&mut self.truncated, "truncated_out")?,
-            terms: opt_slice_mut(&mut self.terms, "terms_out")?,
-            status: opt_slice_mut(&mut self.status, "status_out")?,
-            final_obs: opt_slice_mut(&mut self.final_obs, "final_obs_out")?,
-        })
     }
 }
 
@@ -282,6 +234,7 @@ impl BatchEngine {
             non_finite: engine.non_finite_policy(),
             engine: Arc::new(Mutex::new(Some(engine))),
             stepper: Mutex::new(None),
+            kept: Mutex::new(None),
             config_toml,
             split,
             splits,
@@ -309,50 +262,13 @@ impl BatchEngine {
     ) -> PyResult<()> {
         let n = self.num_envs;
         let mut guard = self.lock()?;
-        let seed = seed.filter(|s| !s.is_none()).map(|s| seed_u64(s, "seed")).transpose()?;
-        let seeds: Option<Vec<u64>> = match seeds.filter(|s| !s.is_none()) {
-            None => None,
-            Some(s) => {
-                let list = if s.cast::<PyUntypedArray>().is_ok() { s.call_method0("tolist")? } else { s.clone() };
-                let mut v = Vec::with_capacity(n);
-                for (i, item) in list
-                    .try_iter()
-                    .map_err(|_| CoreError::InputType(format!("`seeds` must be a list of ints, got {}", describe(s))))?
-                    .enumerate()
-                {
-                    v.push(seed_u64(&item?, &format!("seeds[{i}]"))?);
-                }
-                if v.len() != n {
-                    return Err(CoreError::Input(format!(
-                        "`seeds` must have {n} entries (one per env), got {}",
-                        v.len()
-                    ))
-                    .into());
-                }
-                Some(v)
-            }
-        };
-        if seed.is_some() && seeds.is_some() {
-            return Err(CoreError::Input("give `seed` or `seeds`, not both".into()).into());
-        }
-        let mask = mask.filter(|m| !m.is_none()).map(|m| readonly::<bool>(m, "mask", &[n])).transpose()?;
+        let args = ResetArgs::parse(n, seed, seeds, mask)?;
         let mut obs = readwrite::<f32>(obs_out, "obs_out", &self.obs_shape())?;
         let engine = guard.as_mut().expect("checked open");
         let obs = slice_mut(&mut obs, "obs_out")?;
-        let mask_slice = mask
-            .as_ref()
-            .map(|m| m.as_slice())
-            .transpose()
-            .map_err(|_| PyErr::from(CoreError::Input("`mask` must be C-contiguous".into())))?;
-        let seeds_ref = seeds.as_deref();
-        let r = call_detached(py, move || {
-            let s = match (seed, seeds_ref) {
-                (Some(b), _) => Seeds::Base(b),
-                (None, Some(v)) => Seeds::PerEnv(v),
-                (None, None) => Seeds::Continue,
-            };
-            engine.reset(s, mask_slice, obs)
-        });
+        let mask = args.mask()?;
+        let seeds = args.seeds();
+        let r = call_detached(py, move || engine.reset(seeds, mask, obs));
         self.watch(py, guard.as_ref(), r)
     }
 
@@ -380,9 +296,10 @@ impl BatchEngine {
         // arrays are checked (their borrows could collide with the running call's).
         let mut guard = self.lock()?;
         let actions = readonly::<f32>(actions, "actions", &[n, self.spec.action_dim()])?;
-        let mut arrays = StepArrays::new(
-            &self.spec,
+        let mut arrays = CallerArrays::new(
             n,
+            self.spec.obs_dim(),
+            self.spec.n_terms(),
             obs_out,
             reward_out,
             terminated_out,
@@ -397,6 +314,154 @@ impl BatchEngine {
         let engine = guard.as_mut().expect("checked open");
         let r = call_detached(py, move || engine.step(actions, out));
         self.watch(py, guard.as_ref(), r)
+    }
+
+    /// Steps every env with `actions` (float32 (N, action_dim); float64 and sequences
+    /// are converted; finite unless the task's `action.non_finite` is "zero") and returns
+    /// `(obs, reward, terminated, truncated, terms | None, status | None, final_obs |
+    /// None)`: `terms` (float32 (N, n_terms)) and `status` (uint8 (N,)) when asked for,
+    /// `final_obs` (float32 (N, obs_dim), rows of envs that ended) in same_step mode.
+    /// `copy=True`: new arrays. `copy=False`: the same arrays at every call, overwritten
+    /// by the next step. `VectorEnv.step`'s one call into Rust.
+    #[pyo3(signature = (actions, copy=true, terms=false, status=false))]
+    fn step_outputs<'py>(
+        &self,
+        py: Python<'py>,
+        actions: &Bound<'py, PyAny>,
+        copy: bool,
+        terms: bool,
+        status: bool,
+    ) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
+        let n = self.num_envs;
+        let (od, nt) = (self.spec.obs_dim(), self.spec.n_terms());
+        let mut guard = self.lock()?;
+        let a = actions_f32(actions, "actions", &[n, self.spec.action_dim()])?;
+        let a = a.as_slice().map_err(|_| CoreError::Input("`actions` must be C-contiguous".into()))?;
+        let want = Wanted { terms, status, final_obs: self.autoreset == AutoresetMode::SameStep };
+        // The kept arrays are this call's alone: the engine's lock is held.
+        let mut kept = self.kept.lock().unwrap_or_else(|p| p.into_inner());
+        let arrays = if copy {
+            OutputArrays::new(py, n, od, nt, want)
+        } else {
+            match kept.as_ref().filter(|k| k.fits(n, want)) {
+                Some(k) => k.bind(py),
+                None => {
+                    let made = OutputArrays::new(py, n, od, nt, want);
+                    *kept = Some(made.keep());
+                    made
+                }
+            }
+        };
+        // SAFETY: new arrays, or the kept ones under the engine's lock.
+        let out = unsafe { arrays.buffers() };
+        let engine = guard.as_mut().expect("checked open");
+        let r = call_detached(py, move || engine.step(a, out));
+        self.watch(py, guard.as_ref(), r)?;
+        arrays.into_tuple()
+    }
+
+    /// Makes `step_outputs(copy=False)` write into these arrays (and hand them out) at
+    /// every step: obs float32 (N, obs_dim), reward float32 (N,), terminated and
+    /// truncated bool (N,), and the optional terms (N, n_terms), status uint8 (N,) and
+    /// final_obs (N, obs_dim; same_step mode). Checked here once. What lets
+    /// `VectorEnv(copy=False)` keep one observation buffer for its resets and steps.
+    #[pyo3(signature = (obs, reward, terminated, truncated, terms=None, status=None, final_obs=None))]
+    fn keep_outputs(
+        &self,
+        obs: &Bound<'_, PyAny>,
+        reward: &Bound<'_, PyAny>,
+        terminated: &Bound<'_, PyAny>,
+        truncated: &Bound<'_, PyAny>,
+        terms: Option<&Bound<'_, PyAny>>,
+        status: Option<&Bound<'_, PyAny>>,
+        final_obs: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
+        let _guard = self.lock()?;
+        let kept = KeptOutputs::from_caller(
+            self.num_envs,
+            self.spec.obs_dim(),
+            self.spec.n_terms(),
+            obs,
+            reward,
+            terminated,
+            truncated,
+            terms,
+            status,
+            final_obs,
+        )?;
+        *self.kept.lock().unwrap_or_else(|p| p.into_inner()) = Some(kept);
+        Ok(())
+    }
+
+    /// The single env's step (an engine of one env): `action` float32 (action_dim,)
+    /// (float64 and sequences converted) → `(obs float32 (obs_dim,), reward float,
+    /// terminated bool, truncated bool, terms float32 (n_terms,) | None, status int |
+    /// None)`, `terms`/`status` when asked for. `LaneKeepingEnv.step`'s one call into Rust.
+    #[pyo3(signature = (action, terms=false, status=false))]
+    fn step_single<'py>(
+        &self,
+        py: Python<'py>,
+        action: &Bound<'py, PyAny>,
+        terms: bool,
+        status: bool,
+    ) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
+        if self.num_envs != 1 {
+            return Err(CoreError::Input(format!(
+                "step_single steps an engine of one env; this one has {}",
+                self.num_envs
+            ))
+            .into());
+        }
+        let (od, nt) = (self.spec.obs_dim(), self.spec.n_terms());
+        let mut guard = self.lock()?;
+        let a = actions_f32(action, "action", &[self.spec.action_dim()])?;
+        let a = a.as_slice().map_err(|_| CoreError::Input("`action` must be C-contiguous".into()))?;
+        let obs = unsafe { numpy::PyArray1::<f32>::new(py, [od], false) };
+        let (mut reward, mut terminated, mut truncated) = ([0.0f32], [false], [false]);
+        let mut terms_row = vec![0.0f32; if terms { nt } else { 0 }];
+        let mut status_bits = [0u8];
+        // A same_step engine wants the final observation's buffer (the single env's is
+        // disabled: never ends an episode by itself).
+        let mut fin = vec![0.0f32; if self.autoreset == AutoresetMode::SameStep { od } else { 0 }];
+        {
+            // SAFETY: a new array, not yet handed out.
+            let obs_slice = unsafe { numpy::PyArrayMethods::as_slice_mut(&obs) }.expect("contiguous");
+            let out = carpool_batch::StepBuffers {
+                obs: obs_slice,
+                reward: &mut reward,
+                terminated: &mut terminated,
+                truncated: &mut truncated,
+                terms: terms.then_some(&mut terms_row[..]),
+                status: status.then_some(&mut status_bits[..]),
+                final_obs: (!fin.is_empty()).then_some(&mut fin[..]),
+            };
+            let engine = guard.as_mut().expect("checked open");
+            let r = call_detached(py, move || engine.step(a, out));
+            self.watch(py, guard.as_ref(), r)?;
+        }
+        let terms_out =
+            if terms { numpy::PyArray1::from_slice(py, &terms_row).into_any() } else { py.None().into_bound(py) };
+        let status_out = if status { status_bits[0].into_pyobject(py)?.into_any() } else { py.None().into_bound(py) };
+        pyo3::types::PyTuple::new(
+            py,
+            [
+                obs.into_any(),
+                reward[0].into_pyobject(py)?.into_any(),
+                pyo3::types::PyBool::new(py, terminated[0]).to_owned().into_any(),
+                pyo3::types::PyBool::new(py, truncated[0]).to_owned().into_any(),
+                terms_out,
+                status_out,
+            ],
+        )
+    }
+
+    /// Per env, whether the next step resets it instead of stepping it (its episode
+    /// ended in the last step; next_step autoreset) into `out` (bool (N,)).
+    fn will_reset(&self, out: &Bound<'_, PyAny>) -> PyResult<()> {
+        let guard = self.lock()?;
+        let mut a = readwrite::<bool>(out, "out", &[self.num_envs])?;
+        slice_mut(&mut a, "out")?.copy_from_slice(guard.as_ref().expect("checked open").pending_resets());
+        Ok(())
     }
 
     /// Starts a step of the envs `[first_env, first_env + env_count)` (a range that
@@ -452,9 +517,10 @@ impl BatchEngine {
         })?;
         let copied = (|| -> PyResult<()> {
             let n = out.reward.len();
-            let mut arrays = StepArrays::new(
-                &self.spec,
+            let mut arrays = CallerArrays::new(
                 n,
+                self.spec.obs_dim(),
+                self.spec.n_terms(),
                 obs_out,
                 reward_out,
                 terminated_out,
@@ -463,21 +529,15 @@ impl BatchEngine {
                 status_out,
                 final_obs_out,
             )?;
-            let dst = arrays.buffers()?;
-            dst.obs.copy_from_slice(&out.obs);
-            dst.reward.copy_from_slice(&out.reward);
-            dst.terminated.copy_from_slice(&out.terminated);
-            dst.truncated.copy_from_slice(&out.truncated);
-            if let Some(t) = dst.terms {
-                t.copy_from_slice(&out.terms);
-            }
-            if let Some(st) = dst.status {
-                st.copy_from_slice(&out.status);
-            }
-            if let (Some(f), Some(fin)) = (dst.final_obs, &out.final_obs) {
-                f.copy_from_slice(fin);
-            }
-            Ok(())
+            arrays.copy_from(&OutputSlices {
+                obs: &out.obs,
+                reward: &out.reward,
+                terminated: &out.terminated,
+                truncated: &out.truncated,
+                terms: &out.terms,
+                status: &out.status,
+                final_obs: out.final_obs.as_deref(),
+            })
         })();
         // The job's buffers serve the next job (no allocation per step once warm).
         stepper.recycle(out);

@@ -3,6 +3,7 @@
 //! Thin by design: convert arguments, release the GIL, call the carpool crates,
 //! map their typed errors to Python exceptions ([`errors`]). No physics here.
 
+pub mod actions;
 pub mod args;
 pub mod cli;
 pub mod controllers;
@@ -12,6 +13,8 @@ pub mod errors;
 pub mod infos;
 pub mod jacobians;
 pub mod render;
+pub mod shm_client;
+pub mod step_outputs;
 pub mod stepper;
 pub mod task_config;
 
@@ -22,9 +25,11 @@ use pyo3::prelude::*;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
+    actions::register(m)?;
     dynamics::register(m)?;
     jacobians::register(m)?;
     engine::register(m)?;
+    shm_client::register(m)?;
     controllers::register(m)?;
     infos::register(m)?;
     cli::register(m)?;

@@ -57,6 +57,11 @@ pub struct ServerConfig {
     pub verbose: bool,
     /// The resolved task config as TOML, passed on in get-spec (may be empty).
     pub config_toml: String,
+    /// Tests only: answer every request as a server of this other protocol version
+    /// would (a version-mismatch reply with that version), to test clients against a
+    /// server of another release.
+    #[doc(hidden)]
+    pub pretend_version: Option<u32>,
 }
 
 impl ServerConfig {
@@ -68,6 +73,7 @@ impl ServerConfig {
             poll_slice: Duration::from_millis(100),
             verbose: true,
             config_toml: String::new(),
+            pretend_version: None,
         }
     }
 }
@@ -373,7 +379,7 @@ impl<T: BlockTask> Server<T> {
         let spec = self.engine.spec();
         ResponseHeader {
             magic: MAGIC,
-            version: PROTOCOL_VERSION,
+            version: self.cfg.pretend_version.unwrap_or(PROTOCOL_VERSION),
             command: req.command,
             status: status as u32,
             seq: req.seq,
@@ -473,6 +479,13 @@ impl<T: BlockTask> Server<T> {
             return;
         }
         let payload = as_bytes(sample.payload());
+        if let Some(v) = self.cfg.pretend_version {
+            drop(sample);
+            let msg = format!("protocol version {} is not this server's version {v}", req.version);
+            self.send_error(&req, Status::VersionMismatch, &msg);
+            let _ = self.notifier.notify();
+            return;
+        }
         let expect = Expect {
             num_envs: self.engine.num_envs(),
             action_dim: self.engine.spec().action_dim(),
@@ -553,9 +566,7 @@ impl<T: BlockTask> Server<T> {
                 self.poisoned = Some(msg.clone());
                 Err(Reject(Status::Internal, msg))
             }
-            Ok(Err(
-                e @ (carpool_batch::BatchError::NotReset { .. } | carpool_batch::BatchError::FirstResetMasked { .. }),
-            )) => Err(Reject(Status::NotReset, e.to_string())),
+            Ok(Err(e @ carpool_batch::BatchError::NotReset { .. })) => Err(Reject(Status::NotReset, e.to_string())),
             Ok(Err(e)) => Err(Reject(Status::InvalidInput, e.to_string())),
             Err(p) => {
                 let msg = format!("engine panicked in {what}: {}", panic_text(&*p));

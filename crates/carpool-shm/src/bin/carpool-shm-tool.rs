@@ -3,6 +3,7 @@
 //!
 //! ```text
 //! carpool-shm-tool serve SERVICE N [same_step|next_step|disabled] [THREADS]
+//! carpool-shm-tool serve-as-version SERVICE VERSION   # a server of another protocol version
 //! carpool-shm-tool step-forever SERVICE          # connect, reset, step until killed
 //! carpool-shm-tool bench SERVICE STEPS [WARMUP] [SPIN_US]  # round-trip latency, prints JSON
 //! carpool-shm-tool floor NUM_ENVS STEPS [SPIN_US]  # bare iceoryx2 round trip, prints JSON
@@ -31,6 +32,7 @@ fn main() {
     let a = |i: usize| args.get(i).map(String::as_str);
     let code = match a(0) {
         Some("serve") => serve(&args[1..]),
+        Some("serve-as-version") => serve_as_version(&args[1..]),
         Some("step-forever") => step_forever(a(1).unwrap_or("")),
         Some("bench") => bench(&args[1..]),
         Some("floor") => floor(&args[1..]),
@@ -75,6 +77,25 @@ fn serve(args: &[String]) -> i32 {
             1
         }
     }
+}
+
+/// A server of 4 envs that answers every request as one of protocol `VERSION` would.
+fn serve_as_version(args: &[String]) -> i32 {
+    let service = &args[0];
+    let version: u32 = args[1].parse().expect("VERSION");
+    let task = Arc::new(LaneKeeping::new(TaskConfig::default()).expect("task"));
+    let engine = Engine::new(task, &EngineConfig::new(4)).expect("engine");
+    let mut sc = ServerConfig::new(service);
+    sc.pretend_version = Some(version);
+    let mut server = match Server::bind(engine, sc) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return 1;
+        }
+    };
+    println!("ready service={service} version={version} pid={}", std::process::id());
+    i32::from(server.run().is_err())
 }
 
 fn step_forever(service: &str) -> i32 {

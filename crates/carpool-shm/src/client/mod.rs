@@ -424,6 +424,25 @@ impl Client {
         }
     }
 
+    /// Receives every step-envs reply still on the wire into a copy (kept for
+    /// [`Client::recv_step_envs`], in order): afterwards no request of this client is with
+    /// the server.
+    pub fn wait_step_envs(&mut self) -> Result<(), ShmError> {
+        self.receive_in_flight(0)
+    }
+
+    /// Drops every step-envs request not yet handed out, receiving those still on the
+    /// wire first (their replies, errors included, are discarded).
+    pub fn discard_step_envs(&mut self) -> Result<(), ShmError> {
+        let r = self.receive_in_flight(0);
+        for f in self.in_flight.drain(..) {
+            if let Some(Ok(buf)) = f.received {
+                self.spare.push(buf);
+            }
+        }
+        r
+    }
+
     /// Waits for the reply of `hdr` (its session and seq), dropping any other.
     fn wait_reply(&mut self, hdr: &RequestHeader) -> Result<Sample<Ipc, [Block64], ResponseHeader>, ShmError> {
         let command = Self::command_name(hdr);

@@ -1,9 +1,9 @@
-"""ctypes mirror of the shared-memory protocol of ``carpool-shm`` (Rust,
-``crates/carpool-shm/src/protocol.rs``, which is the definition).
-
-``tests/test_shm.py`` checks every size and offset here against the Rust side
-(``carpool serve --print-layout`` and the get-spec reply). ``docs/shm-protocol.md``
-describes the protocol for client writers.
+"""The shared-memory protocol written from its spec (``docs/shm-protocol.md``) in ctypes:
+the layouts of the raw test client (``shm_helpers.RawClient``) and of the protocol
+fuzzer, and a reference for people writing clients in other languages. carpool's own
+client is the Rust one (``carpool_shm::Client``; Python and C use it). The definition
+is ``crates/carpool-shm/src/protocol.rs``; ``tests/test_shm.py`` checks every size and
+offset here against it (``carpool serve --print-layout`` and the get-spec reply).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import ctypes
 from dataclasses import dataclass
 from typing import Any
 
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 MAGIC = int.from_bytes(b"CPL1", "little")
 ALIGN = 64
 
@@ -39,6 +39,7 @@ STATUS_BAD_REQUEST = 2
 STATUS_INVALID_INPUT = 3
 STATUS_INTERNAL = 4
 STATUS_SESSION_MISMATCH = 5
+STATUS_NOT_RESET = 6
 STATUS_NAMES = {
     0: "ok",
     1: "version-mismatch",
@@ -46,12 +47,14 @@ STATUS_NAMES = {
     3: "invalid-input",
     4: "internal",
     5: "session-mismatch",
+    6: "not-reset",
 }
 
 # Limits the server creates its services with (Rust ``protocol::limits``).
 BUFFER = 2
 MAX_IN_FLIGHT = BUFFER
 BORROWED = 2
+NODES = 8
 
 
 class Block64(ctypes.Structure):

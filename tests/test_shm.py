@@ -10,6 +10,7 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -120,15 +121,35 @@ def assert_infos_equal(a: dict, b: dict, path: str = "infos") -> None:
             np.testing.assert_array_equal(a[k], v, err_msg=f"{path}.{k}")
 
 
+def mapping_of(address: int) -> str:
+    """The path of the memory mapping of this process that holds ``address``."""
+    with open("/proc/self/maps") as f:
+        for line in f:
+            parts = line.split()
+            lo, hi = (int(x, 16) for x in parts[0].split("-"))
+            if lo <= address < hi:
+                return parts[5] if len(parts) > 5 else ""
+    return ""
+
+
 def test_copy_false_returns_views_and_wrappers_work() -> None:
     n = 16
     with Server(unique("views"), n) as srv:
-        env = shm.connect(srv.service, timeout_s=10, copy=False)
+        env = shm.connect(srv.service, timeout_s=10, copy=False, info_keys=("reward_terms", "status"))
         try:
             env.reset(seed=0)
             a = np.zeros((n, 1), np.float32)
-            obs, *_ = env.step(a)
+            obs, rew, term, trunc, _ = env.step(a)
             assert not obs.flags.writeable and not obs.flags.owndata
+            # Zero copy: the arrays are views on the reply sample, in the server's
+            # shared-memory segment (iceoryx2 maps it from /dev/shm), not copies.
+            for arr in (obs, rew, term, trunc):
+                assert mapping_of(arr.ctypes.data).startswith("/dev/shm/"), mapping_of(arr.ctypes.data)
+            assert mapping_of(np.zeros(1).ctypes.data) == "" or not mapping_of(np.zeros(1).ctypes.data).startswith(
+                "/dev/shm/"
+            )
+            with pytest.raises(ValueError, match="read-only"):
+                obs[0, 0] = 1.0
             kept = obs.copy()
             env.step(a)
             env.step(a)
@@ -199,6 +220,50 @@ def test_bad_messages_get_error_replies_and_change_nothing() -> None:
 
 
 # -------------------------------------------------------------------- faults
+def test_the_gil_is_released_while_a_step_waits() -> None:
+    # A slow server (a large N on one thread); another Python thread notes the time as
+    # often as it can meanwhile. A step that held the GIL would leave a gap in its notes
+    # as long as the step; a released GIL leaves gaps of a switch interval at most.
+    n = 262144
+    with Server(unique("gil"), n, threads=1) as srv:
+        env = shm.connect(srv.service, timeout_s=10)
+        interval = sys.getswitchinterval()
+        sys.setswitchinterval(0.001)
+        try:
+            env.reset(seed=0)
+            a = np.zeros((n, 1), np.float32)
+            env.step(a)
+            notes: list[float] = []
+            stop = threading.Event()
+
+            def note() -> None:
+                while not stop.is_set():
+                    notes.append(time.perf_counter())
+
+            t = threading.Thread(target=note)
+            t.start()
+            try:
+                spans = []
+                for _ in range(5):
+                    t0 = time.perf_counter()
+                    env.step(a)
+                    spans.append((t0, time.perf_counter()))
+            finally:
+                stop.set()
+                t.join(5)
+            times = np.asarray(notes)
+            step_s = min(b - a for a, b in spans)
+            assert step_s > 0.005, f"the server's step is too fast for this test: {step_s:.4f} s"
+            for t0, t1 in spans:
+                inside = times[(times > t0) & (times < t1)]
+                assert inside.size > 1, "the other thread never ran during a step"
+                gaps = np.diff(np.concatenate([[t0], inside, [t1]]))
+                assert gaps.max() < 0.5 * step_s, (gaps.max(), step_s)
+        finally:
+            sys.setswitchinterval(interval)
+            env.close()
+
+
 def test_second_server_fails_at_once() -> None:
     with Server(unique("dup"), 4) as srv:
         t0 = time.monotonic()

@@ -1,8 +1,8 @@
 """Property-based fuzzing of the shared-memory protocol (hypothesis).
 
-A raw client (``shm_helpers.RawClient``, on the ``iceoryx2`` package, independent of
-``carpool.shm``) sends batches of well-framed and malformed requests: random magic,
-version, command (every command of ``_shm_layout.COMMAND_NAMES`` is drawn, so a new
+A raw client (``shm_helpers.RawClient``, on the ``iceoryx2`` package, independent of the
+one client behind ``carpool.shm``) sends batches of well-framed and malformed requests: random magic,
+version, command (every command of ``shm_layout.COMMAND_NAMES`` is drawn, so a new
 one is fuzzed the day it lands), flags, seq, session ids, N, seed, n_values, the env
 range of a step-envs (first_env, env_count: mostly valid ranges, else anything), payload
 sizes and bytes, and payloads of the right size for the command. Asserted:

@@ -35,6 +35,43 @@ class StateError(CarpoolError, RuntimeError):
 class InternalError(CarpoolError, RuntimeError):
     """A bug inside carpool: a Rust panic, caught at the boundary (also a RuntimeError)."""
 
+class ShmError(CarpoolError, RuntimeError):
+    """A shared-memory connection failed (also a RuntimeError); shown as ``carpool.shm``'s."""
+
+class NoServerError(ShmError, TimeoutError):
+    """No server appeared on the service name within the timeout."""
+
+class ServerBusyError(ShmError):
+    """The server already has a client, or its services hold as many attached processes
+    as they allow (its node limit)."""
+
+class ServerDiedError(ShmError):
+    """The server died or went away while the client waited."""
+
+class ReplyTimeoutError(ShmError, TimeoutError):
+    """The server (still alive) did not reply within the timeout."""
+
+class RequestNotDeliveredError(ShmError):
+    """iceoryx2 did not deliver a request (the server's queue was full or it left)."""
+
+class SessionError(ShmError):
+    """The request's session is not the server's open one (status session-mismatch)."""
+
+class ShmProtocolError(ShmError, ValueError):
+    """The server rejected a malformed message (status bad-request), or a reply broke
+    the protocol."""
+
+class ShmVersionError(ShmProtocolError):
+    """Client and server speak different protocol versions (status version-mismatch)."""
+
+def _shm_status_error(status: int, message: str) -> CarpoolError:
+    """The exception a shared-memory reply of ``status`` raises (tests of the map)."""
+
+def check_actions(actions: npt.ArrayLike, shape: list[int], name: str = "actions") -> npt.NDArray[np.float32]:
+    """``actions`` as a C-contiguous float32 array of ``shape`` (float64 and sequences
+    converted; the array itself when it is one); ``InputError``/``InputTypeError``
+    naming what is wrong. The check every step applies."""
+
 def simulate(
     model: str,
     vehicle: _Vehicle,
@@ -158,6 +195,15 @@ REQUIRED_SPLITS: Final[list[str]]
 
 _Config: TypeAlias = str | os.PathLike[str] | dict[str, object] | None
 _F32: TypeAlias = npt.NDArray[np.float32]
+_StepOutputs: TypeAlias = tuple[
+    _F32,
+    _F32,
+    npt.NDArray[np.bool_],
+    npt.NDArray[np.bool_],
+    _F32 | None,
+    npt.NDArray[np.uint8] | None,
+    _F32 | None,
+]
 
 class BatchEngine:
     """N lane-keeping envs stepped in parallel (Rust, rayon) into caller-owned numpy
@@ -221,6 +267,39 @@ class BatchEngine:
         (N, action_dim), finite; outputs: obs (N, obs_dim), reward (N,), flags (N,),
         reward terms (N, n_terms), status bits uint8 (N,), final observations
         (N, obs_dim; required in same_step mode, only rows of ended envs written)."""
+
+    def step_outputs(
+        self, actions: npt.ArrayLike, copy: bool = True, terms: bool = False, status: bool = False
+    ) -> _StepOutputs:
+        """Steps every env with ``actions`` (float32 (N, action_dim); float64 and
+        sequences converted) and returns ``(obs, reward, terminated, truncated, terms |
+        None, status | None, final_obs | None)``: terms/status when asked for, final_obs
+        in same_step mode. ``copy``: new arrays; else the same ones at every call (those
+        of :meth:`keep_outputs`, or the engine's own). ``StateError`` before the first
+        reset of every env."""
+
+    def keep_outputs(
+        self,
+        obs: _F32,
+        reward: _F32,
+        terminated: npt.NDArray[np.bool_],
+        truncated: npt.NDArray[np.bool_],
+        terms: _F32 | None = None,
+        status: npt.NDArray[np.uint8] | None = None,
+        final_obs: _F32 | None = None,
+    ) -> None:
+        """Makes ``step_outputs(copy=False)`` write into (and hand out) these arrays."""
+
+    def step_single(
+        self, action: npt.ArrayLike, terms: bool = False, status: bool = False
+    ) -> tuple[_F32, float, bool, bool, _F32 | None, int | None]:
+        """The step of an engine of one env: ``action`` float32 (action_dim,) →
+        ``(obs (obs_dim,), reward, terminated, truncated, terms (n_terms,) | None,
+        status | None)``."""
+
+    def will_reset(self, out: npt.NDArray[np.bool_]) -> None:
+        """Per env, whether the next step resets it instead of stepping it (its episode
+        ended in the last step; next_step autoreset) into ``out`` (bool (N,))."""
 
     def submit_step(self, actions: _F32, first_env: int, env_count: int) -> int:
         """Queues a step of envs [first_env, first_env + env_count) (first_env a
@@ -344,6 +423,148 @@ class BatchEngine:
     @property
     def splits(self) -> list[tuple[str, str, int]]:
         """``(name, description, eval_seed)`` of each of the task's splits."""
+    @property
+    def max_episode_steps(self) -> int: ...
+    @property
+    def dt_s(self) -> float:
+        """Control period, s."""
+
+# ---------------------------------------------------------------------------
+# The shared-memory client (crates/carpool-py/src/shm_client.rs)
+
+SHM_PROTOCOL_VERSION: Final[int]
+
+class ShmClient:
+    """A connection to a ``carpool serve`` server: the Rust client (``carpool_shm::Client``)
+    as a carpool engine (the members of ``BatchEngine`` that ``VectorEnv`` uses), each
+    call made with the GIL released. ``copy=False`` steps return read-only views on the
+    reply in shared memory, valid until the next call (not after :meth:`close`). Prefer
+    :func:`carpool.shm.connect`."""
+
+    def __init__(
+        self,
+        service: str,
+        timeout_s: float = 10.0,
+        reply_timeout_s: float | None = None,
+        poll_s: float = 0.05,
+        spin_us: float = 0.0,
+    ) -> None:
+        """Connects (waits up to ``timeout_s`` for the server: ``NoServerError``).
+        ``reply_timeout_s``: per request (default max(timeout_s, 30)); ``poll_s``: the
+        longest block between liveness checks, s; ``spin_us``: poll this long for a
+        reply before blocking, µs."""
+
+    def reset(
+        self,
+        obs_out: _F32,
+        seed: int | None = None,
+        seeds: npt.ArrayLike | list[int] | None = None,
+        mask: npt.NDArray[np.bool_] | None = None,
+    ) -> None:
+        """As :meth:`BatchEngine.reset`, on the server's envs."""
+
+    def step(
+        self,
+        actions: _F32,
+        obs_out: _F32,
+        reward_out: _F32,
+        terminated_out: npt.NDArray[np.bool_],
+        truncated_out: npt.NDArray[np.bool_],
+        terms_out: _F32 | None = None,
+        status_out: npt.NDArray[np.uint8] | None = None,
+        final_obs_out: _F32 | None = None,
+    ) -> None:
+        """As :meth:`BatchEngine.step`: the reply copied into the arrays."""
+
+    def step_outputs(
+        self, actions: npt.ArrayLike, copy: bool = True, terms: bool = False, status: bool = False
+    ) -> _StepOutputs:
+        """As :meth:`BatchEngine.step_outputs`; ``copy=False``: read-only views on the
+        reply sample in shared memory."""
+
+    def submit_step(self, actions: _F32, first_env: int, env_count: int) -> int:
+        """Sends the step of envs [first_env, first_env + env_count) (checked now by the
+        engine's rule); its ticket, at once."""
+
+    def collect_step(
+        self,
+        ticket: int,
+        obs_out: _F32,
+        reward_out: _F32,
+        terminated_out: npt.NDArray[np.bool_],
+        truncated_out: npt.NDArray[np.bool_],
+        terms_out: _F32 | None = None,
+        status_out: npt.NDArray[np.uint8] | None = None,
+        final_obs_out: _F32 | None = None,
+    ) -> None:
+        """Waits for the step of ``ticket`` (the oldest not collected) and copies its
+        outputs into the arrays."""
+
+    def wait_steps(self, discard: bool = False) -> None:
+        """Waits until no submitted step is with the server; ``discard``: drops those not
+        collected."""
+
+    def params(self, out: npt.NDArray[np.float64]) -> None:
+        """Every env's current physical parameters into ``out`` (float64 (N, P))."""
+
+    def raw_request(
+        self, command: int, payload: bytes | None = None, flags: int = 0, **fields: int
+    ) -> tuple[dict[str, int], bytes]:
+        """Any request (header fields by name) and its reply; for tests of the server."""
+
+    def config_toml(self) -> str:
+        """The server's resolved task configuration as TOML text."""
+
+    def close(self) -> None:
+        """Ends the session and drops the connection; idempotent."""
+
+    def server_alive(self) -> bool:
+        """Whether the server process is alive."""
+
+    @property
+    def closed(self) -> bool: ...
+    @property
+    def dropped_replies(self) -> int:
+        """Replies received and dropped (of another session, or another request)."""
+    @property
+    def info(self) -> dict[str, Any]:
+        """The server's spec (its get-spec reply)."""
+    @property
+    def layout(self) -> dict[str, Any]:
+        """The step reply's byte offsets (``info["layout"]``)."""
+    @property
+    def service(self) -> str: ...
+    @property
+    def session(self) -> int:
+        """This connection's session id."""
+    @property
+    def server_pid(self) -> int: ...
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def num_threads(self) -> int: ...
+    @property
+    def env_index_offset(self) -> int: ...
+    @property
+    def autoreset(self) -> str: ...
+    @property
+    def id(self) -> str: ...
+    @property
+    def obs_names(self) -> list[str]: ...
+    @property
+    def obs_low(self) -> list[float]: ...
+    @property
+    def obs_high(self) -> list[float]: ...
+    @property
+    def action_names(self) -> list[str]: ...
+    @property
+    def action_low(self) -> list[float]: ...
+    @property
+    def action_high(self) -> list[float]: ...
+    @property
+    def reward_terms(self) -> list[str]: ...
+    @property
+    def param_names(self) -> list[str]: ...
     @property
     def max_episode_steps(self) -> int: ...
     @property

@@ -56,8 +56,8 @@ from carpool._core import (
     ShmProtocolError,
     ShmVersionError,
 )
-from carpool.errors import InputTypeError
 from carpool._vector_args import _autoreset_mode as autoreset_mode
+from carpool.errors import InputTypeError
 from carpool.vector_env import VectorEnv
 
 __all__ = [

@@ -472,7 +472,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         a = self._actions(actions)
         out = env_jacobians(self._core, self._model_config(), a, self._params_dict(), self.dt_s)
         will_reset = np.zeros(self.num_envs, np.bool_)
-        self._core.will_reset(will_reset)
+        getattr(self._core, "will_reset")(will_reset)  # noqa: B009 -- optional engine member, as the model's
         out["will_reset"] = will_reset
         return out
 

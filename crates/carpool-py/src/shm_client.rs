@@ -57,7 +57,7 @@ impl std::fmt::Debug for ShmClient {
 
 /// A duration from seconds given by Python, checked.
 fn seconds(v: f64, what: &str) -> PyResult<Duration> {
-    if v.is_finite() && v >= 0.0 && v < 1e9 {
+    if (0.0..1e9).contains(&v) {
         Ok(Duration::from_secs_f64(v))
     } else {
         Err(CoreError::Config(format!("`{what}` must be a finite number of seconds >= 0, got {v}")).into())
@@ -308,7 +308,7 @@ impl ShmClient {
         let a = actions_f32(actions, "actions", &[env_count, self.info.action_dim()])?;
         let a = a.as_slice().map_err(|_| CoreError::Input("`actions` must be C-contiguous".into()))?;
         let client = guard.client.as_mut().expect("checked open");
-        Ok(call_detached(py, move || client.send_step_envs(first_env, a))?)
+        call_detached(py, move || client.send_step_envs(first_env, a))
     }
 
     /// Waits (GIL released) for the step of `ticket` (the oldest not collected) and writes
@@ -365,7 +365,7 @@ impl ShmClient {
             Err(e) => return Err(e),
         };
         let client = guard.client.as_mut().expect("checked open");
-        Ok(call_detached(py, move || if discard { client.discard_step_envs() } else { client.wait_step_envs() })?)
+        call_detached(py, move || if discard { client.discard_step_envs() } else { client.wait_step_envs() })
     }
 
     /// Every env's current parameters into `out` (float64 (N, len(param_names))).

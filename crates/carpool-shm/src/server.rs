@@ -28,7 +28,7 @@ use std::time::{Duration, Instant};
 
 use carpool_batch::{AutoresetMode, Engine, Seeds, StepBuffers};
 use carpool_env::BlockTask;
-use iceoryx2::identifiers::UniquePublisherId;
+use iceoryx2::identifiers::{UniqueNodeId, UniquePublisherId};
 use iceoryx2::port::listener::{Listener, ListenerCreateError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -114,8 +114,12 @@ pub struct Server<T: BlockTask> {
     notifier: Notifier<Ipc>,
     poisoned: Option<String>,
     session: Option<u64>,
-    /// The publisher of the request being served: its reply goes to that client only.
-    requester: Option<UniquePublisherId>,
+    /// The node of the client whose request is being served: its reply goes to that
+    /// client only.
+    requester: Option<UniqueNodeId>,
+    /// The last request publisher seen and its node (a client's publisher, looked up
+    /// once per client).
+    publisher_node: Option<(UniquePublisherId, Option<UniqueNodeId>)>,
     stop: Arc<AtomicBool>,
     stats: ServeStats,
 }
@@ -272,6 +276,7 @@ impl<T: BlockTask> Server<T> {
             poisoned: None,
             session: None,
             requester: None,
+            publisher_node: None,
             stop: Arc::new(AtomicBool::new(false)),
             stats: ServeStats::default(),
         })
@@ -337,7 +342,10 @@ impl<T: BlockTask> Server<T> {
                     std::hint::spin_loop();
                 }
                 if got {
-                    let _ = self.listener.try_wait(|_| {});
+                    // The wake-up event is left pending: draining it (a syscall) would
+                    // also rearm the client's notify into a syscall of its own at every
+                    // request, while a pending one makes the next notify an atomic
+                    // store. The first blocking wait after the burst consumes it.
                     continue;
                 }
             }
@@ -395,18 +403,29 @@ impl<T: BlockTask> Server<T> {
         }
     }
 
-    /// Whether the client that published through `publisher` is still attached: its
-    /// publisher on `NAME/request` exists and its node has a subscriber on
-    /// `NAME/response` (a client's ports come and go together).
-    fn client_present(&self, publisher: UniquePublisherId) -> bool {
+    /// The node of the client that published through `publisher` (None: that publisher
+    /// is gone already), looked up once per publisher.
+    fn node_of(&mut self, publisher: UniquePublisherId) -> Option<UniqueNodeId> {
+        if let Some((p, node)) = self.publisher_node
+            && p == publisher
+        {
+            return node;
+        }
         let mut node = None;
-        self.request_service.dynamic_config().list_publishers(|p| {
-            if p.publisher_id == publisher {
-                node = Some(p.node_id);
+        self.request_service.dynamic_config().list_publishers(|d| {
+            if d.publisher_id == publisher {
+                node = Some(d.node_id);
                 return CallbackProgression::Stop;
             }
             CallbackProgression::Continue
         });
+        self.publisher_node = Some((publisher, node));
+        node
+    }
+
+    /// Whether the client of `node` is still attached: it has the subscriber on
+    /// `NAME/response` (one at a time; a client's ports come and go together).
+    fn client_present(&self, node: Option<UniqueNodeId>) -> bool {
         let Some(node) = node else { return false };
         let mut present = false;
         self.response_service.dynamic_config().list_subscribers(|s| {
@@ -420,9 +439,7 @@ impl<T: BlockTask> Server<T> {
     /// one iceoryx2 could not deliver. A reply whose client has left is not sent: it would
     /// land in the next client's queue.
     fn send(&mut self, req: &RequestHeader, sample: SampleMut<Ipc, [Block64], ResponseHeader>) -> Result<(), Reject> {
-        if let Some(p) = self.requester
-            && !self.client_present(p)
-        {
+        if !self.client_present(self.requester) {
             self.stats.departed += 1;
             self.log(&format!("reply to seq {} of session {:#x} not sent: its client has left", req.seq, req.session));
             return Ok(());
@@ -467,17 +484,9 @@ impl<T: BlockTask> Server<T> {
     fn handle(&mut self, sample: Sample<Ipc, [Block64], RequestHeader>) {
         self.stats.requests += 1;
         let req = *sample.user_header();
-        let publisher = sample.header().publisher_id();
-        self.requester = Some(publisher);
-        if !self.client_present(publisher) {
-            // Its client left with it queued: nothing to run, nobody to answer.
-            self.stats.departed += 1;
-            if self.session == Some(req.session) {
-                self.session = None;
-                self.log(&format!("session {:#x} ended: its client left", req.session));
-            }
-            return;
-        }
+        // Its reply goes to its client alone (checked when it is sent): a client that left
+        // with requests queued gets nothing, and its replies never reach the next one's.
+        self.requester = self.node_of(sample.header().publisher_id());
         let payload = as_bytes(sample.payload());
         if let Some(v) = self.cfg.pretend_version {
             drop(sample);

@@ -14,9 +14,10 @@
 //!   it is restarted; get-spec and close still work.
 //! * It never blocks on a client: replies to a client whose queue is full are not
 //!   delivered (counted in [`ServeStats::undelivered`] and logged), never waited for.
-//! * A request whose client has left (its ports are gone: it exited, or was killed and
-//!   cleaned up) is not run, and no reply is ever sent for a client that has left
-//!   ([`ServeStats::departed`]): the next client's queue holds its own replies only.
+//! * No reply is ever sent for a client that has left (its ports are gone: it exited, or
+//!   was killed and cleaned up), even to a request it sent before it left
+//!   ([`ServeStats::departed`]): the next client's queue holds its own replies only. (The
+//!   request itself may have run; the next session starts un-reset anyway.)
 //! * A session starts un-reset ([`Engine::require_reset`]): its steps are refused with
 //!   [`Status::NotReset`] until it resets every env, as a new in-process env.
 

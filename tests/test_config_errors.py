@@ -130,6 +130,22 @@ def test_absurd_values_are_rejected(key, value, shown):
     rejected(default, f"`{key}` = {shown}", **{key: value})
 
 
+@pytest.mark.parametrize("text, shown, why", [
+    ("-1", "`observation.history_steps` = -1", "expected u32"),
+    ("2.5", "`observation.history_steps` = 2.5", "expected u32"),
+    ('"4"', '`observation.history_steps` = "4"', "expected u32"),
+    ("true", "`observation.history_steps` = true", "expected u32"),
+    ("65", "`observation.history_steps` = 65", "[0, 64]"),
+    ("4000000000", "`observation.history_steps` = 4000000000", "[0, 64]"),
+    ("99999999999", "`observation.history_steps` = 99999999999", "expected u32"),
+])
+def test_bad_history_steps_name_file_key_and_value(tmp_path, text, shown, why):
+    p = task_file(tmp_path, f"[observation]\nhistory_steps = {text}\n")
+    rejected(p, str(p), shown, why)
+    value = tomllib.loads(f"v = {text}")["v"]
+    rejected(None, "config", shown, why, **{"observation.history_steps": value})
+
+
 def test_randomized_speed_obeys_the_speed_range():
     # The case: accepted before, get_params reported negative speeds.
     speed = {"dist": "uniform", "low": -5.0, "high": -1.0, "relative": False}

@@ -110,7 +110,8 @@ def test_the_key_list_covers_the_config():
     # A few that must be there: from the defaults, and optional ones from the field lists.
     for k in ("dt_s", "tire", "friction", "road.pool_size", "road.spec.length_m", "road.spec.ds_m",
               "init.lateral_offset_m", "randomization.mass.low", "randomization.speed",
-              "randomization.friction", "observation.preview_distances_m", "reward.off_lane_penalty"):
+              "randomization.friction", "observation.preview_distances_m", "observation.history_steps",
+              "reward.off_lane_penalty"):
         assert k in keys, k
     assert len(keys) >= 45
 
@@ -282,6 +283,8 @@ def _risky_cases(tmp: Path) -> list[tuple[str, dict[str, Any]]]:
         ("preview_distances_m", {"observation.preview_distances_m": [1e300]}),
         ("preview_distances_m", {"observation.preview_distances_m": [1.0] * 1000}),
         ("presets", {"randomization.presets": [{"name": "suv"}] * 5000}),
+        ("history_steps", {"observation.history_steps": 4_000_000_000}),
+        ("history_steps", {"observation.history_steps": 2**63 - 1}),
         ("angle_rad", {"road.spec": {"kind": "segments", "segments": [
             {"kind": "arc", "radius_m": 100.0, "angle_rad": 1e300, "direction": "left"}]}}),
         ("length_m", {"road.spec": dict(gen, length_m=1e9, ds_m=1000.0)}),
@@ -341,7 +344,7 @@ def test_size_limits_reject_before_allocation_in_a_child_process(tmp_path):
 
 
 SIZE_KEYS = ["road.pool_size", "road.spec.length_m", "road.spec.ds_m", "road.spec.min_segment_length_m",
-             "substeps", "max_episode_steps"]
+             "substeps", "max_episode_steps", "observation.history_steps"]
 huge = st.sampled_from([2**31, 2**32, 4_000_000_000, 2**62, 1e9, 1e12, 1e300, 1e-6, 1e-9, 1e-300])
 
 

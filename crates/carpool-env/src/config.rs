@@ -127,11 +127,17 @@ pub struct ObservationConfig {
     pub preview_distances_m: Vec<f64>,
     /// Divide each component by its scale (`EnvSpec` documents them) (default false).
     pub normalize: bool,
+    /// Past frames k appended to each observation: the k observations the policy saw
+    /// before this one and the actions it answered them with, oldest first, then the
+    /// count of frames that are real (the rest, after a reset, are zeros); see
+    /// [`crate::history`]. 0 (default): the observation alone. At most
+    /// [`MAX_HISTORY_STEPS`](crate::limits::MAX_HISTORY_STEPS).
+    pub history_steps: u32,
 }
 
 impl Default for ObservationConfig {
     fn default() -> Self {
-        Self { preview_distances_m: vec![0.0, 10.0, 20.0, 40.0], normalize: false }
+        Self { preview_distances_m: vec![0.0, 10.0, 20.0, 40.0], normalize: false, history_steps: 0 }
     }
 }
 

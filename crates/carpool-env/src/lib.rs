@@ -2,6 +2,7 @@
 //!
 //! * [`road`]: centreline tables, builders, projection to road errors (`docs/equations.md` §5).
 //! * [`lane_keeping`]: the task — observation, action, reward, termination.
+//! * [`history`]: the past frames an observation carries (`observation.history_steps`).
 //! * [`randomization`]: per-env parameter draws at reset.
 //! * [`config`]: the task's TOML configuration.
 //! * [`limits`]: the sizes and physical ranges a config must stay within.
@@ -15,6 +16,7 @@ pub mod block_task;
 pub mod config;
 pub mod controllers;
 pub mod error;
+pub mod history;
 pub mod lane_keeping;
 pub mod limits;
 pub mod randomization;

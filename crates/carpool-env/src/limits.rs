@@ -40,6 +40,10 @@ pub const MAX_SUBSTEPS: u32 = carpool_dynamics::MAX_SUBSTEPS;
 pub const MAX_PREVIEW_DISTANCES: usize = 16;
 /// Farthest curvature preview, m.
 pub const MAX_PREVIEW_DISTANCE_M: f64 = 10_000.0;
+/// Most past frames an observation carries (`observation.history_steps`): each frame is
+/// one observation and action (at most 24 values), so a row stays under 1,600 values and
+/// an env's history under 7 KB; 3.2 s of past at the default 0.05 s control period.
+pub const MAX_HISTORY_STEPS: u32 = 64;
 /// Most base presets a randomization draws from (`randomization.presets`).
 pub const MAX_PRESETS: usize = 1024;
 /// Longest environment id (`id`), bytes.

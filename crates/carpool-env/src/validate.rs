@@ -145,6 +145,8 @@ impl TaskConfig {
         for (i, d) in previews.iter().enumerate() {
             c.range(&format!("observation.preview_distances_m[{i}]"), *d, (0.0, MAX_PREVIEW_DISTANCE_M), " m")?;
         }
+        let history = self.observation.history_steps;
+        c.count("observation.history_steps", history.into(), (0, MAX_HISTORY_STEPS.into()), "past frames")?;
 
         let r = &self.reward;
         let w = (-MAX_REWARD_WEIGHT, MAX_REWARD_WEIGHT);

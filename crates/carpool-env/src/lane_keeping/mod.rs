@@ -25,6 +25,7 @@ use rand_distr::{Distribution, StandardNormal};
 use crate::EnvError;
 use crate::block_task::{BlockOut, BlockTask};
 use crate::config::{MAX_PREVIEW_DISTANCES, TaskConfig};
+use crate::history::FrameHistory;
 use crate::randomization::{EpisodeParams, Nominal, RandomizationConfig};
 use crate::rng::EnvRng;
 use crate::road::{Lookahead, Road, RoadCursor, RoadPool, RoadPoolSpec, wrap_angle};
@@ -87,11 +88,14 @@ pub const DIAGNOSTIC_NAMES: [&str; 6] = [
     "heading_error_rad",
 ];
 
-/// One env's bookkeeping outside the step path (what a step reads is in [`LaneBlock`]).
+/// One env's bookkeeping outside the physics (what a step's lane group reads is in
+/// [`LaneBlock`]).
 #[derive(Debug, Clone)]
 pub struct LaneState {
     /// Parameters of the current episode.
     pub params: EpisodeParams,
+    /// The past frames its observation carries (`observation.history_steps`).
+    pub history: FrameHistory,
 }
 
 /// The lane-keeping task, shared read-only by every env of a batch.
@@ -168,19 +172,21 @@ impl LaneKeeping {
 
         let max_steer = nominal.presets.iter().map(|p| p.0.max_steer_rad).fold(vehicle.max_steer_rad, f64::max);
         let half_lane = 0.5 * road_spec.lane_width_m();
+        let mut action_names = vec!["steer".to_owned()];
+        if config.action.longitudinal {
+            action_names.push("accel".to_owned());
+        }
+        let adim = action_names.len();
         let layout = ObsLayout::new(
             &config.observation.preview_distances_m,
             config.observation.normalize,
             half_lane,
             max_steer,
             config.speed_mps,
+            config.observation.history_steps as usize,
+            &action_names,
         );
         let (obs_low, obs_high) = layout.bounds(max_steer);
-        let mut action_names = vec!["steer".to_owned()];
-        if config.action.longitudinal {
-            action_names.push("accel".to_owned());
-        }
-        let adim = action_names.len();
         let spec = EnvSpec {
             id: config.id.clone(),
             obs_names: layout.names.clone(),
@@ -286,7 +292,8 @@ impl LaneKeeping {
         self.roads_by_curvature[rng.random_range(0..fitting as u32) as usize].1
     }
 
-    /// Projects lane `i` alone (after a reset) and writes its observation.
+    /// Projects lane `i` alone (after a reset) and writes its observation (the row's
+    /// first [`ObsLayout::obs_dim`] values).
     fn observe_lane(&self, block: &mut LaneBlock, i: usize, rng: &mut EnvRng, obs: &mut [f32]) {
         let b = &block.vehicles;
         let s = b.lane_state(i);
@@ -306,7 +313,8 @@ impl LaneKeeping {
         block.s_m.set_lane(i, p.s_m);
     }
 
-    /// Writes one env's observation row: the fixed components, then the curvature of road
+    /// Writes one env's observation (the row's first [`ObsLayout::obs_dim`] values; its
+    /// history is the caller's): the fixed components, then the curvature of road
     /// `road_index` at the preview distances ahead of the projected point `at`; with noise
     /// drawn from `rng` when the episode has any.
     #[inline(always)]
@@ -331,7 +339,7 @@ impl LaneKeeping {
         for (r, ahead) in raw[FIRST_PREVIEW..].iter_mut().zip(previews) {
             *r = road.curvature_ahead(at.interval, at.s_local_m, ahead);
         }
-        let n = self.layout.dim();
+        let n = self.layout.obs_dim();
         let gain = &self.layout.out_gain[..n];
         if noise > 0.0 {
             for k in 0..n {
@@ -408,7 +416,10 @@ impl BlockTask for LaneKeeping {
     }
 
     fn new_lane(&self) -> LaneState {
-        LaneState { params: RandomizationConfig::nominal(&self.nominal) }
+        LaneState {
+            params: RandomizationConfig::nominal(&self.nominal),
+            history: FrameHistory::new(&self.layout.history),
+        }
     }
 
     fn reset_lane(&self, block: &mut LaneBlock, i: usize, lane: &mut LaneState, rng: &mut EnvRng, obs: &mut [f32]) {
@@ -445,8 +456,9 @@ impl BlockTask for LaneKeeping {
         block.max_steer_rad.set_lane(i, params.vehicle.max_steer_rad);
         block.lag_alpha.set_lane(i, if tau > 0.0 { 1.0 - (-self.config.dt_s / tau).exp() } else { 1.0 });
         block.obs_noise.set_lane(i, params.obs_noise);
-        *lane = LaneState { params };
+        lane.params = params;
         self.observe_lane(block, i, rng, obs);
+        lane.history.reset(&self.layout.history, obs);
     }
 
     fn step_block(

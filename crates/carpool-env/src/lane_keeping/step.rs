@@ -125,8 +125,10 @@ impl LaneKeeping {
             }
             let obs = &mut out.obs[i * odim..(i + 1) * odim];
             let out_terms = &mut out.terms[i * nterms..(i + 1) * nterms];
+            let action = &actions[i * adim..(i + 1) * adim];
             if insane.lane(i) {
-                obs.fill(0.0);
+                obs[..self.layout.obs_dim()].fill(0.0);
+                lanes[i].history.push(&self.layout.history, action, obs);
                 let t = self.config.reward.terms(&StepOutcome {
                     lateral_frac: 0.0,
                     e_psi_rad: 0.0,
@@ -151,6 +153,7 @@ impl LaneKeeping {
                 speed_mps: b.vx_mps.lane(i),
             };
             self.write_observation(block.road[i] as usize, at, &fixed, block.obs_noise.lane(i), &mut rngs[i], obs);
+            lanes[i].history.push(&self.layout.history, action, obs);
             write_terms(out_terms, &std::array::from_fn(|k| terms[k].lane(i)), &mut out.reward[i]);
             out.terminated[i] = off;
             out.truncated[i] = !off && beyond_end;

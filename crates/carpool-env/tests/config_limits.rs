@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use carpool_env::limits::{MAX_POOL_SIZE, MAX_TABLE_SAMPLES};
+use carpool_env::limits::{MAX_HISTORY_STEPS, MAX_POOL_SIZE, MAX_TABLE_SAMPLES};
 use carpool_env::road::{RoadPool, RoadPoolSpec, RoadSpec};
 use carpool_env::{LaneKeeping, TaskConfig};
 
@@ -138,6 +138,19 @@ fn steps_substeps_and_previews_are_bounded() {
         &format!("[observation]\npreview_distances_m = [{many}]\n"),
         &["observation.preview_distances_m", "17 distances"],
     );
+    // History: an integer in [0, MAX_HISTORY_STEPS], by file and by table.
+    let bound = format!("[0, {MAX_HISTORY_STEPS}]");
+    for (text, why) in [
+        ("65", bound.as_str()),
+        ("4000000000", bound.as_str()),
+        ("-1", "expected u32"),
+        ("2.5", "expected u32"),
+        ("\"4\"", "expected u32"),
+    ] {
+        let toml = format!("[observation]\nhistory_steps = {text}\n");
+        rejects(&toml, &[&format!("`observation.history_steps` = {text}"), why]);
+        rejects_table(&toml, &["observation.history_steps", text, why]);
+    }
     let presets = vec!["{ name = \"suv\" }"; 1025].join(", ");
     rejects(&format!("[randomization]\npresets = [{presets}]\n"), &["randomization.presets", "1025 presets"]);
     rejects("vehicle = \"/dev/zero\"\n", &["`vehicle` = \"/dev/zero\"", "not a regular file"]);

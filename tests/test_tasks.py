@@ -55,11 +55,36 @@ def test_splits_draw_what_they_say():
         truck = dynamics.load_vehicle("light_truck")
         factor = pe["mass_kg"] / truck["mass_kg"]
         assert np.all((factor <= 0.8) | (factor >= 1.25)), "extreme masses inside the train range"
-        assert set(train.splits) >= {"train", "nominal", "extreme"}
+        assert set(train.splits) >= {"train", "nominal", "validation", "extreme"}
         assert extreme.splits["extreme"]["eval_seed"] == train.splits["extreme"]["eval_seed"]
     finally:
         for env in (train, extreme, nominal):
             env.close()
+
+
+def test_the_validation_split_draws_outside_train_and_apart_from_extreme():
+    envs = {name: carpool.VectorEnv(256, config=HARD, split=name, seed=0) for name in ("train", "validation", "extreme")}
+    try:
+        p = {name: (env.reset(seed=0), env.get_params())[1] for name, env in envs.items()}
+        v = p["validation"]
+        assert 0.45 <= v["friction"].min() and v["friction"].max() <= 0.5  # between extreme's and train's
+        assert 35.0 <= v["speed_mps"].min() and v["speed_mps"].max() <= 39.0  # above train's and extreme's
+        assert p["extreme"]["speed_mps"].max() <= 35.0
+        assert set(v["preset_index"]) <= set(p["train"]["preset_index"])  # train's vehicles, not the truck
+        assert v["mass_kg"].max() <= dynamics.load_vehicle("suv")["mass_kg"] * 1.25  # train's mass range
+        seeds = [s["eval_seed"] for s in envs["train"].splits.values()]
+        assert len(set(seeds)) == len(seeds) and envs["train"].splits["validation"]["eval_seed"] == 4100
+        assert "checkpoint" in envs["train"].splits["validation"]["description"]
+    finally:
+        for env in envs.values():
+            env.close()
+    default = carpool.VectorEnv(64, split="validation", seed=0)
+    try:
+        default.reset(seed=0)
+        speed = default.get_params()["speed_mps"]
+        assert 21.0 <= speed.min() and speed.max() <= 24.0  # train 20, extreme 24-30
+    finally:
+        default.close()
 
 
 def test_every_task_has_the_splits_and_bad_splits_are_config_errors():

@@ -3,12 +3,19 @@
 //!
 //! A task's TOML carries its splits under `[splits.<name>]`: each names the seed its
 //! evaluation episodes are drawn with and the config keys it sets on top of the task's
-//! (`[splits.<name>.set]`, merged table by table). Every task has three:
+//! (`[splits.<name>.set]`, merged table by table). Every task has three
+//! ([`REQUIRED_SPLITS`]):
 //!
 //! * `train`: the task as written, the randomization agents train on (sets nothing);
 //! * `nominal`: no randomization (the nominal vehicle, speed and friction);
 //! * `extreme`: parameter ranges disjoint from and outside the train ranges, and
-//!   vehicles held out of training.
+//!   vehicles held out of training: the test of generalization.
+//!
+//! and, optionally, [`VALIDATION_SPLIT`]: ranges outside the train ranges and disjoint
+//! from the extreme ones, with its own eval seed, on which to select checkpoints and stop
+//! early, so that `extreme` stays a test that no choice was made on. Every built-in task
+//! has one; a task file that writes its own splits may leave it out (it must then set
+//! something, and its seed must be its own).
 //!
 //! A task that leaves `splits` out gets [`default_splits`], those of
 //! `carpool/LaneKeeping-v0`.
@@ -21,6 +28,10 @@ use crate::EnvError;
 
 /// The splits every task has.
 pub const REQUIRED_SPLITS: [&str; 3] = ["train", "nominal", "extreme"];
+
+/// The split to select checkpoints and stop early on (optional; every built-in task has
+/// it): outside the train ranges, disjoint from the extreme ones.
+pub const VALIDATION_SPLIT: &str = "validation";
 
 /// One evaluation split.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -50,6 +61,17 @@ eval_seed = 1000
 description = "no randomization: the nominal sedan at 20 m/s"
 eval_seed = 2000
 set = { randomization = { enabled = false } }
+
+[validation]
+description = "for checkpoint selection, outside train and disjoint from extreme: the sedan at 21-24 m/s (train 20, extreme 24-30) on held-out roads (road seed 1), train's stiffness, mass and yaw inertia ranges"
+eval_seed = 4000
+
+[validation.set.road]
+seed = 1
+
+[validation.set.randomization]
+enabled = true
+speed = { dist = "uniform", low = 21.0, high = 24.0, relative = false }
 
 [extreme]
 description = "outside the train ranges: stiffness x0.45-0.7 or x1.3-1.6, mass x0.6-0.8 or x1.25-1.5, yaw inertia x0.75-0.9 or x1.1-1.3, held-out vehicles (compact, suv, light truck), 24-30 m/s"
@@ -93,6 +115,24 @@ pub fn validate_splits(origin: &str, splits: &BTreeMap<String, Split>) -> Result
                 toml::Value::Table(split.set.clone()),
                 "the train split is the task as written: it sets nothing",
             ));
+        }
+        if name == VALIDATION_SPLIT {
+            if split.set.is_empty() {
+                return Err(EnvError::invalid(
+                    origin,
+                    "splits.validation.set",
+                    "{}",
+                    "the validation split must set ranges outside the train split's (with nothing set it is the train split)",
+                ));
+            }
+            if let Some((other, _)) = splits.iter().find(|(n, s)| *n != name && s.eval_seed == split.eval_seed) {
+                return Err(EnvError::invalid(
+                    origin,
+                    "splits.validation.eval_seed",
+                    split.eval_seed,
+                    &format!("the validation split needs its own eval seed; split `{other}` has it too"),
+                ));
+            }
         }
         if split.set.contains_key("splits") {
             return Err(EnvError::invalid(

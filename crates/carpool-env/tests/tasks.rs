@@ -5,7 +5,7 @@ use carpool_dynamics::TireModel;
 use carpool_env::block_task::BlockTask;
 use carpool_env::randomization::{DistKind, ParamDist};
 use carpool_env::rng::env_stream;
-use carpool_env::splits::{REQUIRED_SPLITS, default_splits, merge_overrides, merge_table};
+use carpool_env::splits::{REQUIRED_SPLITS, VALIDATION_SPLIT, default_splits, merge_overrides, merge_table};
 use carpool_env::tasks::{BUILTIN_TASKS, builtin};
 use carpool_env::{LaneKeeping, TaskConfig};
 
@@ -59,6 +59,85 @@ fn the_nominal_split_turns_randomization_off_and_extreme_moves_every_range() {
         let (t, e) = (train.as_ref().unwrap(), ext.as_ref().unwrap());
         assert_eq!(e.exclude, Some([t.low, t.high]));
     }
+}
+
+/// A randomized quantity's range in a config: its distribution's bounds (absolute), or
+/// the fixed value.
+fn range(d: &Option<ParamDist>, fixed: f64, enabled: bool) -> (f64, f64) {
+    match d {
+        Some(d) if enabled => {
+            if d.relative {
+                (d.low * fixed, d.high * fixed)
+            } else {
+                (d.low, d.high)
+            }
+        }
+        _ => (fixed, fixed),
+    }
+}
+
+/// Whether [a, b] and [c, d] overlap in more than an end point.
+fn overlap((a, b): (f64, f64), (c, d): (f64, f64)) -> bool {
+    a.max(c) < b.min(d) || (a == b && c < a && a < d) || (c == d && a < c && c < b) || (a == b && a == c && c == d)
+}
+
+/// The base vehicles a config draws from.
+fn vehicles(cfg: &TaskConfig) -> Vec<String> {
+    if cfg.randomization.enabled && !cfg.randomization.presets.is_empty() {
+        cfg.randomization.presets.iter().map(|p| p.name.clone()).collect()
+    } else {
+        vec![cfg.vehicle.clone()]
+    }
+}
+
+#[test]
+fn every_builtin_task_has_a_validation_split_outside_train_and_disjoint_from_extreme() {
+    for task in BUILTIN_TASKS {
+        let cfg = task.config().unwrap();
+        let split = |name| cfg.with_split(task.file, name).unwrap_or_else(|e| panic!("{} {name}: {e}", task.id));
+        let (train, validation, extreme) = (split("train"), split(VALIDATION_SPLIT), split("extreme"));
+        LaneKeeping::new(validation.clone()).unwrap();
+        let seeds: Vec<u64> = cfg.splits.values().map(|s| s.eval_seed).collect();
+        assert_eq!(seeds.iter().filter(|s| **s == cfg.splits[VALIDATION_SPLIT].eval_seed).count(), 1, "{}", task.id);
+        // Held-out roads: neither train's nor extreme's pool.
+        assert_ne!(validation.road.seed, train.road.seed, "{}", task.id);
+        assert_eq!(extreme.road.seed, train.road.seed, "{}", task.id);
+        // Its vehicles are not extreme's.
+        let held_out = vehicles(&extreme);
+        assert!(vehicles(&validation).iter().all(|v| !held_out.contains(v)), "{}: extreme's vehicle", task.id);
+        // Speed and friction: outside train's range and not inside extreme's, where set.
+        let r = |c: &TaskConfig| {
+            let on = c.randomization.enabled;
+            [range(&c.randomization.speed, c.speed_mps, on), range(&c.randomization.friction, c.friction, on)]
+        };
+        let (t, v, e) = (r(&train), r(&validation), r(&extreme));
+        let mut moved = 0;
+        for k in 0..2 {
+            if v[k] != t[k] {
+                assert!(!overlap(v[k], t[k]), "{} quantity {k}: {:?} overlaps train's {:?}", task.id, v[k], t[k]);
+                assert!(!overlap(v[k], e[k]), "{} quantity {k}: {:?} overlaps extreme's {:?}", task.id, v[k], e[k]);
+                moved += 1;
+            }
+        }
+        assert!(moved >= 1, "{}: validation moves neither speed nor friction", task.id);
+    }
+}
+
+#[test]
+fn a_validation_split_must_set_something_and_have_its_own_seed() {
+    let base = "[splits.train]\neval_seed = 1\n[splits.nominal]\neval_seed = 2\n[splits.extreme]\neval_seed = 3\n";
+    // Optional: a task may leave it out.
+    let cfg = TaskConfig::from_toml_str("t.toml", base).unwrap();
+    assert!(!cfg.splits.contains_key(VALIDATION_SPLIT));
+    let empty = format!("{base}[splits.validation]\neval_seed = 4\n");
+    let e = TaskConfig::from_toml_str("t.toml", &empty).unwrap_err().to_string();
+    assert!(e.contains("t.toml") && e.contains("splits.validation.set"), "{e}");
+    let shared = format!("{base}[splits.validation]\neval_seed = 3\n[splits.validation.set]\nspeed_mps = 21.0\n");
+    let e = TaskConfig::from_toml_str("t.toml", &shared).unwrap_err().to_string();
+    assert!(e.contains("`splits.validation.eval_seed` = 3") && e.contains("extreme"), "{e}");
+    let good = format!("{base}[splits.validation]\neval_seed = 4\n[splits.validation.set]\nspeed_mps = 21.0\n");
+    let cfg = TaskConfig::from_toml_str("t.toml", &good).unwrap();
+    assert_eq!(cfg.with_split("t.toml", VALIDATION_SPLIT).unwrap().speed_mps, 21.0);
 }
 
 #[test]

@@ -320,3 +320,22 @@ def test_controllers_act_the_same_with_a_history(name):
         assert_bits(o_p, o_h[:, :D], f"{name} step {t}")
     plain.close()
     hist.close()
+
+
+def test_the_mpc_reads_the_observation_proper():
+    n = 4
+    plain = carpool.VectorEnv(n, config="carpool/LaneKeepingHard-v0", seed=2)
+    hist = carpool.VectorEnv(n, config="carpool/LaneKeepingHard-v0", seed=2, **HIST)
+    mp = carpool.controllers.make("mpc", plain, horizon=5)
+    mh = carpool.controllers.make("mpc", hist, horizon=5)
+    o_p, _ = plain.reset()
+    o_h, _ = hist.reset()
+    d = len(plain.obs_names)
+    for t in range(10):
+        a_p, a_h = mp(o_p), mh(o_h)
+        assert_bits(a_p, a_h, f"step {t}")
+        o_p, *_ = plain.step(a_p)
+        o_h, *_ = hist.step(a_h)
+        assert_bits(o_p, o_h[:, :d], f"step {t}")
+    plain.close()
+    hist.close()

@@ -63,7 +63,8 @@ def test_splits_draw_what_they_say():
 
 
 def test_the_validation_split_draws_outside_train_and_apart_from_extreme():
-    envs = {name: carpool.VectorEnv(256, config=HARD, split=name, seed=0) for name in ("train", "validation", "extreme")}
+    names = ("train", "validation", "extreme")
+    envs = {name: carpool.VectorEnv(256, config=HARD, split=name, seed=0) for name in names}
     try:
         p = {name: (env.reset(seed=0), env.get_params())[1] for name, env in envs.items()}
         v = p["validation"]

@@ -254,7 +254,8 @@ class MpcController(_Solver):
             raise ConfigError(f"controller mpc: the observation lacks {missing} (it has {names})")
         self._cols = np.array([names.index(f) for f in _OBS_FIELDS])
         preview = [float(d) for d in cfg["observation"]["preview_distances_m"]]
-        curvature_cols = [i for i, nm in enumerate(names) if nm.startswith("curvature_")]
+        # The observation's own previews; a history's frames (`curvature_0m_1pm@t-1`) are not.
+        curvature_cols = [i for i, nm in enumerate(names) if nm.startswith("curvature_") and "@" not in nm]
         if len(curvature_cols) != len(preview):
             raise ConfigError(
                 f"controller mpc: {len(curvature_cols)} curvature observations for {len(preview)} preview distances"

@@ -1,6 +1,7 @@
 # carpool: build, test and demo entry points.
 #   make demo   build everything and run the main example
-#   make test       cargo tests (release) + every Python test (what CI runs)
+#   make test       cargo tests (release) + the C API's programs + every Python test (what CI runs)
+#   make c-examples the C API's static library, its C/C++ examples, test program and bench (target/c/)
 #   make test-fast  the same without the tests marked slow (the Ray/RLlib cluster tests)
 #   make train  train PPO (randomized vehicles) and compare it with the baseline controllers
 #   make benchmark    the classical controllers and the zero policy on every split of the hard task
@@ -28,7 +29,7 @@ PY_TARGET_DIR := target
 # the Rust rayon pool.
 TEST_ENV := OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 
-.PHONY: venv puffer build build-cli build-py build-tests test test-fast demo train benchmark leaderboard bench fmt lint lint-py clean distclean
+.PHONY: venv puffer build build-cli build-py build-tests c-examples test test-fast demo train benchmark leaderboard bench fmt lint lint-py clean distclean
 
 venv: $(STAMP)
 .venv: $(STAMP)
@@ -72,20 +73,52 @@ build-py: $(STAMP)
 # extension then builds on top of it (see build).
 # Rust first, then Python; either failing fails the target.
 test:
-	+$(MAKE) -j3 build-py build-tests
+	+$(MAKE) -j3 build-py build-tests c-examples
 	cargo test --workspace --release
 	$(TEST_ENV) $(VPY) -m pytest -q tests
 
 # For the edit-test loop: skips the tests marked `slow` in pyproject.toml (each takes
 # tens of seconds: Ray clusters, RLlib); `make test` still runs them.
 test-fast:
-	+$(MAKE) -j3 build-py build-tests
+	+$(MAKE) -j3 build-py build-tests c-examples
 	cargo test --workspace --release
 	$(TEST_ENV) $(VPY) -m pytest -q -m "not slow" tests
 
 # The Rust tests and the binaries they run, compiled (not run).
 build-tests:
 	+cargo test --workspace --release --no-run
+
+# The C API (crates/carpool-capi, include/carpool.h; docs/c-api.md): its static library,
+# and against it, with the system's cc and c++, the examples (target/c/lane_keeping,
+# target/c/lane_keeping_cpp), the bad-input test program (target/c/bad_inputs, run by
+# tests/test_capi.py) and the latency bench (target/c/shm_bench). The link libraries are
+# what `cargo rustc -p carpool-capi --release --crate-type staticlib -- --print
+# native-static-libs` prints. -ffp-contract=off: no FMA, so float32 steering laws give the
+# bits of numpy's.
+CAPI_LIB    := target/release/libcarpool_capi.a
+CAPI_LIBS   := -lgcc_s -lutil -lrt -lpthread -lm -ldl
+CAPI_CFLAGS := -O2 -Wall -Wextra -ffp-contract=off -Iinclude
+# The system's cc and c++ unless CC/CXX are given (make's own default for CXX is g++).
+ifeq ($(origin CXX),default)
+CXX := c++
+endif
+C_PROGRAMS := target/c/lane_keeping target/c/lane_keeping_cpp target/c/bad_inputs target/c/shm_bench
+
+c-examples:
+	+cargo build --release -p carpool-capi
+	+$(MAKE) $(C_PROGRAMS)
+
+target/c/lane_keeping: examples/c/lane_keeping.c include/carpool.h $(CAPI_LIB)
+	mkdir -p $(@D)
+	$(CC) -std=c11 $(CAPI_CFLAGS) $< $(CAPI_LIB) $(CAPI_LIBS) -o $@
+
+target/c/lane_keeping_cpp: examples/cpp/lane_keeping.cpp include/carpool.hpp include/carpool.h $(CAPI_LIB)
+	mkdir -p $(@D)
+	$(CXX) -std=c++20 $(CAPI_CFLAGS) $< $(CAPI_LIB) $(CAPI_LIBS) -o $@
+
+target/c/%: tests/c/%.c include/carpool.h $(CAPI_LIB)
+	mkdir -p $(@D)
+	$(CC) -std=c11 $(CAPI_CFLAGS) $< $(CAPI_LIB) $(CAPI_LIBS) -o $@
 
 demo: $(STAMP) build
 	$(TEST_ENV) $(VPY) python/examples/demo.py

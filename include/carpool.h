@@ -9,7 +9,7 @@
  * otherwise; a failed call leaves its message in carpool_client_last_error(client) and
  * carpool_last_error(). Pointers handed out are owned by the library: the spec's until
  * carpool_client_free, a reply's (reset, step, step-envs) until the next call on the
- * same client. A client is used by one thread at a time.
+ * same client. Use a client only on the thread that connected it.
  */
 
 #ifndef CARPOOL_H
@@ -137,7 +137,9 @@ typedef enum carpool_autoreset {
 
 /**
  * A connection to a `carpool serve` process (opaque). Made by `carpool_connect`, freed
- * by `carpool_client_free`. One thread at a time may use a client.
+ * by `carpool_client_free`. Use a client only on the thread that connected it: the Rust
+ * client under it is not `Send` (iceoryx2's ports hold thread-unsafe reference counts).
+ * Several clients, each on its own thread, may talk to several servers.
  */
 typedef struct carpool_client carpool_client;
 

@@ -10,6 +10,7 @@ it in a `finally` (the `Server` context).
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -19,7 +20,7 @@ import pytest
 
 import carpool
 
-pytest.importorskip("carpool.shm")
+shm = pytest.importorskip("carpool.shm")
 
 from shm_helpers import CARPOOL, ROOT, Server, unique  # noqa: E402
 
@@ -86,7 +87,6 @@ def test_lane_keeping_matches_in_process_bits(programs: Path, short_config: Path
 
 
 def test_lane_keeping_reports_a_busy_server(programs: Path) -> None:
-    shm = pytest.importorskip("carpool.shm")
     with Server(unique("capi-busy"), 8) as srv:
         holder = shm.connect(srv.service, timeout_s=10)
         try:
@@ -122,3 +122,21 @@ def test_shm_bench_prints_json(programs: Path) -> None:
     row = json.loads(out.stdout.strip().splitlines()[-1])
     assert row["client"] == "c-shm" and row["num_envs"] == 1 and row["steps"] == 50
     assert 0 < row["median_us"] <= row["p99_us"]
+
+
+def test_the_guides_program_builds_and_runs(programs: Path, tmp_path: Path) -> None:
+    """docs/c-api.md's complete program, compiled and linked as the guide says."""
+    guide = (ROOT / "docs" / "c-api.md").read_text()
+    block = re.search(r"## A complete program.*?```c\n(.*?)```", guide, re.S)
+    assert block, "docs/c-api.md has no C block under 'A complete program'"
+    src = tmp_path / "prog.c"
+    src.write_text(block.group(1))
+    exe = tmp_path / "prog"
+    libs = ["-lgcc_s", "-lutil", "-lrt", "-lpthread", "-lm", "-ldl"]
+    cc = ["cc", "-std=c11", "-O2", f"-I{ROOT / 'include'}", str(src), str(ROOT / "target/release/libcarpool_capi.a")]
+    out = subprocess.run([*cc, *libs, "-o", str(exe)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    with Server(unique("capi-guide"), 8) as srv:
+        run = subprocess.run([str(exe), srv.service], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith("reward sum "), run.stdout

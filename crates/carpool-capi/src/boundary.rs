@@ -80,8 +80,8 @@ pub(crate) fn guard(call: &'static str, f: impl FnOnce() -> CallResult) -> Carpo
 /// [`CarpoolStatus::Panic`].
 ///
 /// # Safety
-/// `client` is NULL or a live pointer from `carpool_connect`, not used by another thread
-/// meanwhile.
+/// `client` is NULL or a live pointer from `carpool_connect`, used on the thread that
+/// connected it.
 pub(crate) unsafe fn with_client(
     call: &'static str,
     client: *mut CarpoolClient,

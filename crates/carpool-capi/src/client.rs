@@ -10,7 +10,9 @@ use crate::spec::{CarpoolSpec, SpecStore};
 use crate::status::CarpoolStatus;
 
 /// A connection to a `carpool serve` process (opaque). Made by `carpool_connect`, freed
-/// by `carpool_client_free`. One thread at a time may use a client.
+/// by `carpool_client_free`. Use a client only on the thread that connected it: the Rust
+/// client under it is not `Send` (iceoryx2's ports hold thread-unsafe reference counts).
+/// Several clients, each on its own thread, may talk to several servers.
 #[derive(Debug)]
 pub struct CarpoolClient {
     /// `None` once closed.

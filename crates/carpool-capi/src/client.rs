@@ -84,7 +84,14 @@ impl CarpoolConnectOptions {
 /// timeout 30 s, poll slice 0.05 s, no spinning.
 #[unsafe(no_mangle)]
 pub extern "C" fn carpool_connect_options_default() -> CarpoolConnectOptions {
-    CarpoolConnectOptions::from(&ConnectOptions::default())
+    // (Cannot panic; if it ever did, NaN timeouts make connect refuse the options.)
+    let unusable = CarpoolConnectOptions {
+        connect_timeout_s: f64::NAN,
+        reply_timeout_s: f64::NAN,
+        poll_slice_s: f64::NAN,
+        spin_us: 0,
+    };
+    guard_value(unusable, || CarpoolConnectOptions::from(&ConnectOptions::default()))
 }
 
 /// Connects to the `carpool serve` process on `service` (waiting up to the connect
@@ -212,11 +219,11 @@ pub unsafe extern "C" fn carpool_client_free(client: *mut CarpoolClient) {
 /// `client` is NULL or a live client.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn carpool_client_last_error(client: *const CarpoolClient) -> *const c_char {
-    // SAFETY: the caller's contract.
-    match unsafe { client.as_ref() } {
-        Some(h) => h.last_error.as_ptr(),
-        None => c"carpool_client_last_error: the client is NULL".as_ptr(),
-    }
+    let null = c"carpool_client_last_error: the client is NULL".as_ptr();
+    guard_value(null, || {
+        // SAFETY: the caller's contract.
+        unsafe { client.as_ref() }.map_or(null, |h| h.last_error.as_ptr())
+    })
 }
 
 /// The message of the last failed carpool call on this thread, whatever its client

@@ -148,11 +148,10 @@ impl From<&ShmError> for CarpoolStatus {
 pub extern "C" fn carpool_status_name(status: i32) -> *const c_char {
     // An `int`, not the enum: C may pass any value, and a Rust enum must never hold one
     // outside its variants.
-    let name = usize::try_from(status)
-        .ok()
-        .and_then(|i| CarpoolStatus::ALL.get(i))
-        .map_or(c"CARPOOL_STATUS_UNKNOWN", |s| s.c_name());
-    name.as_ptr()
+    let unknown = c"CARPOOL_STATUS_UNKNOWN";
+    crate::boundary::guard_value(unknown.as_ptr(), || {
+        usize::try_from(status).ok().and_then(|i| CarpoolStatus::ALL.get(i)).map_or(unknown, |s| s.c_name()).as_ptr()
+    })
 }
 
 #[cfg(test)]

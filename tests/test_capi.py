@@ -103,12 +103,15 @@ def test_lane_keeping_reports_a_busy_server(programs: Path) -> None:
 
 def test_bad_inputs(programs: Path) -> None:
     # The program stops and kills the server itself (its last checks).
-    with Server(unique("capi-bad"), N) as srv:
-        out = subprocess.run([str(programs / "bad_inputs"), srv.service], capture_output=True, text=True, timeout=120)
+    with Server(unique("capi-bad"), N) as srv, Server(unique("capi-same"), N, "--autoreset", "same_step") as same:
+        out = subprocess.run(
+            [str(programs / "bad_inputs"), srv.service, same.service], capture_output=True, text=True, timeout=120
+        )
     lines = out.stdout.strip().splitlines()
     assert out.returncode == 0, out.stdout + out.stderr
     assert lines and lines[-1].endswith(" 0 failed"), out.stdout
     assert not any(line.startswith("FAIL") for line in lines), out.stdout
+    assert "final_obs is there" in out.stdout
     for code in ("NULL_ARGUMENT", "WRONG_LENGTH", "CLOSED", "NO_SERVER", "SERVER_BUSY", "TIMEOUT", "SERVER_DIED"):
         assert f"CARPOOL_STATUS_{code}" in out.stdout, code
 

@@ -1,9 +1,12 @@
 /*
- * bad_inputs SERVICE: the C API's answers to bad input, checked one by one.
+ * bad_inputs SERVICE [SAME_STEP_SERVICE]: the C API's answers to bad input, checked one
+ * by one.
  *
  * SERVICE must be a `carpool serve --num-envs 16` server (autoreset next_step) that no
  * client uses; this program ends by stopping it (SIGSTOP, for a reply timeout) and then
- * killing it (SIGKILL, for a server that dies mid-session). Each check prints a line;
+ * killing it (SIGKILL, for a server that dies mid-session). SAME_STEP_SERVICE, if given,
+ * a `--num-envs 16 --autoreset same_step` one: its results must carry final
+ * observations. Each check prints a line;
  * the last line is "N passed, M failed"; exit 0 when none failed.
  *
  * Covered: NULL client, NULL buffers and out-pointers, wrong lengths, bad options and
@@ -240,12 +243,41 @@ static void dying_server(const char *service, pid_t pid) {
     check_true("free of a client whose server died returns", 1);
 }
 
+/* A same_step server: its spec says so and step results carry final observations. */
+static void same_step(const char *service) {
+    carpool_connect_options o = quick(10.0, 10.0);
+    carpool_client *c = NULL;
+    check("connect (same_step server)", carpool_connect(service, &o, &c), CARPOOL_STATUS_OK, NULL);
+    if (c == NULL) {
+        return;
+    }
+    carpool_spec spec;
+    check("spec", carpool_client_spec(c, &spec), CARPOOL_STATUS_OK, c);
+    check_true("  autoreset SAME_STEP, has_final_obs",
+               spec.autoreset == CARPOOL_AUTORESET_SAME_STEP && spec.has_final_obs);
+    const float *obs = NULL;
+    float a[N] = {0};
+    carpool_step_result r;
+    check("reset", carpool_client_reset(c, 0, NULL, 0, &obs), CARPOOL_STATUS_OK, c);
+    check("step", carpool_client_step(c, a, N, &r), CARPOOL_STATUS_OK, c);
+    check_true("  final_obs is there", r.final_obs != NULL && r.num_envs == N);
+    check("step_envs(envs 8..16)", carpool_client_step_envs(c, 8, a, 8, &r), CARPOOL_STATUS_OK, c);
+    check_true("  final_obs is there", r.final_obs != NULL && r.first_env == 8 && r.num_envs == 8);
+    carpool_client_free(c);
+}
+
 int main(int argc, char **argv) {
-    if (argc != 2) {
-        fprintf(stderr, "usage: %s SERVICE  (a `carpool serve --num-envs 16` server, which this stops)\n", argv[0]);
+    if (argc != 2 && argc != 3) {
+        fprintf(stderr,
+                "usage: %s SERVICE [SAME_STEP_SERVICE]  (`carpool serve --num-envs 16` servers; the first is "
+                "stopped and killed)\n",
+                argv[0]);
         return 2;
     }
     without_server(argv[1]);
+    if (argc == 3) {
+        same_step(argv[2]);
+    }
     pid_t pid = session(argv[1]);
     if (pid > 0) {
         dying_server(argv[1], pid);

@@ -88,8 +88,8 @@ test-fast:
 build-tests:
 	+cargo test --workspace --release --no-run
 
-# The C API (crates/carpool-capi, include/carpool.h; docs/c-api.md): its static library,
-# and against it, with the system's cc and c++, the examples (target/c/lane_keeping,
+# The C API (crates/carpool-capi, include/carpool.h; docs/c-api.md): its header's check,
+# its static library, and against it, with the system's cc and c++, the examples (target/c/lane_keeping,
 # target/c/lane_keeping_cpp), the bad-input test program (target/c/bad_inputs, run by
 # tests/test_capi.py) and the latency bench (target/c/shm_bench). The link libraries are
 # what `cargo rustc -p carpool-capi --release --crate-type staticlib -- --print
@@ -104,7 +104,10 @@ CXX := c++
 endif
 C_PROGRAMS := target/c/lane_keeping target/c/lane_keeping_cpp target/c/bad_inputs target/c/shm_bench
 
+# First the check that include/carpool.h is current (cbindgen, in a workspace of its own:
+# crates/carpool-capi/header-check/Cargo.toml says why).
 c-examples:
+	+cargo test --release --locked --manifest-path crates/carpool-capi/header-check/Cargo.toml --target-dir target
 	+cargo build --release -p carpool-capi
 	+$(MAKE) $(C_PROGRAMS)
 

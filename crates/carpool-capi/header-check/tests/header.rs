@@ -1,13 +1,14 @@
-//! The committed `include/carpool.h` is what cbindgen makes of this crate now.
+//! The committed `include/carpool.h` is what cbindgen makes of `crates/carpool-capi` now.
 //!
 //! After changing the C API, regenerate it with
-//! `CARPOOL_BLESS=1 cargo test --release -p carpool-capi --test header` and commit it.
+//! `CARPOOL_BLESS=1 cargo test --release --manifest-path crates/carpool-capi/header-check/Cargo.toml --target-dir target`
+//! and commit it.
 
 use std::path::PathBuf;
 
 #[test]
 fn committed_header_is_current() {
-    let krate = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let krate = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let committed = krate.join("../../include/carpool.h");
     let config = cbindgen::Config::from_file(krate.join("cbindgen.toml")).expect("cbindgen.toml");
     let mut fresh = Vec::new();
@@ -26,6 +27,7 @@ fn committed_header_is_current() {
     assert!(
         old == fresh,
         "include/carpool.h differs from what cbindgen generates from crates/carpool-capi; regenerate it with \
-         `CARPOOL_BLESS=1 cargo test --release -p carpool-capi --test header` and commit it"
+         `CARPOOL_BLESS=1 cargo test --release --manifest-path crates/carpool-capi/header-check/Cargo.toml \
+         --target-dir target` (from the repository root) and commit it"
     );
 }

@@ -89,12 +89,14 @@ build-tests:
 	+cargo test --workspace --release --no-run
 
 # The C API (crates/carpool-capi, include/carpool.h; docs/c-api.md): its header's check,
-# its static library, and against it, with the system's cc and c++, the examples (target/c/lane_keeping,
-# target/c/lane_keeping_cpp), the bad-input test program (target/c/bad_inputs, run by
-# tests/test_capi.py) and the latency bench (target/c/shm_bench). The link libraries are
-# what `cargo rustc -p carpool-capi --release --crate-type staticlib -- --print
-# native-static-libs` prints. -ffp-contract=off: no FMA, so float32 steering laws give the
-# bits of numpy's.
+# its static library, and against it, with the system's cc and c++, the examples
+# (target/c/lane_keeping, target/c/lane_keeping_cpp), the bad-input test program
+# (target/c/bad_inputs, run by tests/test_capi.py) and the latency bench
+# (target/c/shm_bench). The link libraries are what `cargo rustc -p carpool-capi --release
+# --crate-type staticlib -- --print native-static-libs` prints. -ffp-contract=off: no FMA,
+# so float32 steering laws give the bits of numpy's. `cargo build -p carpool-capi`
+# resolves features for that crate alone, unlike the workspace's test build, so on a fresh
+# clone it compiles its dependency tree once more (measured: 3.9 min on 2 busy cores).
 CAPI_LIB    := target/release/libcarpool_capi.a
 CAPI_LIBS   := -lgcc_s -lutil -lrt -lpthread -lm -ldl
 CAPI_CFLAGS := -O2 -Wall -Wextra -ffp-contract=off -Iinclude

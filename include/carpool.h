@@ -381,7 +381,8 @@ enum carpool_status carpool_client_spec(struct carpool_client *client,
 enum carpool_status carpool_client_close(struct carpool_client *client);
 
 /**
- * Closes the client if it is open (as `carpool_client_close`, its status dropped) and
+ * Closes the client if it is open (as the Rust client's drop does: a close request whose
+ * reply it waits for at most 1 s, whatever the reply timeout; its outcome dropped) and
  * frees it with everything it owns (spec, messages, the last reply). NULL is ignored.
  * The pointer is invalid afterwards.
  *

@@ -206,19 +206,30 @@ static pid_t session(const char *service) {
     return (pid_t)spec.server_pid;
 }
 
-/* The server stopped (a reply timeout), then killed (it died mid-session). */
-static void dying_server(const char *service, pid_t pid) {
-    carpool_connect_options o = quick(10.0, 0.3);
-    carpool_client *c = NULL;
-    /* The server frees its place once the closed client's ports are gone. */
+/* Connects, retrying while the server still holds the previous client's place. */
+static carpool_status connect_retrying(const char *service, const carpool_connect_options *o, carpool_client **c) {
     carpool_status st = CARPOOL_STATUS_SERVER_BUSY;
     for (int i = 0; i < 50 && st == CARPOOL_STATUS_SERVER_BUSY; i++) {
-        st = carpool_connect(service, &o, &c);
+        st = carpool_connect(service, o, c);
         if (st == CARPOOL_STATUS_SERVER_BUSY) {
             sleep_s(0.1);
         }
     }
-    check("connect after the first client closed", st, CARPOOL_STATUS_OK, NULL);
+    return st;
+}
+
+static double now_s(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* The server stopped (a reply timeout, a bounded free), then killed (it died
+ * mid-session). */
+static void dying_server(const char *service, pid_t pid) {
+    carpool_connect_options o = quick(10.0, 0.3);
+    carpool_client *c = NULL;
+    check("connect after the first client closed", connect_retrying(service, &o, &c), CARPOOL_STATUS_OK, NULL);
     if (c == NULL) {
         return;
     }
@@ -232,15 +243,29 @@ static void dying_server(const char *service, pid_t pid) {
           c);
     kill(pid, SIGCONT);
     check("step after it continues (its late reply dropped)", carpool_client_step(c, a, N, &r), CARPOOL_STATUS_OK, c);
+    kill(pid, SIGSTOP);
+    double t0 = now_s();
+    carpool_client_free(c);
+    double freed_s = now_s() - t0;
+    kill(pid, SIGCONT);
+    printf("     (free with the server stopped took %.2f s)\n", freed_s);
+    check_true("free with the server stopped returns within 3 s", freed_s < 3.0);
 
+    c = NULL;
+    check("connect again", connect_retrying(service, &o, &c), CARPOOL_STATUS_OK, NULL);
+    if (c == NULL) {
+        return;
+    }
+    check("reset", carpool_client_reset(c, 0, NULL, 0, &obs), CARPOOL_STATUS_OK, c);
     kill(pid, SIGKILL);
     sleep_s(0.2);
     check("step of a killed server", carpool_client_step(c, a, N, &r), CARPOOL_STATUS_SERVER_DIED, c);
     carpool_status again = carpool_client_step(c, a, N, &r);
-    check("step again (SERVER_DIED or NOT_DELIVERED)", again == CARPOOL_STATUS_NOT_DELIVERED ? CARPOOL_STATUS_SERVER_DIED : again,
-          CARPOOL_STATUS_SERVER_DIED, c);
+    check("step again (SERVER_DIED or NOT_DELIVERED)",
+          again == CARPOOL_STATUS_NOT_DELIVERED ? CARPOOL_STATUS_SERVER_DIED : again, CARPOOL_STATUS_SERVER_DIED, c);
+    t0 = now_s();
     carpool_client_free(c);
-    check_true("free of a client whose server died returns", 1);
+    check_true("free of a client whose server died returns within 3 s", now_s() - t0 < 3.0);
 }
 
 /* A same_step server: its spec says so and step results carry final observations. */

@@ -192,7 +192,8 @@ fn close(h: &mut CarpoolClient) -> CallResult {
     }
 }
 
-/// Closes the client if it is open (as `carpool_client_close`, its status dropped) and
+/// Closes the client if it is open (as the Rust client's drop does: a close request whose
+/// reply it waits for at most 1 s, whatever the reply timeout; its outcome dropped) and
 /// frees it with everything it owns (spec, messages, the last reply). NULL is ignored.
 /// The pointer is invalid afterwards.
 ///
@@ -203,10 +204,9 @@ pub unsafe extern "C" fn carpool_client_free(client: *mut CarpoolClient) {
     if client.is_null() {
         return;
     }
-    // SAFETY: the caller's contract: a live client, freed only here.
-    let _ = unsafe { with_client("carpool_client_free", client, close) };
     guard_value((), || {
-        // SAFETY: as above; made by Box::into_raw in carpool_connect.
+        // SAFETY: the caller's contract: a live client, made by Box::into_raw in
+        // carpool_connect, freed only here. Dropping the Rust client closes it.
         drop(unsafe { Box::from_raw(client) })
     });
 }

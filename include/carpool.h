@@ -55,7 +55,9 @@ typedef enum carpool_status {
    */
   CARPOOL_STATUS_NO_SERVER = 5,
   /**
-   * The server already has a client (it serves one at a time); retry later.
+   * The server already has a client (it serves one at a time), or its services hold
+   * as many attached processes as they allow (its node limit: the message names it);
+   * retry later, or close the other clients.
    */
   CARPOOL_STATUS_SERVER_BUSY = 6,
   /**
@@ -77,9 +79,8 @@ typedef enum carpool_status {
   CARPOOL_STATUS_VERSION_MISMATCH = 10,
   /**
    * The client refused the call as off the protocol (a step-envs range that is not
-   * whole blocks of 8 envs within N, a third step-envs in flight, another request
-   * while step-envs are in flight, a receive with none in flight), or a reply broke
-   * the protocol.
+   * whole blocks of 8 envs within N, or that does not end at N; a receive with none in
+   * flight), or a reply broke the protocol.
    */
   CARPOOL_STATUS_PROTOCOL = 11,
   /**
@@ -87,8 +88,9 @@ typedef enum carpool_status {
    */
   CARPOOL_STATUS_BAD_REQUEST = 12,
   /**
-   * The server rejected the values (its invalid-input status): e.g. a non-finite
-   * action, an all-zero reset mask. Nothing changed.
+   * The values were rejected, by the client before sending (a non-finite action, by
+   * the engine's rule and the server's `non_finite_actions` policy) or by the server
+   * (its invalid-input status: e.g. an all-zero reset mask). Nothing changed.
    */
   CARPOOL_STATUS_INVALID_INPUT = 13,
   /**
@@ -101,8 +103,8 @@ typedef enum carpool_status {
    */
   CARPOOL_STATUS_SESSION_MISMATCH = 15,
   /**
-   * The server refused a step before any reset of this session (its state-error
-   * status).
+   * The server refused a step before this session's first reset of every env (its
+   * not-reset status), as the in-process engine does.
    */
   CARPOOL_STATUS_NOT_RESET = 16,
   /**
@@ -137,9 +139,9 @@ typedef enum carpool_autoreset {
 
 /**
  * A connection to a `carpool serve` process (opaque). Made by `carpool_connect`, freed
- * by `carpool_client_free`. Use a client only on the thread that connected it: the Rust
- * client under it is not `Send` (iceoryx2's ports hold thread-unsafe reference counts).
- * Several clients, each on its own thread, may talk to several servers.
+ * by `carpool_client_free`. A client may move between threads (its iceoryx2 ports are
+ * thread-safe), but takes one call at a time: calls on one client from two threads at
+ * once must be serialized by the caller. Several clients may talk to several servers.
  */
 typedef struct carpool_client carpool_client;
 
@@ -469,9 +471,11 @@ enum carpool_status carpool_client_reset_continue(struct carpool_client *client,
  *
  * Returns `OK`, `NULL_ARGUMENT` (`client`, `actions`, `out`), `WRONG_LENGTH`
  * (`n_actions`), `CLOSED`, `INVALID_INPUT` (e.g. a non-finite action under the task's
- * `error` policy), `NOT_RESET` (a server that requires a reset first), `SERVER_DIED`,
- * `TIMEOUT`, `NOT_DELIVERED`, `PROTOCOL` (step-envs in flight), `BAD_REQUEST`,
- * `INTERNAL`, `SESSION_MISMATCH`, `VERSION_MISMATCH`, `IPC` or `PANIC`.
+ * `error` policy, refused before sending), `NOT_RESET` (before this session's first
+ * reset of every env), `SERVER_DIED`, `TIMEOUT`, `NOT_DELIVERED`, `PROTOCOL`,
+ * `BAD_REQUEST`, `INTERNAL`, `SESSION_MISMATCH`, `VERSION_MISMATCH`, `IPC` or `PANIC`.
+ * With step-envs in flight, their replies are received first into copies, for their
+ * `carpool_client_recv_step_envs` (no reply is lost).
  *
  * # Safety
  * `client` is NULL or a live client; `actions` is NULL or points to `n_actions` floats;
@@ -485,15 +489,17 @@ enum carpool_status carpool_client_step(struct carpool_client *client,
 /**
  * Sends a step of envs `first_env .. first_env + n_actions / action_dim` alone, with
  * their actions (row-major), without waiting for the reply. The range must be whole
- * blocks of 8 envs: `first_env` a multiple of 8, its end a multiple of 8 or N. At most 2
- * may be in flight; the server steps them in the order sent. Receive each reply, oldest
- * first, with `carpool_client_recv_step_envs`; no other request (reset, step,
- * get-params) may be sent while any is in flight. Invalidates the previous result's
- * pointers.
+ * blocks of 8 envs: `first_env` a multiple of 8, its end a multiple of 8 or N. The
+ * server steps them in the order sent. Receive each reply, oldest first, with
+ * `carpool_client_recv_step_envs`. Any number may be outstanding: beyond 2 on the wire,
+ * the oldest reply is first received into a copy, as any other request (reset, step,
+ * get-params) does with every reply due. Actions are checked before sending by the
+ * engine's rule (a non-finite one under the `error` policy: `INVALID_INPUT`).
+ * Invalidates the previous result's pointers.
  *
  * Returns `OK`, `NULL_ARGUMENT` (`client`, `actions`), `WRONG_LENGTH` (`n_actions` not a
- * positive multiple of `action_dim`), `CLOSED`, `PROTOCOL` (the range, or a third in
- * flight), `SERVER_DIED`, `NOT_DELIVERED`, `IPC` or `PANIC`.
+ * positive multiple of `action_dim`), `CLOSED`, `PROTOCOL` (the range), `INVALID_INPUT`,
+ * `SERVER_DIED`, `TIMEOUT`, `NOT_DELIVERED`, `IPC` or `PANIC`.
  *
  * # Safety
  * `client` is NULL or a live client; `actions` is NULL or points to `n_actions` floats.
@@ -551,8 +557,8 @@ size_t carpool_client_step_envs_in_flight(const struct carpool_client *client);
  * spec's `param_names`).
  *
  * Returns `OK`, `NULL_ARGUMENT` (`client`, `out`), `WRONG_LENGTH` (`n_out`), `CLOSED`,
- * `PROTOCOL` (step-envs in flight), `SERVER_DIED`, `TIMEOUT`, `NOT_DELIVERED`,
- * `BAD_REQUEST`, `INTERNAL`, `SESSION_MISMATCH`, `VERSION_MISMATCH`, `IPC` or `PANIC`.
+ * `SERVER_DIED`, `TIMEOUT`, `NOT_DELIVERED`, `BAD_REQUEST`, `INTERNAL`,
+ * `SESSION_MISMATCH`, `VERSION_MISMATCH`, `IPC` or `PANIC`.
  *
  * # Safety
  * `client` is NULL or a live client; `out` is NULL or points to `n_out` writable doubles.

@@ -131,11 +131,9 @@ static pid_t session(const char *service) {
     float a[N] = {0}, nan_a[N] = {0};
     nan_a[3] = NAN;
     carpool_step_result r;
-    /* A protocol-3 server resets at start; one that requires a reset says NOT_RESET. */
-    carpool_status st = carpool_client_step(c, a, N, &r);
-    check("step before reset (OK or NOT_RESET)", st == CARPOOL_STATUS_NOT_RESET ? CARPOOL_STATUS_OK : st,
-          CARPOOL_STATUS_OK, c);
-    printf("     (step before reset returned %s)\n", carpool_status_name(st));
+    /* A session starts un-reset, as a new in-process env. */
+    check("step before reset", carpool_client_step(c, a, N, &r), CARPOOL_STATUS_NOT_RESET, c);
+    check_true("  its message says reset()", strstr(carpool_client_last_error(c), "reset()") != NULL);
 
     const float *obs = NULL;
     uint8_t mask[N] = {0};
@@ -173,13 +171,20 @@ static pid_t session(const char *service) {
     check("send_step_envs(envs 0..8)", carpool_client_send_step_envs(c, 0, a, 8), CARPOOL_STATUS_OK, c);
     check("send_step_envs(envs 8..16)", carpool_client_send_step_envs(c, 8, a, 8), CARPOOL_STATUS_OK, c);
     check_true("2 step-envs in flight", carpool_client_step_envs_in_flight(c) == 2);
-    check("a third send_step_envs", carpool_client_send_step_envs(c, 0, a, 8), CARPOOL_STATUS_PROTOCOL, c);
-    check("step while step-envs are in flight", carpool_client_step(c, a, N, &r), CARPOOL_STATUS_PROTOCOL, c);
+    /* More outstanding, and another request meanwhile: the replies in the way are received
+       into copies first and handed out in order (docs/shm-protocol.md §8). */
+    check("a third send_step_envs", carpool_client_send_step_envs(c, 0, a, 8), CARPOOL_STATUS_OK, c);
+    check("send_step_envs(a NaN action)", carpool_client_send_step_envs(c, 0, nan_a, 8), CARPOOL_STATUS_INVALID_INPUT,
+          c);
+    check("step while step-envs are in flight", carpool_client_step(c, a, N, &r), CARPOOL_STATUS_OK, c);
+    check_true("  3 step-envs still to receive", carpool_client_step_envs_in_flight(c) == 3);
     check("recv_step_envs(NULL out)", carpool_client_recv_step_envs(c, NULL), CARPOOL_STATUS_NULL_ARGUMENT, c);
     check("recv_step_envs (envs 0..8)", carpool_client_recv_step_envs(c, &r), CARPOOL_STATUS_OK, c);
     check_true("  its rows are envs 0..8", r.first_env == 0 && r.num_envs == 8);
     check("recv_step_envs (envs 8..16)", carpool_client_recv_step_envs(c, &r), CARPOOL_STATUS_OK, c);
     check_true("  its rows are envs 8..16", r.first_env == 8 && r.num_envs == 8);
+    check("recv_step_envs (envs 0..8 again)", carpool_client_recv_step_envs(c, &r), CARPOOL_STATUS_OK, c);
+    check_true("  its rows are envs 0..8", r.first_env == 0 && r.num_envs == 8);
     check("step_envs(envs 8..16)", carpool_client_step_envs(c, 8, a, 8, &r), CARPOOL_STATUS_OK, c);
     check_true("  its rows are envs 8..16, none in flight",
                r.first_env == 8 && r.num_envs == 8 && carpool_client_step_envs_in_flight(c) == 0);

@@ -80,8 +80,8 @@ pub(crate) fn guard(call: &'static str, f: impl FnOnce() -> CallResult) -> Carpo
 /// [`CarpoolStatus::Panic`].
 ///
 /// # Safety
-/// `client` is NULL or a live pointer from `carpool_connect`, used on the thread that
-/// connected it.
+/// `client` is NULL or a live pointer from `carpool_connect`, in no other call at the same
+/// time.
 pub(crate) unsafe fn with_client(
     call: &'static str,
     client: *mut CarpoolClient,

@@ -10,9 +10,9 @@ use crate::spec::{CarpoolSpec, SpecStore};
 use crate::status::CarpoolStatus;
 
 /// A connection to a `carpool serve` process (opaque). Made by `carpool_connect`, freed
-/// by `carpool_client_free`. Use a client only on the thread that connected it: the Rust
-/// client under it is not `Send` (iceoryx2's ports hold thread-unsafe reference counts).
-/// Several clients, each on its own thread, may talk to several servers.
+/// by `carpool_client_free`. A client may move between threads (its iceoryx2 ports are
+/// thread-safe), but takes one call at a time: calls on one client from two threads at
+/// once must be serialized by the caller. Several clients may talk to several servers.
 #[derive(Debug)]
 pub struct CarpoolClient {
     /// `None` once closed.

@@ -173,9 +173,11 @@ pub unsafe extern "C" fn carpool_client_reset_continue(
 ///
 /// Returns `OK`, `NULL_ARGUMENT` (`client`, `actions`, `out`), `WRONG_LENGTH`
 /// (`n_actions`), `CLOSED`, `INVALID_INPUT` (e.g. a non-finite action under the task's
-/// `error` policy), `NOT_RESET` (a server that requires a reset first), `SERVER_DIED`,
-/// `TIMEOUT`, `NOT_DELIVERED`, `PROTOCOL` (step-envs in flight), `BAD_REQUEST`,
-/// `INTERNAL`, `SESSION_MISMATCH`, `VERSION_MISMATCH`, `IPC` or `PANIC`.
+/// `error` policy, refused before sending), `NOT_RESET` (before this session's first
+/// reset of every env), `SERVER_DIED`, `TIMEOUT`, `NOT_DELIVERED`, `PROTOCOL`,
+/// `BAD_REQUEST`, `INTERNAL`, `SESSION_MISMATCH`, `VERSION_MISMATCH`, `IPC` or `PANIC`.
+/// With step-envs in flight, their replies are received first into copies, for their
+/// `carpool_client_recv_step_envs` (no reply is lost).
 ///
 /// # Safety
 /// `client` is NULL or a live client; `actions` is NULL or points to `n_actions` floats;
@@ -223,15 +225,17 @@ unsafe fn range_actions<'a>(h: &CarpoolClient, actions: *const f32, n_actions: u
 
 /// Sends a step of envs `first_env .. first_env + n_actions / action_dim` alone, with
 /// their actions (row-major), without waiting for the reply. The range must be whole
-/// blocks of 8 envs: `first_env` a multiple of 8, its end a multiple of 8 or N. At most 2
-/// may be in flight; the server steps them in the order sent. Receive each reply, oldest
-/// first, with `carpool_client_recv_step_envs`; no other request (reset, step,
-/// get-params) may be sent while any is in flight. Invalidates the previous result's
-/// pointers.
+/// blocks of 8 envs: `first_env` a multiple of 8, its end a multiple of 8 or N. The
+/// server steps them in the order sent. Receive each reply, oldest first, with
+/// `carpool_client_recv_step_envs`. Any number may be outstanding: beyond 2 on the wire,
+/// the oldest reply is first received into a copy, as any other request (reset, step,
+/// get-params) does with every reply due. Actions are checked before sending by the
+/// engine's rule (a non-finite one under the `error` policy: `INVALID_INPUT`).
+/// Invalidates the previous result's pointers.
 ///
 /// Returns `OK`, `NULL_ARGUMENT` (`client`, `actions`), `WRONG_LENGTH` (`n_actions` not a
-/// positive multiple of `action_dim`), `CLOSED`, `PROTOCOL` (the range, or a third in
-/// flight), `SERVER_DIED`, `NOT_DELIVERED`, `IPC` or `PANIC`.
+/// positive multiple of `action_dim`), `CLOSED`, `PROTOCOL` (the range), `INVALID_INPUT`,
+/// `SERVER_DIED`, `TIMEOUT`, `NOT_DELIVERED`, `IPC` or `PANIC`.
 ///
 /// # Safety
 /// `client` is NULL or a live client; `actions` is NULL or points to `n_actions` floats.
@@ -331,8 +335,8 @@ pub unsafe extern "C" fn carpool_client_step_envs_in_flight(client: *const Carpo
 /// spec's `param_names`).
 ///
 /// Returns `OK`, `NULL_ARGUMENT` (`client`, `out`), `WRONG_LENGTH` (`n_out`), `CLOSED`,
-/// `PROTOCOL` (step-envs in flight), `SERVER_DIED`, `TIMEOUT`, `NOT_DELIVERED`,
-/// `BAD_REQUEST`, `INTERNAL`, `SESSION_MISMATCH`, `VERSION_MISMATCH`, `IPC` or `PANIC`.
+/// `SERVER_DIED`, `TIMEOUT`, `NOT_DELIVERED`, `BAD_REQUEST`, `INTERNAL`,
+/// `SESSION_MISMATCH`, `VERSION_MISMATCH`, `IPC` or `PANIC`.
 ///
 /// # Safety
 /// `client` is NULL or a live client; `out` is NULL or points to `n_out` writable doubles.

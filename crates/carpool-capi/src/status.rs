@@ -26,7 +26,9 @@ pub enum CarpoolStatus {
     Closed = 4,
     /// No server appeared on the service name within the connect timeout.
     NoServer = 5,
-    /// The server already has a client (it serves one at a time); retry later.
+    /// The server already has a client (it serves one at a time), or its services hold
+    /// as many attached processes as they allow (its node limit: the message names it);
+    /// retry later, or close the other clients.
     ServerBusy = 6,
     /// The server died or went away while the client waited.
     ServerDied = 7,
@@ -38,22 +40,22 @@ pub enum CarpoolStatus {
     /// The server speaks another protocol version.
     VersionMismatch = 10,
     /// The client refused the call as off the protocol (a step-envs range that is not
-    /// whole blocks of 8 envs within N, a third step-envs in flight, another request
-    /// while step-envs are in flight, a receive with none in flight), or a reply broke
-    /// the protocol.
+    /// whole blocks of 8 envs within N, or that does not end at N; a receive with none in
+    /// flight), or a reply broke the protocol.
     Protocol = 11,
     /// The server rejected the request as malformed (its bad-request status).
     BadRequest = 12,
-    /// The server rejected the values (its invalid-input status): e.g. a non-finite
-    /// action, an all-zero reset mask. Nothing changed.
+    /// The values were rejected, by the client before sending (a non-finite action, by
+    /// the engine's rule and the server's `non_finite_actions` policy) or by the server
+    /// (its invalid-input status: e.g. an all-zero reset mask). Nothing changed.
     InvalidInput = 13,
     /// The server hit a bug (its internal status); it refuses further steps until
     /// restarted.
     Internal = 14,
     /// The request's session is not the server's open one (another client took over).
     SessionMismatch = 15,
-    /// The server refused a step before any reset of this session (its state-error
-    /// status).
+    /// The server refused a step before this session's first reset of every env (its
+    /// not-reset status), as the in-process engine does.
     NotReset = 16,
     /// An iceoryx2 call failed in this process (creating the node or a port, a loan).
     Ipc = 17,
@@ -121,7 +123,7 @@ impl From<&ShmError> for CarpoolStatus {
             // Only a server binds a name; a client never sees it.
             ShmError::ServiceInUse { .. } => Self::Ipc,
             ShmError::NoServer { .. } => Self::NoServer,
-            ShmError::ServerBusy { .. } => Self::ServerBusy,
+            ShmError::ServerBusy { .. } | ShmError::NodeLimit { .. } => Self::ServerBusy,
             ShmError::ServerDied { .. } => Self::ServerDied,
             ShmError::Timeout { .. } => Self::Timeout,
             ShmError::Remote { status, .. } => match status {
@@ -132,6 +134,16 @@ impl From<&ShmError> for CarpoolStatus {
                 Status::InvalidInput => Self::InvalidInput,
                 Status::Internal => Self::Internal,
                 Status::SessionMismatch => Self::SessionMismatch,
+                Status::NotReset => Self::NotReset,
+            },
+            ShmError::Rejected(b) => match b {
+                carpool_batch::BatchError::NonFiniteAction { .. } => Self::InvalidInput,
+                carpool_batch::BatchError::ActionShape { .. } | carpool_batch::BatchError::PerEnvLength { .. } => {
+                    Self::WrongLength
+                }
+                carpool_batch::BatchError::EnvRange { .. } => Self::Protocol,
+                carpool_batch::BatchError::NotReset { .. } => Self::NotReset,
+                _ => Self::InvalidInput,
             },
             ShmError::VersionMismatch { .. } => Self::VersionMismatch,
             ShmError::NotDelivered { .. } => Self::NotDelivered,
@@ -191,6 +203,25 @@ mod tests {
             (remote(Status::InvalidInput), CarpoolStatus::InvalidInput),
             (remote(Status::Internal), CarpoolStatus::Internal),
             (remote(Status::SessionMismatch), CarpoolStatus::SessionMismatch),
+            (remote(Status::NotReset), CarpoolStatus::NotReset),
+            (ShmError::NodeLimit { service: s(), max_nodes: 8 }, CarpoolStatus::ServerBusy),
+            (
+                ShmError::Rejected(carpool_batch::BatchError::NonFiniteAction {
+                    env: 1,
+                    component: 0,
+                    value: f32::NAN,
+                }),
+                CarpoolStatus::InvalidInput,
+            ),
+            (
+                ShmError::Rejected(carpool_batch::BatchError::EnvRange {
+                    start: 4,
+                    end: 8,
+                    num_envs: 8,
+                    reason: "must start at a multiple of 8",
+                }),
+                CarpoolStatus::Protocol,
+            ),
             (
                 ShmError::VersionMismatch {
                     service: s(),

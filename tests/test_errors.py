@@ -24,10 +24,10 @@ from carpool import (
     controllers,
     dynamics,
 )
-from carpool._engine import Engine, check_engine, engine_members
+from carpool.engine import Engine, check_engine, engine_members
 from carpool.errors import StateError
 from carpool.evaluation import evaluate
-from carpool.metrics import moving_average
+from carpool.evaluation.metrics import moving_average
 
 F32 = np.float32
 

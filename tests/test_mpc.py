@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import carpool
-from carpool.benchmark import evaluate_split
+from carpool.evaluation.benchmark import evaluate_split
 from carpool.controllers import BaselineController
 from carpool.mpc import MpcController, _Preview
 
@@ -251,7 +251,7 @@ def test_threads_give_the_same_actions() -> None:
 
 
 def test_benchmark_runs_the_mpc_with_gains() -> None:
-    from carpool.benchmark import _gain_table, _parse_gain, run_benchmark
+    from carpool.evaluation.benchmark import _gain_table, _parse_gain, run_benchmark
 
     assert _gain_table([_parse_gain("mpc:horizon=3"), _parse_gain("mpc:q_e_y=2")]) == {
         "mpc": {"horizon": 3, "q_e_y": 2.0}

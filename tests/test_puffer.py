@@ -22,7 +22,7 @@ puffer = pytest.importorskip(
 
 import carpool  # noqa: E402
 
-pufferlib = puffer.pufferlib
+import pufferlib  # noqa: E402 -- imported (side effects undone) by carpool.puffer above
 CarpoolPufferEnv = puffer.CarpoolPufferEnv
 make_vecenv = puffer.make_vecenv
 
@@ -314,7 +314,8 @@ def test_bad_input_raises_carpool_errors():
 
 
 def test_missing_pufferlib_raises_a_carpool_error(monkeypatch):
-    monkeypatch.delitem(sys.modules, "carpool.puffer")
+    for name in [m for m in sys.modules if m == "carpool.puffer" or m.startswith("carpool.puffer.")]:
+        monkeypatch.delitem(sys.modules, name)
     monkeypatch.setitem(sys.modules, "pufferlib", None)  # `import pufferlib` now raises ImportError
     with pytest.raises(carpool.CarpoolError, match=r"install_pufferlib\.sh") as info:
         importlib.import_module("carpool.puffer")

@@ -14,8 +14,8 @@ import pytest
 
 import carpool
 from carpool import dynamics
-from carpool.benchmark import evaluate_split, markdown_table, run_benchmark
-from carpool.metrics import episode_metrics, moving_average
+from carpool.evaluation.benchmark import evaluate_split, markdown_table, run_benchmark
+from carpool.evaluation.metrics import episode_metrics, moving_average
 
 HARD = "carpool/LaneKeepingHard-v0"
 
@@ -231,7 +231,7 @@ def test_controllers_start_from_the_tasks_tuned_gains():
 @pytest.mark.timeout(300)
 def test_benchmark_scores_any_sb3_algorithm(tmp_path):
     sb3 = pytest.importorskip("stable_baselines3")
-    from carpool.benchmark import load_sb3_policy, sb3_algorithm
+    from carpool.evaluation.benchmark import load_sb3_policy, sb3_algorithm
     from carpool.sb3 import CarpoolVecEnv
 
     venv = CarpoolVecEnv(carpool.VectorEnv(2, config=HARD, autoreset_mode=carpool.AutoresetMode.SAME_STEP))

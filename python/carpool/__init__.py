@@ -22,7 +22,7 @@ from carpool.errors import (
 )
 from carpool.evaluation import EvalResult, evaluate
 from carpool.registration import ENV_IDS, register_envs
-from carpool.vector_env import INFO_KEYS, AutoresetMode, VectorEnv
+from carpool.vector import INFO_KEYS, AutoresetMode, VectorEnv
 
 register_envs()
 

@@ -556,6 +556,9 @@ class ShmClient:
     @property
     def obs_high(self) -> list[float]: ...
     @property
+    def obs_gain(self) -> list[float]:
+        """Output gain of each observation component (SI value = observation / gain)."""
+    @property
     def action_names(self) -> list[str]: ...
     @property
     def action_low(self) -> list[float]: ...

@@ -44,6 +44,7 @@ import numpy.typing as npt
 
 from carpool._core import CONTROLLER_NAMES, BatchEngine
 from carpool._core import Controller as _CoreController
+from carpool.engine import engine_of
 from carpool.errors import InputTypeError
 
 if TYPE_CHECKING:
@@ -91,28 +92,6 @@ class BaselineController(Protocol):
         """Forgets per-env state (all envs, or those of the bool (N,) ``mask``): the
         start of new episodes. A no-op for the stateless controllers."""
         ...
-
-
-def _engine(env: Any) -> Any:
-    """The ``BatchEngine`` behind a VectorEnv, LaneKeepingEnv, CarpoolVecEnv or wrapper."""
-    seen = 0
-    e = env
-    while seen < 16:
-        core = getattr(e, "_core", None) or getattr(e, "core", None)
-        if core is not None and hasattr(core, "obs_names") and hasattr(core, "step"):
-            return core
-        if hasattr(e, "venv"):
-            e = e.venv
-        elif hasattr(e, "env"):
-            e = e.env
-        elif hasattr(e, "unwrapped") and e.unwrapped is not e:
-            e = e.unwrapped
-        else:
-            break
-        seen += 1
-    if hasattr(env, "obs_names") and hasattr(env, "step") and hasattr(env, "config_toml"):
-        return env  # a BatchEngine
-    raise InputTypeError(f"cannot find a carpool engine in {type(env).__name__}; pass a carpool.VectorEnv")
 
 
 class Controller:
@@ -204,7 +183,7 @@ def make(name: str, vector_env: Any, *, vehicle: str | None = None, **gains: flo
         The controller (a :class:`Controller`, or a :class:`carpool.mpc.MpcController`
         for ``"mpc"``); ``.gains`` lists every gain in use.
     """
-    engine = _engine(vector_env)
+    engine = engine_of(vector_env)
     if isinstance(name, str) and name.strip().lower() == "mpc":
         from carpool.mpc import MpcController
 

@@ -27,19 +27,19 @@ import numpy.typing as npt
 from gymnasium.utils import seeding
 
 from carpool._core import MAX_EPISODE_STEPS, BatchEngine, resolve_task_config
-from carpool._render_path import _PathRecorder
-from carpool._vector_args import (
-    _INT_PARAMS,
-    RENDER_MODES,
-    _check_info_keys,
-    _check_render_mode,
-    _check_render_options,
-    _entropy_seed,
-    _new_core,
-    make_spaces,
-)
+from carpool.engine import CoreSpec
 from carpool.errors import ClosedError, InputError, InputTypeError
-from carpool.vector_env import CoreSpec
+from carpool.vector.args import (
+    INT_PARAMS,
+    RENDER_MODES,
+    check_info_keys,
+    check_render_mode,
+    check_render_options,
+    entropy_seed,
+    make_spaces,
+    new_engine,
+)
+from carpool.vector.render import PathRecorder
 
 __all__ = ["LaneKeepingEnv", "gymnasium_entry_point"]
 
@@ -58,7 +58,7 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
         render_size: ``(width, height)`` of the picture, px (default (400, 400)).
         render_view_m: Width of the view around the vehicle, m (default 60).
         render_path_length: Positions kept of the recent path (default 200).
-        info_keys: Extra data in the infos, any of ``carpool.vector_env.INFO_KEYS``:
+        info_keys: Extra data in the infos, any of ``carpool.vector.env.INFO_KEYS``:
             ``"reward_terms"`` (dict of float, step only), ``"params"`` (dict of the
             physical parameters, reset and step), ``"status"`` (int bits, step only).
         num_threads: Engine threads (default 1: one env needs no pool).
@@ -82,11 +82,11 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
         split: str | None = None,
         **overrides: Any,
     ) -> None:
-        _check_render_mode(render_mode)
-        _check_render_options(render_size, render_view_m, render_path_length)
+        check_render_mode(render_mode)
+        check_render_options(render_size, render_view_m, render_path_length)
         self.render_mode = render_mode
-        self._info_keys = _check_info_keys(info_keys)
-        self._core: BatchEngine = _new_core(1, config, overrides, num_threads, "disabled", 0, split)
+        self._info_keys = check_info_keys(info_keys)
+        self._core: BatchEngine = new_engine(1, config, overrides, num_threads, "disabled", 0, split)
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self._core.dt_s)}
         self.observation_space, self.action_space = make_spaces(self._core)
         self._od = len(self._core.obs_names)
@@ -97,9 +97,9 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
         self._want_status = "status" in self._info_keys
         self._was_reset = False
         self._closed = False
-        self._recorder: _PathRecorder | None = None
+        self._recorder: PathRecorder | None = None
         if render_mode == "rgb_array":
-            self._recorder = _PathRecorder(self._core, 0, render_path_length, *render_size, render_view_m)
+            self._recorder = PathRecorder(self._core, 0, render_path_length, *render_size, render_view_m)
         # Nothing to add to a step's outputs: the step is one call into the engine.
         self._plain = not self._info_keys and self._recorder is None
 
@@ -110,7 +110,7 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
         buf = np.empty((1, len(self._param_names)), np.float64)
         self._core.params(buf)
         return {
-            k: (int(buf[0, j]) if k in _INT_PARAMS else float(buf[0, j])) for j, k in enumerate(self._param_names)
+            k: (int(buf[0, j]) if k in INT_PARAMS else float(buf[0, j])) for j, k in enumerate(self._param_names)
         }
 
     def reset(
@@ -128,7 +128,7 @@ class LaneKeepingEnv(CoreSpec, gymnasium.Env[np.ndarray, np.ndarray]):
                 raise InputError(f"seed must be in [0, 2**64), got {seed}")
         super().reset(seed=None if seed is None else int(seed))
         if seed is None and not self._was_reset:
-            seed = _entropy_seed()
+            seed = entropy_seed()
             self._np_random, self._np_random_seed = seeding.np_random(seed)
         obs = np.empty((1, self._od), np.float32)
         if seed is None:

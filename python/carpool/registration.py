@@ -57,7 +57,7 @@ def register_envs() -> None:
         gymnasium.register(
             id=env_id,
             entry_point="carpool.env:gymnasium_entry_point",
-            vector_entry_point="carpool.vector_env:VectorEnv",
+            vector_entry_point="carpool.vector.env:VectorEnv",
             max_episode_steps=int(tomllib.loads(resolve_task_config(env_id))["max_episode_steps"]),
             kwargs=dict(kwargs),
         )

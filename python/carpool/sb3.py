@@ -37,7 +37,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from carpool._core import recycle_info_dicts
 from carpool.errors import ConfigError, InputError, InputTypeError, StateError
-from carpool.vector_env import VectorEnv
+from carpool.vector.env import VectorEnv
 
 __all__ = ["CarpoolVecEnv"]
 

@@ -56,9 +56,9 @@ from carpool._core import (
     ShmProtocolError,
     ShmVersionError,
 )
-from carpool._vector_args import _autoreset_mode as autoreset_mode
 from carpool.errors import InputTypeError
-from carpool.vector_env import VectorEnv
+from carpool.vector.args import parse_autoreset_mode
+from carpool.vector.env import VectorEnv
 
 __all__ = [
     "NoServerError",
@@ -104,7 +104,7 @@ class ShmVectorEnv(VectorEnv):
         super().__init__(
             core.num_envs,
             seed=seed,
-            autoreset_mode=autoreset_mode(core.autoreset),
+            autoreset_mode=parse_autoreset_mode(core.autoreset),
             copy=copy,
             info_keys=info_keys,
             batch_size=batch_size,

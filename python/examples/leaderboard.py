@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import train_ppo  # noqa: E402
 
-from carpool.benchmark import DEFAULT_POLICIES, markdown_table, plot, run_benchmark  # noqa: E402
+from carpool.evaluation.benchmark import DEFAULT_POLICIES, markdown_table, plot, run_benchmark  # noqa: E402
 
 TASK = "carpool/LaneKeepingHard-v0"
 ROOT = Path(__file__).resolve().parents[2]

@@ -190,7 +190,7 @@ def compare_splits(model: Any, vecnorm: Any, task: str, splits: list[str], basel
     """The benchmark's evaluation (fixed seeds, one episode per env) of the agent and each
     baseline on each split of ``task``; rows keyed like :func:`compare` (``vehicle`` holds
     the split)."""
-    from carpool.benchmark import evaluate_split
+    from carpool.evaluation.benchmark import evaluate_split
 
     rows = []
     for split in splits:

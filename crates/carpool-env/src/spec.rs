@@ -11,6 +11,10 @@ pub struct EnvSpec {
     pub obs_low: Vec<f32>,
     /// Upper bound of each observation component.
     pub obs_high: Vec<f32>,
+    /// Output gain of each observation component: its value in SI units is the
+    /// observation divided by its gain (1/scale when the task normalizes observations,
+    /// else 1).
+    pub obs_gain: Vec<f64>,
     /// One name per action component, in order.
     pub action_names: Vec<String>,
     /// Lower bound of each action component.

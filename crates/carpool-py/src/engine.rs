@@ -622,11 +622,8 @@ impl BatchEngine {
     /// Output gain of each observation component (1/scale when the task normalizes
     /// observations, else 1): SI value = observation / gain.
     #[getter]
-    fn obs_gain(&self) -> PyResult<Vec<f64>> {
-        let task = self.task_handle()?;
-        let layout = task.layout();
-        let norm = task.config().observation.normalize;
-        Ok(layout.scale.iter().map(|s| if norm { 1.0 / s } else { 1.0 }).collect())
+    fn obs_gain(&self) -> Vec<f64> {
+        self.spec.obs_gain.clone()
     }
 
     /// Drops the engine and its thread pool; later calls raise `ClosedError`.

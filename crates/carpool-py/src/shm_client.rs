@@ -534,6 +534,11 @@ impl ShmClient {
     fn obs_high(&self) -> Vec<f32> {
         self.info.obs_high.clone()
     }
+    /// Output gain of each observation component (SI value = observation / gain).
+    #[getter]
+    fn obs_gain(&self) -> Vec<f64> {
+        self.info.obs_gain.clone()
+    }
     #[getter]
     fn action_names(&self) -> Vec<String> {
         self.info.action_names.clone()

@@ -33,6 +33,8 @@ pub struct ServerInfo {
     /// Observation upper bounds.
     #[serde(with = "bounds")]
     pub obs_high: Vec<f32>,
+    /// Output gain of each observation component (SI value = observation / gain).
+    pub obs_gain: Vec<f64>,
     /// Action component names.
     pub action_names: Vec<String>,
     /// Action lower bounds.
@@ -89,6 +91,7 @@ impl ServerInfo {
             obs_names: spec.obs_names.clone(),
             obs_low: spec.obs_low.clone(),
             obs_high: spec.obs_high.clone(),
+            obs_gain: spec.obs_gain.clone(),
             action_names: spec.action_names.clone(),
             action_low: spec.action_low.clone(),
             action_high: spec.action_high.clone(),
@@ -118,6 +121,7 @@ impl ServerInfo {
             obs_names: vec![],
             obs_low: vec![],
             obs_high: vec![],
+            obs_gain: vec![],
             action_names: vec![],
             action_low: vec![],
             action_high: vec![],

@@ -13,12 +13,12 @@ from typing import Any
 import numpy as np
 import ray
 
-from carpool.vector_env import VectorEnv
+from carpool.vector.env import VectorEnv
 
-__all__ = ["_EnvActor"]
+__all__ = ["EnvActor"]
 
 
-class _EnvActor:
+class EnvActor:
     """One ``carpool.VectorEnv`` in a Ray actor (see :class:`RolloutFleet`)."""
 
     def __init__(

@@ -44,12 +44,11 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from carpool._vector_args import _autoreset_mode, _check_info_keys, _entropy_seed
 from carpool.errors import ClosedError, ConfigError, InputError, InputTypeError, StateError
-from carpool.ray.actor import _EnvActor
+from carpool.ray.actor import EnvActor
 from carpool.ray.faults import ActorFailedError, ActorTimeoutError, FaultEvent, FaultHandling
 from carpool.ray.policies import ConstantPolicy, LinearPolicy
-from carpool.vector_env import VectorEnv
+from carpool.vector.args import check_info_keys, entropy_seed, parse_autoreset_mode, seed_value
 
 __all__ = [
     "ActorFailedError",
@@ -204,15 +203,15 @@ class RolloutFleet(FaultHandling):
         if isinstance(timeout_s, bool) or not isinstance(timeout_s, (int, float)) or not 0 < timeout_s < float("inf"):
             raise ConfigError(f"timeout_s must be a finite number > 0 (s), got {timeout_s!r}")
         if seed is not None:
-            seed = VectorEnv._seed_value(seed)
+            seed = seed_value(seed)
         if isinstance(config, os.PathLike):
             config = os.fspath(config)
         self.num_actors = num_actors
         self.envs_per_actor = envs_per_actor
         self.num_envs = num_actors * envs_per_actor
-        self.seed: int = _entropy_seed() if seed is None else seed
-        self.autoreset_mode = _autoreset_mode(autoreset_mode)
-        _check_info_keys(info_keys)
+        self.seed: int = entropy_seed() if seed is None else seed
+        self.autoreset_mode = parse_autoreset_mode(autoreset_mode)
+        check_info_keys(info_keys)
         self.on_actor_failure = on_actor_failure
         self.max_restarts = int(max_restarts) if on_actor_failure == "restart" else 0
         self.timeout_s = float(timeout_s)
@@ -230,7 +229,7 @@ class RolloutFleet(FaultHandling):
         if scheduling_strategy is not None:
             opts["scheduling_strategy"] = scheduling_strategy
         opts.update(actor_options or {})
-        remote_cls = ray.remote(_EnvActor)
+        remote_cls = ray.remote(EnvActor)
         mode_name = self.autoreset_mode.name.lower()
         for j in range(num_actors):
             self.actors.append(

@@ -34,9 +34,9 @@ from typing import Any
 from gymnasium.vector import AutoresetMode
 
 import carpool  # noqa: F401  (registers carpool's Gymnasium ids in this process)
-from carpool._vector_args import _autoreset_mode
 from carpool.errors import ConfigError
-from carpool.vector_env import VectorEnv
+from carpool.vector.args import parse_autoreset_mode
+from carpool.vector.env import VectorEnv
 
 __all__ = ["ENV_ID", "check_env", "configure"]
 
@@ -91,7 +91,7 @@ def configure(
             what ``env_config["num_threads"]`` says.
     """
     cfg = dict(env_config or {})
-    if "autoreset_mode" in cfg and _autoreset_mode(cfg["autoreset_mode"]) != AutoresetMode.NEXT_STEP:
+    if "autoreset_mode" in cfg and parse_autoreset_mode(cfg["autoreset_mode"]) != AutoresetMode.NEXT_STEP:
         raise ConfigError(
             f"RLlib's env runners need autoreset_mode=NEXT_STEP, got {cfg['autoreset_mode']!r} in env_config"
         )

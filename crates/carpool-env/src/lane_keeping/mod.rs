@@ -192,6 +192,7 @@ impl LaneKeeping {
             obs_names: layout.names.clone(),
             obs_low,
             obs_high,
+            obs_gain: layout.scale.iter().map(|s| if config.observation.normalize { 1.0 / s } else { 1.0 }).collect(),
             action_names,
             action_low: vec![-1.0; adim],
             action_high: vec![1.0; adim],

@@ -11,11 +11,11 @@ from typing import Any, overload
 
 import numpy as np
 
-from carpool._engine import RenderEngine
+from carpool.engine import RenderEngine
 from carpool.errors import InputError
 
 
-class _PathRecorder:
+class PathRecorder:
     """The recent path of one rendered env (a ring of CG positions), and its pictures.
 
     Only the rendered env is tracked, one pose read per reset/step; a new episode
@@ -73,7 +73,7 @@ class RenderFrames(Sequence[np.ndarray]):
     as they take a tuple of frames.
     """
 
-    def __init__(self, recorder: _PathRecorder) -> None:
+    def __init__(self, recorder: PathRecorder) -> None:
         self._recorder = recorder
 
     def __len__(self) -> int:

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from carpool._engine import F32, Engine
+from carpool.engine import F32, Engine
 from carpool.errors import ConfigError, InputError
 
 __all__ = ["env_jacobians", "model_config"]

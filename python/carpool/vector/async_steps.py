@@ -38,7 +38,7 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from carpool._engine import F32, Bools, Engine
+from carpool.engine import F32, Bools, Engine
 from carpool.errors import ConfigError, InputError, InputTypeError, StateError
 
 __all__ = ["AsyncEngine", "AsyncSteps", "GroupResults", "async_engine", "check_batch_size"]

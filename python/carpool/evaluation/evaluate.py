@@ -13,7 +13,7 @@ Figures, per episode then averaged over episodes (each episode counts once):
   (status bit ``STATUS_OFF_LANE``), apart from ``failure_fraction`` (numerical failure,
   ``STATUS_NUMERICAL_FAILURE``);
 * ``mean_length``: steps per episode;
-* the metrics of :mod:`carpool.metrics`: ``lateral_rms_m``, ``sdlp_m`` (standard
+* the metrics of :mod:`carpool.evaluation.metrics`: ``lateral_rms_m``, ``sdlp_m`` (standard
   deviation of lateral position), ``heading_rms_rad``, the ISO 11270 comfort
   fractions (``lateral_accel_exceed_fraction``, ``lateral_jerk_exceed_fraction``,
   ``comfort_violation_fraction``) and the axle saturation fractions
@@ -42,9 +42,9 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from carpool._core import STATUS_NUMERICAL_FAILURE, STATUS_OFF_LANE
-from carpool.controllers import _engine
+from carpool.engine import engine_of, render_engine
 from carpool.errors import InputError, InputTypeError
-from carpool.metrics import METRIC_NAMES, episode_metrics
+from carpool.evaluation.metrics import METRIC_NAMES, episode_metrics
 
 __all__ = ["EvalResult", "as_policy", "evaluate", "trajectory"]
 
@@ -75,7 +75,7 @@ class EvalResult:
     lateral_rms_per_episode: list[float] = field(default_factory=list, repr=False)
     heading_rms_per_episode: list[float] = field(default_factory=list, repr=False)
     departed: list[bool] = field(default_factory=list, repr=False)
-    #: Every metric of :data:`carpool.metrics.METRIC_NAMES` per episode, in episode order.
+    #: Every metric of :data:`carpool.evaluation.metrics.METRIC_NAMES` per episode, in episode order.
     per_episode: dict[str, list[float]] = field(default_factory=dict, repr=False)
 
     def to_dict(self, per_episode: bool = False) -> dict[str, Any]:
@@ -121,8 +121,8 @@ def as_policy(
 
 def _gains(vector_env: Any, obs_dim: int) -> np.ndarray:
     try:
-        return np.asarray(_engine(vector_env).obs_gain, dtype=np.float64)
-    except TypeError:
+        return np.asarray(engine_of(vector_env).obs_gain, dtype=np.float64)
+    except InputTypeError:
         return np.ones(obs_dim)
 
 
@@ -297,7 +297,7 @@ def trajectory(
     travelled along the road ``distance_m``, ``e_y_m``, ``e_psi_rad``, ``steer_rad`` and the
     positions ``x_m``, ``y_m``, one entry per step (the first is the reset state)."""
     act = as_policy(policy, normalize, deterministic)
-    core = _engine(vector_env)
+    core = render_engine(engine_of(vector_env))
     obs, _ = vector_env.reset(seed=seed)
     g = np.asarray(core.obs_gain)
     n = int(vector_env.num_envs)

@@ -1,55 +1,7 @@
-"""``carpool.puffer``: carpool's engine as a native PufferLib 3 env.
-
-:class:`CarpoolPufferEnv` is a ``pufferlib.PufferEnv`` in which each carpool env is
-one agent. The engine (``carpool.BatchEngine``) writes observations, rewards,
-terminals and truncations straight into the env's PufferLib buffers, with no copy:
-into arrays it allocates itself, into the ``buf`` that ``pufferlib.vector.Serial``
-slices out of its own, and into the shared memory that
-``pufferlib.vector.Multiprocessing`` hands each worker process. The actions are read
-where PufferLib put them.
-
-::
-
-    import carpool.puffer
-
-    vecenv = carpool.puffer.make_vecenv(64, num_workers=2, config="carpool/LaneKeeping-v0")
-    obs, infos = vecenv.reset(seed=0)
-    obs, rewards, terminals, truncations, infos = vecenv.step(actions)   # actions float32 (64, 1)
-
-Needs PufferLib 3.0 (``pufferlib==3.0.0``), whose PyPI sdist does not install with a
-plain ``pip install`` next to carpool: ``scripts/install_pufferlib.sh`` (see
-``docs/puffer.md``) builds it. Without it, importing this module raises
-:class:`PufferLibMissingError`.
-
-Same bits as :class:`carpool.VectorEnv`: a ``CarpoolPufferEnv`` of N envs reset with
-seed s and stepped with some actions returns the bits a ``carpool.VectorEnv`` of N
-envs in the same autoreset mode returns for ``reset(seed=s)`` and those actions.
-Across a vectorized run, :func:`make_vecenv` / :func:`env_creators` give worker w the
-global env indices ``[w*n, (w+1)*n)`` (``n = num_envs // num_workers``), as the Ray
-fleet does, so the whole run is, bit for bit, one ``carpool.VectorEnv`` of all
-``num_envs`` envs reset with the seed given to the vector env's ``reset``.
-
-Autoreset: ``"same_step"`` by default, PufferLib's own convention (its Ocean envs reset
-an env in the step that ends it): the observation of a done step is already the first
-of the next episode, and the step's reward and flags are the ended episode's last.
-``"next_step"`` is Gymnasium's default (the step after a done one resets the env,
-ignores its action and returns reward 0); PufferLib's trainer would learn from that
-extra transition as if it were real. ``"disabled"`` is refused: a native PufferEnv
-resets its envs itself.
-
-Infos: a list with one dict per env whose episode ended in the step, in ascending
-env order, ``{"episode_return": float, "episode_length": int}``: the sum of the
-episode's rewards (as the env returned them, before any clipping by a trainer) and
-its number of steps. PufferLib's trainer averages every key over the dicts it
-receives (its log's ``environment/episode_return``...). ``reset`` returns ``[]``.
-
-PufferLib's trainer does not bootstrap truncated episodes (it reads only
-``terminals``); carpool truncates at ``max_episode_steps`` and at the road's end.
-For that trainer (``pufferlib.pufferl.PuffeRL``): :func:`import_pufferl` imports it
-without the side effects of its import, :func:`train_config` makes its config (on the
-CPU), :func:`mlp_policy` a policy of SB3's ``MlpPolicy`` shape
-(``python/examples/train_puffer.py``).
-"""
+"""The PufferLib env: :class:`CarpoolPufferEnv` (one agent per carpool env, the engine
+writing into PufferLib's buffers), and :func:`make_vecenv` / :func:`env_creators`, which
+vectorize it over PufferLib's workers with the global env indices of one
+``carpool.VectorEnv``. The package docs (:mod:`carpool.puffer`) say the conventions."""
 
 from __future__ import annotations
 
@@ -61,26 +13,26 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium.vector import AutoresetMode
 
-from carpool._puffer_compat import (
+from carpool.engine import CoreSpec
+from carpool.errors import ClosedError, ConfigError, InputError, InputTypeError, StateError
+from carpool.puffer.compat import (
     Multiprocessing,
     PufferLibMissingError,
-    _exit_with_owner,
-    _pufferlib_import,
+    exit_with_owner,
     import_pufferl,
+    pufferlib_import,
 )
-from carpool._puffer_train import mlp_policy, train_config
-from carpool._vector_args import (
-    _autoreset_mode,
-    _check_actions,
-    _core_mode,
-    _entropy_seed,
-    _is_int,
-    _new_core,
-    _seed_value,
+from carpool.puffer.train import mlp_policy, train_config
+from carpool.vector.args import (
+    check_actions,
+    engine_mode,
+    entropy_seed,
+    is_int,
     make_spaces,
+    new_engine,
+    parse_autoreset_mode,
+    seed_value,
 )
-from carpool.errors import ClosedError, ConfigError, InputError, InputTypeError, StateError
-from carpool.vector_env import CoreSpec
 
 __all__ = [
     "BUFFER_KEYS",
@@ -95,9 +47,9 @@ __all__ = [
 ]
 
 
-# carpool._puffer_compat has imported PufferLib (and gym) already; this import, too, raises
+# carpool.puffer.compat has imported PufferLib (and gym) already; this import, too, raises
 # PufferLibMissingError without it.
-with _pufferlib_import("pufferlib"):
+with pufferlib_import("pufferlib"):
     import pufferlib
     import pufferlib.vector
 
@@ -170,13 +122,13 @@ class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # 
         owner_pid: int | None = None,
         **overrides: Any,
     ) -> None:
-        mode = _autoreset_mode(autoreset_mode)
+        mode = parse_autoreset_mode(autoreset_mode)
         if mode == AutoresetMode.DISABLED:
             raise ConfigError(
                 "CarpoolPufferEnv resets ended envs itself: autoreset_mode must be 'same_step' or 'next_step', "
                 "got 'disabled'"
             )
-        if not _is_int(seed_offset):
+        if not is_int(seed_offset):
             raise InputTypeError(f"seed_offset must be an int, got {type(seed_offset).__name__} {seed_offset!r}")
         if not 0 <= int(seed_offset) < 2**64:
             raise InputError(f"seed_offset must be in [0, 2**64), got {seed_offset}")
@@ -184,7 +136,7 @@ class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # 
         self._first_seed = None if seed is None else self._carpool_seed(seed)
         if buf is not None:
             _check_buf_keys(buf)
-        core = _new_core(num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset, split, spin_us)
+        core = new_engine(num_envs, config, overrides, num_threads, engine_mode(mode), env_index_offset, split, spin_us)
         try:
             self.single_observation_space, self.single_action_space = make_spaces(core)
             self.num_agents = int(core.num_envs)
@@ -210,7 +162,7 @@ class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # 
         self._done = np.zeros(n, np.bool_)
         self._was_reset = False
         if owner_pid is not None:
-            _exit_with_owner(owner_pid)
+            exit_with_owner(owner_pid)
 
     # ------------------------------------------------------------------ spec
     @property
@@ -262,7 +214,7 @@ class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # 
         if seed is not None:
             base: int | None = self._carpool_seed(seed)
         elif not self._was_reset:
-            base = self._first_seed if self._first_seed is not None else _entropy_seed()
+            base = self._first_seed if self._first_seed is not None else entropy_seed()
         else:
             base = None
         if base is None:
@@ -295,7 +247,7 @@ class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # 
         self._check_open("step")
         if not self._was_reset:
             raise StateError("call reset() before step() on a carpool.puffer.CarpoolPufferEnv")
-        a = _check_actions(actions, self._act_shape)
+        a = check_actions(actions, self._act_shape)
         obs, rew, term, trunc = self.observations, self.rewards, self.terminals, self.truncations
         if self._final_obs is not None:
             self._core.step(a, obs, rew, term, trunc, None, None, self._final_obs)
@@ -322,7 +274,7 @@ class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # 
             raise ClosedError(f"{what}() called on a closed carpool.puffer.CarpoolPufferEnv")
 
     def _carpool_seed(self, seed: Any) -> int:
-        value = _seed_value(seed)
+        value = seed_value(seed)
         if value < self._seed_offset:
             raise InputError(f"seed {value} is below this env's seed_offset {self._seed_offset}")
         return value - self._seed_offset
@@ -375,7 +327,7 @@ def _check_buffer(name: str, arr: Any, dtype: type[np.generic], shape: tuple[int
 def _check_layout(num_envs: Any, num_workers: Any) -> int:
     """``num_envs // num_workers``, checked."""
     for name, v in (("num_envs", num_envs), ("num_workers", num_workers)):
-        if not _is_int(v):
+        if not is_int(v):
             raise InputTypeError(f"{name} must be an int, got {type(v).__name__} {v!r}")
         if int(v) < 1:
             raise ConfigError(f"{name} must be >= 1, got {v}")
@@ -425,7 +377,7 @@ def env_creators(
     taken = sorted({"buf", "seed", "num_envs", "seed_offset", "owner_pid"} & set(env_kwargs))
     if taken:
         raise ConfigError(f"env_creators sets {taken} itself (or PufferLib does); do not pass them")
-    if not _is_int(env_index_offset):
+    if not is_int(env_index_offset):
         raise InputTypeError(f"env_index_offset must be an int, got {type(env_index_offset).__name__}")
     if not 0 <= int(env_index_offset) <= 2**64 - num_envs:
         raise ConfigError(f"env_index_offset must be in [0, 2**64 - num_envs], got {env_index_offset}")
@@ -503,7 +455,7 @@ def make_vecenv(
     backend = backend.lower()
     if num_threads is None and num_workers > 1:
         num_threads = 1
-    seed = _seed_value(seed)
+    seed = seed_value(seed)
     if backend == "native":
         if num_workers != 1:
             raise ConfigError(f"backend 'native' is one env in this process: num_workers must be 1, got {num_workers}")
@@ -521,7 +473,7 @@ def make_vecenv(
         return pufferlib.vector.make(
             creators, env_args=args, env_kwargs=kwargs, backend=pufferlib.vector.Serial, num_envs=num_workers, seed=seed
         )
-    if batch_workers is not None and (not _is_int(batch_workers) or not 1 <= batch_workers <= num_workers):
+    if batch_workers is not None and (not is_int(batch_workers) or not 1 <= batch_workers <= num_workers):
         raise ConfigError(
             f"batch_workers must be None or an int in [1, num_workers={num_workers}], got {batch_workers!r}"
         )

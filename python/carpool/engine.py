@@ -48,12 +48,14 @@ if TYPE_CHECKING:
     from carpool._core import BatchEngine
 
 __all__ = [
+    "CoreSpec",
     "DiagnosticsEngine",
     "Engine",
     "RenderEngine",
     "StepOutputTuple",
     "check_engine",
     "engine_members",
+    "engine_of",
 ]
 
 F32 = npt.NDArray[np.float32]
@@ -125,6 +127,12 @@ class Engine(Protocol):
     @property
     def obs_high(self) -> Sequence[float]:
         """D upper bounds of the observation (+inf where unbounded)."""
+        ...
+
+    @property
+    def obs_gain(self) -> Sequence[float]:
+        """D output gains: a component's SI value is the observation divided by its gain
+        (1 unless the task normalizes observations)."""
         ...
 
     @property
@@ -241,6 +249,69 @@ class RenderEngine(Engine, Protocol):
         ...
 
 
+class CoreSpec:
+    """What an env built on a carpool engine tells about its task, read from the engine:
+    the base of the vector env, the single env and the PufferLib env (each keeps its
+    engine in ``_core``)."""
+
+    _core: Engine
+    _term_names: tuple[str, ...]
+
+    @property
+    def core(self) -> Engine:
+        """The engine (``carpool._core.BatchEngine`` in process, ``carpool._core.ShmClient``
+        over shared memory; the interface: :class:`Engine`)."""
+        return self._core
+
+    @property
+    def obs_names(self) -> list[str]:
+        """Names of the observation components (with units in the names)."""
+        return list(self._core.obs_names)
+
+    @property
+    def reward_terms(self) -> list[str]:
+        """Names of the reward terms; the reward is their sum."""
+        return list(self._term_names)
+
+    @property
+    def dt_s(self) -> float:
+        """Control period, s."""
+        return float(self._core.dt_s)
+
+    @property
+    def max_episode_steps(self) -> int:
+        """Steps after which the engine truncates an episode."""
+        return int(self._core.max_episode_steps)
+
+    def config_toml(self) -> str:
+        """The resolved task configuration as TOML text."""
+        return self._core.config_toml()
+
+
+def engine_of(env: Any) -> Engine:
+    """The carpool engine behind ``env``: a :class:`carpool.VectorEnv`, a
+    :class:`carpool.LaneKeepingEnv`, a ``carpool.sb3.CarpoolVecEnv`` or a PufferLib env
+    (each has a ``core`` property), through any Gymnasium or stable-baselines3 wrappers
+    (``env``, ``venv``, ``unwrapped``); an engine itself is returned as it is.
+    ``carpool.InputTypeError`` when there is none."""
+    e = env
+    for _ in range(16):
+        core = getattr(e, "core", None)
+        if core is not None and not _missing(core, Engine):
+            return core  # type: ignore[no-any-return]
+        if hasattr(e, "venv"):
+            e = e.venv
+        elif hasattr(e, "env"):
+            e = e.env
+        elif hasattr(e, "unwrapped") and e.unwrapped is not e:
+            e = e.unwrapped
+        else:
+            break
+    if not _missing(env, Engine):
+        return env  # type: ignore[no-any-return]
+    raise InputTypeError(f"cannot find a carpool engine in {type(env).__name__}; pass a carpool.VectorEnv")
+
+
 def engine_members(protocol: type = Engine) -> tuple[str, ...]:
     """The public members (properties and methods) ``protocol`` requires, sorted."""
     names: set[str] = set()
@@ -264,7 +335,7 @@ def check_engine(obj: Any) -> Engine:
     if missing:
         raise InputTypeError(
             f"_core must be a carpool engine (carpool._core.BatchEngine, carpool._core.ShmClient or an object with "
-            f"the members of carpool._engine.Engine); got {type(obj).__name__} {obj!r:.80}, which lacks {missing}"
+            f"the members of carpool.engine.Engine); got {type(obj).__name__} {obj!r:.80}, which lacks {missing}"
         )
     return obj  # type: ignore[no-any-return]
 

@@ -28,64 +28,31 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from carpool._async_steps import AsyncSteps, async_engine, check_batch_size
-from carpool._engine import Engine, render_engine
-from carpool._env_jacobians import env_jacobians, model_config
-from carpool._render_path import RenderFrames, _PathRecorder, mosaic
-from carpool._vector_args import (
-    _INT_PARAMS,
+from carpool.engine import CoreSpec, Engine, render_engine
+from carpool.errors import ClosedError, ConfigError, InputError, InputTypeError, StateError
+from carpool.vector.args import (
     INFO_KEYS,
+    INT_PARAMS,
     RENDER_MODES,
     Seed,
-    _autoreset_mode,
-    _check_actions,
-    _check_given_engine,
-    _check_info_keys,
-    _check_render_mode,
-    _check_render_options,
-    _check_seed,
-    _core_mode,
-    _entropy_seed,
-    _new_core,
-    _seed_value,
+    check_actions,
+    check_given_engine,
+    check_info_keys,
+    check_render_mode,
+    check_render_options,
+    check_seed,
+    engine_mode,
+    entropy_seed,
     make_spaces,
+    new_engine,
+    parse_autoreset_mode,
 )
-from carpool._vector_infos import StepInfos, StepOutputs
-from carpool.errors import ClosedError, ConfigError, InputError, InputTypeError, StateError
+from carpool.vector.async_steps import AsyncSteps, async_engine, check_batch_size
+from carpool.vector.infos import StepInfos, StepOutputs
+from carpool.vector.jacobians import env_jacobians, model_config
+from carpool.vector.render import PathRecorder, RenderFrames, mosaic
 
 __all__ = ["INFO_KEYS", "RENDER_MODES", "AutoresetMode", "VectorEnv", "make_spaces"]
-
-
-class CoreSpec:
-    """What an env built on a carpool engine core tells about its task (shared by the
-    vector env and the single env)."""
-
-    _core: Engine
-    _term_names: tuple[str, ...]
-
-    @property
-    def obs_names(self) -> list[str]:
-        """Names of the observation components (with units in the names)."""
-        return list(self._core.obs_names)
-
-    @property
-    def reward_terms(self) -> list[str]:
-        """Names of the reward terms; the reward is their sum."""
-        return list(self._term_names)
-
-    @property
-    def dt_s(self) -> float:
-        """Control period, s."""
-        return float(self._core.dt_s)
-
-    @property
-    def max_episode_steps(self) -> int:
-        """Steps after which the engine truncates an episode."""
-        return int(self._core.max_episode_steps)
-
-    def config_toml(self) -> str:
-        """The resolved task configuration as TOML text."""
-        return self._core.config_toml()
 
 
 class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
@@ -211,18 +178,18 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         _core: Engine | None = None,
         **overrides: Any,
     ) -> None:
-        mode = _autoreset_mode(autoreset_mode)
-        _check_render_mode(render_mode)
-        _check_render_options(render_size, render_view_m, render_path_length)
-        self._info_keys = _check_info_keys(info_keys)
-        # `_core`: an engine built elsewhere (carpool._engine.Engine; the shared-memory
+        mode = parse_autoreset_mode(autoreset_mode)
+        check_render_mode(render_mode)
+        check_render_options(render_size, render_view_m, render_path_length)
+        self._info_keys = check_info_keys(info_keys)
+        # `_core`: an engine built elsewhere (carpool.engine.Engine; the shared-memory
         # client passes its connection); otherwise the in-process engine.
         if _core is None:
-            self._core: Engine = _new_core(
-                num_envs, config, overrides, num_threads, _core_mode(mode), env_index_offset, split, spin_us
+            self._core: Engine = new_engine(
+                num_envs, config, overrides, num_threads, engine_mode(mode), env_index_offset, split, spin_us
             )
         else:
-            self._core = _check_given_engine(_core, num_envs, mode)
+            self._core = check_given_engine(_core, num_envs, mode)
         n = self._core.num_envs
         self.num_envs = n
         self.metadata = {**type(self).metadata, "autoreset_mode": mode, "render_fps": round(1.0 / self._core.dt_s)}
@@ -264,11 +231,11 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         # kept for the infos' masks (the engine keeps its own: will_reset).
         self._pending = np.zeros(n, np.bool_)
         self._was_reset = False
-        self._pending_seed: Seed = _check_seed(seed, n)
-        self._recorder: _PathRecorder | None = None
+        self._pending_seed: Seed = check_seed(seed, n)
+        self._recorder: PathRecorder | None = None
         if render_mode == "rgb_array":
             drawer = render_engine(self._core)
-            self._recorder = _PathRecorder(drawer, 0, render_path_length, *render_size, render_view_m)
+            self._recorder = PathRecorder(drawer, 0, render_path_length, *render_size, render_view_m)
             self._recorder.set_index(render_index)
         self.batch_size = check_batch_size(batch_size, n)
         # Asynchronous stepping: made at once when B < N (so a bad engine or info key
@@ -332,12 +299,6 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         """What the infos report (see :data:`INFO_KEYS`)."""
         return self._info_keys
 
-    @property
-    def core(self) -> Engine:
-        """The engine (``carpool._core.BatchEngine``, or what ``_core`` gave; see
-        :mod:`carpool._engine`)."""
-        return self._core
-
     def _check_open(self, what: str) -> None:
         """Refuses ``what`` on a closed env; otherwise waits until no asynchronous step
         is in flight (the calls that read or reset the envs' state run on a quiet engine;
@@ -346,11 +307,6 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             raise ClosedError(f"{what}() called on a closed carpool.VectorEnv")
         if self._async is not None:
             self._async.wait()
-
-    @staticmethod
-    def _seed_value(seed: Any) -> int:
-        """One seed, checked (an int in [0, 2**64))."""
-        return _seed_value(seed)
 
     def _reset_mask(self, options: Mapping[str, Any] | None) -> np.ndarray | None:
         if options is None:
@@ -379,7 +335,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         return np.ascontiguousarray(mask)
 
     def _actions(self, actions: Any) -> np.ndarray:
-        return _check_actions(actions, self._act_shape)
+        return check_actions(actions, self._act_shape)
 
     def _params_dict(self) -> dict[str, np.ndarray]:
         buf = self._params_buf if self._params_buf is not None else np.empty((self.num_envs, len(self._param_names)))
@@ -387,7 +343,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         out = {}
         for j, name in enumerate(self._param_names):
             col = buf[:, j]
-            out[name] = col.astype(np.int64) if name in _INT_PARAMS else col.copy()
+            out[name] = col.astype(np.int64) if name in INT_PARAMS else col.copy()
         return out
 
     # ------------------------------------------------------------------- API
@@ -429,7 +385,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         return {name: buf[:, j].copy() for j, name in enumerate(names)}
 
     def _model_config(self) -> dict[str, Any]:
-        """The task's integration settings (see :func:`carpool._env_jacobians.model_config`),
+        """The task's integration settings (see :func:`carpool.vector.jacobians.model_config`),
         parsed once."""
         cached: dict[str, Any] | None = getattr(self, "_model_cfg", None)
         if cached is None:
@@ -510,9 +466,9 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
                 raise StateError("the first reset() must reset every env (no reset_mask, or an all-True one)")
             obs = self._obs.copy() if self.copy else self._obs
 
-        checked = _check_seed(seed, n)
+        checked = check_seed(seed, n)
         if checked is None and not self._was_reset:
-            checked = self._pending_seed if self._pending_seed is not None else _entropy_seed()
+            checked = self._pending_seed if self._pending_seed is not None else entropy_seed()
         self._pending_seed = None
         if checked is None:
             self._core.reset(obs, mask=mask)
@@ -531,7 +487,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
             if checked[0] is not None:
                 self._np_random, self._np_random_seed = seeding.np_random(checked[0])
         if self._np_random is None:
-            self._np_random, self._np_random_seed = seeding.np_random(_entropy_seed())
+            self._np_random, self._np_random_seed = seeding.np_random(entropy_seed())
 
         if mask is None:
             self._pending[:] = False
@@ -667,7 +623,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
                 )
             env_ids = np.arange(self.num_envs)
         g, order = steps.group_of(env_ids)
-        a = _check_actions(actions, (len(steps.group_envs(g)), self._act_shape[1]))
+        a = check_actions(actions, (len(steps.group_envs(g)), self._act_shape[1]))
         if order is not None:
             a = np.ascontiguousarray(a[order])
         steps.send(g, a)
@@ -736,7 +692,7 @@ class VectorEnv(CoreSpec, gymnasium.vector.VectorEnv[np.ndarray, np.ndarray, np.
         Returns:
             With ``index`` None, one frame per env as Gymnasium's vector envs return them
             (so its vector ``HumanRendering`` and ``RecordVideo`` work): a lazy
-            :class:`~carpool._render_path.RenderFrames` sequence of ``num_envs`` top-down
+            :class:`~carpool.vector.render.RenderFrames` sequence of ``num_envs`` top-down
             pictures (uint8 (H, W, 3)), each drawn when indexed. With ``index``, env
             ``index``'s picture. Only env :attr:`render_index` is drawn with its recent
             path (the others' are not recorded).

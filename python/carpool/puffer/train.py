@@ -13,11 +13,11 @@ from typing import Any
 
 import numpy as np
 
-from carpool._puffer_compat import _pufferlib_import
-from carpool._vector_args import _is_int
 from carpool.errors import ConfigError
+from carpool.puffer.compat import pufferlib_import
+from carpool.vector.args import is_int
 
-with _pufferlib_import("pufferlib"):
+with pufferlib_import("pufferlib"):
     import pufferlib
 
 
@@ -77,7 +77,7 @@ def mlp_policy(env: Any, hidden: tuple[int, ...] = (64, 64), log_std_init: float
         ``PuffeRL`` calls them.
     """
     sizes = tuple(hidden)
-    if not sizes or not all(_is_int(h) and h >= 1 for h in sizes):
+    if not sizes or not all(is_int(h) and h >= 1 for h in sizes):
         raise ConfigError(f"hidden must be a non-empty tuple of ints >= 1, got {hidden!r}")
     import torch
     from torch import nn

@@ -1,7 +1,8 @@
-"""The checks and conversions behind :class:`carpool.VectorEnv`'s arguments (config,
-seeds, autoreset mode, info keys, render options, a given engine) and its spaces; shared
-with :class:`carpool.LaneKeepingEnv`, the shared-memory env and the Ray fleet. Every
-error is a :class:`carpool.CarpoolError` naming the bad value.
+"""The checks and conversions behind the arguments of carpool's envs (config, seeds,
+autoreset mode, info keys, render options, a given engine, actions) and their spaces:
+one module that :class:`carpool.VectorEnv`, :class:`carpool.LaneKeepingEnv`, the
+shared-memory env, the PufferLib env and the Ray fleet share. Every error is a
+:class:`carpool.CarpoolError` naming the bad value.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 
-from carpool._core import BatchEngine, check_actions
-from carpool._engine import Engine, check_engine
+from carpool import _core
+from carpool._core import BatchEngine
+from carpool.engine import Engine, check_engine
 from carpool.errors import ConfigError, InputError, InputTypeError
 
 #: The render modes of :class:`VectorEnv` and :class:`carpool.LaneKeepingEnv`.
@@ -34,30 +36,30 @@ INFO_KEYS = ("reward_terms", "params", "status")
 
 _F32_MAX = float(np.finfo(np.float32).max)
 
-_INT_PARAMS = ("preset_index", "road_index")
+INT_PARAMS = ("preset_index", "road_index")
 
-_MODES = {
+AUTORESET_MODES = {
     "next_step": AutoresetMode.NEXT_STEP,
     "same_step": AutoresetMode.SAME_STEP,
     "disabled": AutoresetMode.DISABLED,
 }
 
 
-def _autoreset_mode(mode: Any) -> AutoresetMode:
+def parse_autoreset_mode(mode: Any) -> AutoresetMode:
     if isinstance(mode, AutoresetMode):
         return mode
     if isinstance(mode, str):
         key = mode.strip().lower().replace("-", "_")
         key = {"nextstep": "next_step", "samestep": "same_step"}.get(key, key)
-        if key in _MODES:
-            return _MODES[key]
+        if key in AUTORESET_MODES:
+            return AUTORESET_MODES[key]
     raise ConfigError(
         f"autoreset_mode must be a gymnasium.vector.AutoresetMode (or 'next_step', 'same_step', "
         f"'disabled'), got {mode!r}"
     )
 
 
-def _core_mode(mode: AutoresetMode) -> str:
+def engine_mode(mode: AutoresetMode) -> str:
     return {
         AutoresetMode.NEXT_STEP: "next_step",
         AutoresetMode.SAME_STEP: "same_step",
@@ -85,7 +87,7 @@ def make_spaces(core: Engine) -> tuple[spaces.Box, spaces.Box]:
     return obs_space, act_space
 
 
-def _check_info_keys(info_keys: Iterable[str] | str | None) -> tuple[str, ...]:
+def check_info_keys(info_keys: Iterable[str] | str | None) -> tuple[str, ...]:
     if info_keys is None:
         return ()
     if isinstance(info_keys, str):
@@ -97,7 +99,7 @@ def _check_info_keys(info_keys: Iterable[str] | str | None) -> tuple[str, ...]:
     return keys
 
 
-def _new_core(
+def new_engine(
     num_envs: int,
     config: str | os.PathLike[str] | Mapping[str, Any] | None,
     overrides: Mapping[str, Any],
@@ -115,7 +117,7 @@ def _new_core(
         config = dict(config)
     if split is not None and not isinstance(split, str):
         raise InputTypeError(f"split must be None or a split name (str), got {type(split).__name__} {split!r}")
-    env_index_offset = _check_env_index_offset(env_index_offset)
+    env_index_offset = check_env_index_offset(env_index_offset)
     return BatchEngine(
         num_envs,
         config=config,
@@ -128,39 +130,39 @@ def _new_core(
     )
 
 
-def _check_render_mode(render_mode: str | None) -> None:
+def check_render_mode(render_mode: str | None) -> None:
     if render_mode is not None and render_mode not in RENDER_MODES:
         raise ConfigError(f"render_mode {render_mode!r} is not supported; supported: {[*RENDER_MODES, None]}")
 
 
-def _is_int(value: Any) -> bool:
+def is_int(value: Any) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
-def _check_render_options(size: Any, view_m: Any, path_length: Any) -> None:
+def check_render_options(size: Any, view_m: Any, path_length: Any) -> None:
     """The picture options of :class:`VectorEnv` / ``LaneKeepingEnv``, checked up front
     (the renderer would otherwise fail at the first ``render()``)."""
     if (
         not isinstance(size, (tuple, list))
         or len(size) != 2
-        or not all(_is_int(v) and 1 <= int(v) <= 4096 for v in size)
+        or not all(is_int(v) and 1 <= int(v) <= 4096 for v in size)
     ):
         raise ConfigError(f"render_size must be (width, height), ints in [1, 4096] px, got {size!r}")
     if isinstance(view_m, bool) or not isinstance(view_m, (int, float, np.number)) or not 0 < float(view_m) < np.inf:
         raise ConfigError(f"render_view_m must be a finite number > 0 (m), got {view_m!r}")
-    if not _is_int(path_length) or int(path_length) < 0:
+    if not is_int(path_length) or int(path_length) < 0:
         raise ConfigError(f"render_path_length must be an int >= 0, got {path_length!r}")
 
 
-def _check_env_index_offset(offset: Any) -> int:
-    if not _is_int(offset):
+def check_env_index_offset(offset: Any) -> int:
+    if not is_int(offset):
         raise InputTypeError(f"env_index_offset must be an int, got {type(offset).__name__} {offset!r}")
     if not 0 <= int(offset) < 2**64:
         raise ConfigError(f"env_index_offset must be in [0, 2**64), got {offset}")
     return int(offset)
 
 
-def _seed_value(seed: Any) -> int:
+def seed_value(seed: Any) -> int:
     """One seed: an int in [0, 2**64)."""
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
         raise InputTypeError(f"seed must be an int, a list of ints or None, got {type(seed).__name__} {seed!r}")
@@ -174,13 +176,13 @@ def _seed_value(seed: Any) -> int:
 Seed = int | list[int | None] | None
 
 
-def _check_seed(seed: Any, num_envs: int) -> Seed:
+def check_seed(seed: Any, num_envs: int) -> Seed:
     """The seed argument of ``VectorEnv(seed=...)`` and ``reset(seed=...)``, checked:
     None, an int in [0, 2**64), or a sequence of ``num_envs`` such ints or None."""
     if seed is None:
         return None
     if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
-        return _seed_value(seed)
+        return seed_value(seed)
     if isinstance(seed, (Sequence, np.ndarray)) and not isinstance(seed, (str, bytes)):
         seeds = list(seed)
         if len(seeds) != num_envs:
@@ -192,7 +194,7 @@ def _check_seed(seed: Any, num_envs: int) -> Seed:
         out: list[int | None] = []
         for i, v in enumerate(seeds):
             try:
-                out.append(None if v is None else _seed_value(v))
+                out.append(None if v is None else seed_value(v))
             except (InputError, InputTypeError) as e:
                 raise type(e)(f"seed[{i}]: {e}") from None
         return out
@@ -201,27 +203,27 @@ def _check_seed(seed: Any, num_envs: int) -> Seed:
     )
 
 
-def _check_given_engine(core: Any, num_envs: Any, mode: AutoresetMode) -> Engine:
+def check_given_engine(core: Any, num_envs: Any, mode: AutoresetMode) -> Engine:
     """An engine passed as ``VectorEnv(_core=...)``: it must be one, and agree with the
     constructor's ``num_envs`` and ``autoreset_mode``."""
     engine = check_engine(core)
     if num_envs != engine.num_envs:
         raise ConfigError(f"num_envs={num_envs!r} but the engine given as _core has num_envs={engine.num_envs}")
-    if engine.autoreset != _core_mode(mode):
+    if engine.autoreset != engine_mode(mode):
         raise ConfigError(
-            f"autoreset_mode={_core_mode(mode)!r} but the engine given as _core resets with {engine.autoreset!r}"
+            f"autoreset_mode={engine_mode(mode)!r} but the engine given as _core resets with {engine.autoreset!r}"
         )
     return engine
 
 
-def _entropy_seed() -> int:
+def entropy_seed() -> int:
     """A fresh 64-bit seed from the OS (what an unseeded first reset uses)."""
     return int(np.random.SeedSequence().generate_state(1, np.uint64)[0])
 
 
-def _check_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:
+def check_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:
     """``actions`` as a C-contiguous float32 array of ``shape`` (float64 is converted);
     ``InputError``/``InputTypeError`` naming what is wrong: the engine's own check
     (``carpool._core.check_actions``, the one every step applies). Finiteness is the
     engine's check."""
-    return check_actions(actions, list(shape))
+    return _core.check_actions(actions, list(shape))

@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from carpool._vector_args import _is_int
 from carpool.errors import CarpoolError, InputTypeError
+from carpool.vector.args import is_int
 
 
 class PufferLibMissingError(CarpoolError, ImportError):
@@ -43,7 +43,7 @@ _INSTALL_HINT = (
 
 
 @contextlib.contextmanager
-def _pufferlib_import(what: str) -> Iterator[None]:
+def pufferlib_import(what: str) -> Iterator[None]:
     """Imports PufferLib modules (``what`` names them in the error) without their side
     effects on this process: PufferLib's import adds a global ``ignore
     DeprecationWarning`` filter and a ``resources`` symlink in the current directory,
@@ -64,7 +64,7 @@ def _pufferlib_import(what: str) -> Iterator[None]:
                     os.remove("resources")
 
 
-with _pufferlib_import("pufferlib"):
+with pufferlib_import("pufferlib"):
     import gym  # noqa: F401  (imported here so that its stderr notice is swallowed)
     import pufferlib
     import pufferlib.vector
@@ -84,7 +84,7 @@ def import_pufferl() -> Any:
     main = threading.current_thread() is threading.main_thread()
     handler = signal.getsignal(signal.SIGINT) if main else None
     try:
-        with _pufferlib_import("pufferlib.pufferl"):
+        with pufferlib_import("pufferlib.pufferl"):
             import pufferlib.pufferl
     finally:
         if main and handler is not None:
@@ -116,11 +116,11 @@ class Multiprocessing(pufferlib.vector.Multiprocessing):  # type: ignore[misc]  
 Multiprocessing.__module__ = "carpool.puffer"
 
 
-def _exit_with_owner(owner_pid: Any) -> None:
+def exit_with_owner(owner_pid: Any) -> None:
     """In a child process of ``owner_pid``: a daemon thread that ends this process once
     its parent is no longer ``owner_pid`` (the owner died; polled every second).
     PufferLib's workers would otherwise outlive it, spinning."""
-    if not _is_int(owner_pid):
+    if not is_int(owner_pid):
         raise InputTypeError(f"owner_pid must be an int or None, got {type(owner_pid).__name__} {owner_pid!r}")
     owner = int(owner_pid)
     if os.getpid() == owner or os.getppid() != owner:

@@ -91,8 +91,8 @@ build-tests:
 # The C API (crates/carpool-capi, include/carpool.h; docs/c-api.md): its header's check,
 # its static library, and against it, with the system's cc and c++, the examples
 # (target/c/lane_keeping, target/c/lane_keeping_cpp), the bad-input test program
-# (target/c/bad_inputs, run by tests/test_capi.py) and the latency bench
-# (target/c/shm_bench). The link libraries are what `cargo rustc -p carpool-capi --release
+# (target/c/bad_inputs, run by tests/capi/test_capi.py) and the latency bench
+# (target/c/shm_bench, benches/c/shm_bench.c). The link libraries are what `cargo rustc -p carpool-capi --release
 # --crate-type staticlib -- --print native-static-libs` prints. -ffp-contract=off: no FMA,
 # so float32 steering laws give the bits of numpy's. `cargo build -p carpool-capi`
 # resolves features for that crate alone, unlike the workspace's test build, so on a fresh
@@ -121,7 +121,11 @@ target/c/lane_keeping_cpp: examples/cpp/lane_keeping.cpp include/carpool.hpp inc
 	mkdir -p $(@D)
 	$(CXX) -std=c++20 $(CAPI_CFLAGS) $< $(CAPI_LIB) $(CAPI_LIBS) -o $@
 
-target/c/%: tests/c/%.c include/carpool.h $(CAPI_LIB)
+target/c/bad_inputs: tests/capi/bad_inputs.c include/carpool.h $(CAPI_LIB)
+	mkdir -p $(@D)
+	$(CC) -std=c11 $(CAPI_CFLAGS) $< $(CAPI_LIB) $(CAPI_LIBS) -o $@
+
+target/c/shm_bench: benches/c/shm_bench.c include/carpool.h $(CAPI_LIB)
 	mkdir -p $(@D)
 	$(CC) -std=c11 $(CAPI_CFLAGS) $< $(CAPI_LIB) $(CAPI_LIBS) -o $@
 

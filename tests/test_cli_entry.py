@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from shm_helpers import CARPOOL, ROOT, Server, unique
+from support.servers import CARPOOL, ROOT, Server, unique
 
 import carpool
 

@@ -12,8 +12,9 @@
 //!
 //! Every payload is a slice of [`Block64`] (64 bytes, 64-byte aligned), so every array
 //! that [`StepLayout`] places at a multiple of 64 bytes is 64-byte aligned in the shared
-//! memory. The Python client (`python/carpool/_shm_layout.py`) mirrors these types; its
-//! test checks it against [`StepLayout::to_json`] and [`header_layout_json`].
+//! memory. The tests' raw Python client (`tests/support/protocol.py`, written from the
+//! spec) mirrors these types; its test checks it against [`StepLayout::to_json`] and
+//! [`header_layout_json`].
 //!
 //! `docs/shm-protocol.md` describes the protocol for client writers (every field, the
 //! session sequence, the status codes, the limits); keep it in step with this file.

@@ -22,7 +22,7 @@ What RLlib needs, and what :func:`configure` sets up:
 * **Distinct random streams per runner.** RLlib seeds runner k's first reset with
   ``config.seed + k`` (an int). carpool derives env i's stream from (seed, i), and
   streams of different (seed, index) pairs never coincide, so runner k's envs never
-  alias runner k+1's (tested in ``tests/test_rllib.py``). With ``seed=None`` every
+  alias runner k+1's (tested in ``tests/ray/test_rllib.py``). With ``seed=None`` every
   runner draws its own seed from the OS.
 """
 

@@ -220,7 +220,7 @@ def test_sb3_vec_env_and_terminal_observations_carry_the_history():
 
 def test_shm_serves_the_history(tmp_path: Path):
     pytest.importorskip("carpool.shm")
-    from shm_helpers import CARPOOL, Server, unique
+    from support.servers import CARPOOL, Server, unique
 
     from carpool import shm
 

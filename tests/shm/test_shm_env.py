@@ -20,11 +20,12 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.wrappers.vector import RecordEpisodeStatistics
 
 import carpool
-import shm_layout as L
+from support import protocol as L
 
 shm = pytest.importorskip("carpool.shm")
 
-from shm_helpers import CARPOOL, RawClient, Server, unique  # noqa: E402
+from support.servers import CARPOOL, Server, unique  # noqa: E402
+from support.raw_client import RawClient
 
 if not CARPOOL.exists():
     pytest.skip(f"{CARPOOL} not built (make build-cli)", allow_module_level=True)

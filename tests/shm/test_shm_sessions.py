@@ -17,11 +17,12 @@ from pathlib import Path
 import carpool
 import numpy as np
 import pytest
-import shm_layout as L
+from support import protocol as L
 
 shm = pytest.importorskip("carpool.shm")
 
-from shm_helpers import CARPOOL, TOOL, RawClient, Server, unique
+from support.servers import CARPOOL, TOOL, Server, unique
+from support.raw_client import RawClient
 
 if not CARPOOL.exists():
     pytest.skip(f"{CARPOOL} not built (make build-cli)", allow_module_level=True)
@@ -112,7 +113,7 @@ HOLDERS = """
 import sys, time
 import iceoryx2 as iox2
 sys.path.insert(0, sys.argv[3])
-import shm_layout as L
+from support import protocol as L
 names = L.service_names(sys.argv[1])
 held = []
 for _ in range(int(sys.argv[2])):
@@ -138,7 +139,7 @@ def test_half_connected_clients_beyond_the_node_limit_give_a_clear_error() -> No
     # whose library copy is another (the iceoryx2 package here) for dead ones.
     with Server(unique("nodes"), 4) as srv:
         holders = subprocess.Popen(
-            [sys.executable, "-c", HOLDERS, srv.service, str(L.NODES - 1), str(Path(__file__).parent)],
+            [sys.executable, "-c", HOLDERS, srv.service, str(L.NODES - 1), str(Path(__file__).parents[1])],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,

@@ -23,13 +23,14 @@ import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
 import carpool
-import shm_layout as L
+from support import protocol as L
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 shm = pytest.importorskip("carpool.shm")
 
-from shm_helpers import CARPOOL, RawClient, Server, unique
+from support.servers import CARPOOL, Server, unique
+from support.raw_client import RawClient
 
 if not CARPOOL.exists():
     pytest.skip(f"{CARPOOL} not built (make build-cli)", allow_module_level=True)

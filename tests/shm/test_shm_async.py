@@ -22,8 +22,8 @@ import carpool
 
 shm = pytest.importorskip("carpool.shm")
 
-from shm_helpers import CARPOOL, Server, unique
-from test_async import N, SHORT, TASK, assert_same, async_trajectories, per_env_actions, sync_trajectories
+from support.servers import CARPOOL, Server, unique
+from support.trajectories import N, SHORT, TASK, assert_same, async_trajectories, per_env_actions, sync_trajectories
 
 if not CARPOOL.exists():
     pytest.skip(f"{CARPOOL} not built (make build-cli)", allow_module_level=True)

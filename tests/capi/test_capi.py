@@ -22,7 +22,7 @@ import carpool
 
 shm = pytest.importorskip("carpool.shm")
 
-from shm_helpers import CARPOOL, ROOT, Server, unique  # noqa: E402
+from support.servers import CARPOOL, ROOT, Server, unique  # noqa: E402
 
 if shutil.which("cc") is None or shutil.which("c++") is None:
     pytest.skip("no C/C++ compiler (cc, c++) on PATH: the C API's programs cannot be built", allow_module_level=True)

@@ -5,10 +5,62 @@ this module is the thin conversion layer. SI units throughout.
 """
 
 import os
-from typing import Any, Final, TypeAlias
+from typing import Any, Final, Self, TypeAlias, final
 
 import numpy as np
 import numpy.typing as npt
+
+__all__ = [
+    "BUILTIN_TASKS",
+    "BatchEngine",
+    "CONTROLLER_NAMES",
+    "CarpoolError",
+    "ClosedError",
+    "ConfigError",
+    "Controller",
+    "DIAGNOSTIC_NAMES",
+    "InputError",
+    "InputTypeError",
+    "InternalError",
+    "JACOBIAN_PARAMS",
+    "MAX_EPISODE_STEPS",
+    "NoServerError",
+    "PARAM_NAMES",
+    "REQUIRED_SPLITS",
+    "ReplyTimeoutError",
+    "RequestNotDeliveredError",
+    "SHM_PROTOCOL_VERSION",
+    "STATUS_NUMERICAL_FAILURE",
+    "STATUS_OFF_LANE",
+    "STATUS_ROAD_END",
+    "ServerBusyError",
+    "ServerDiedError",
+    "SessionError",
+    "ShmClient",
+    "ShmError",
+    "ShmProtocolError",
+    "ShmVersionError",
+    "StateError",
+    "TIRE_MODELS",
+    "VEHICLE_FIELDS",
+    "__version__",
+    "_panic_for_tests",
+    "_shm_status_error",
+    "ackermann",
+    "check_actions",
+    "cli_main",
+    "derivative",
+    "linearize",
+    "load_vehicle",
+    "recycle_info_dicts",
+    "resolve_task_config",
+    "simulate",
+    "step",
+    "step_jacobians",
+    "tire_force",
+    "understeer_gradient",
+    "vehicles",
+]
 
 __version__: Final[str]
 
@@ -205,6 +257,7 @@ _StepOutputs: TypeAlias = tuple[
     _F32 | None,
 ]
 
+@final
 class BatchEngine:
     """N lane-keeping envs stepped in parallel (Rust, rayon) into caller-owned numpy
     arrays, with the GIL released and no copy. Arrays must have exactly the stated
@@ -218,8 +271,8 @@ class BatchEngine:
     in the binding disables the engine for good (recreate it).
     Prefer :class:`carpool.VectorEnv`."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         num_envs: int,
         config: _Config = None,
         overrides: dict[str, object] | None = None,
@@ -229,7 +282,7 @@ class BatchEngine:
         toml: str | None = None,
         split: str | None = None,
         spin_us: float | tuple[float, float] | None = None,
-    ) -> None:
+    ) -> Self:
         """``config``: None (default task), a task id, a TOML file path or a dict;
         ``toml``: TOML text instead; ``split``: one of the task's evaluation splits.
         ``overrides``: dotted keys (``"reward.lateral"``) or nested
@@ -434,6 +487,7 @@ class BatchEngine:
 
 SHM_PROTOCOL_VERSION: Final[int]
 
+@final
 class ShmClient:
     """A connection to a ``carpool serve`` server: the Rust client (``carpool_shm::Client``)
     as a carpool engine (the members of ``BatchEngine`` that ``VectorEnv`` uses), each
@@ -441,14 +495,14 @@ class ShmClient:
     reply in shared memory, valid until the next call (not after :meth:`close`). Prefer
     :func:`carpool.shm.connect`."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         service: str,
         timeout_s: float = 10.0,
         reply_timeout_s: float | None = None,
         poll_s: float = 0.05,
         spin_us: float = 0.0,
-    ) -> None:
+    ) -> Self:
         """Connects (waits up to ``timeout_s`` for the server: ``NoServerError``).
         ``reply_timeout_s``: per request (default max(timeout_s, 30)); ``poll_s``: the
         longest block between liveness checks, s; ``spin_us``: poll this long for a
@@ -579,13 +633,14 @@ class ShmClient:
 
 CONTROLLER_NAMES: Final[list[str]]
 
+@final
 class Controller:
     """A baseline controller (Stanley, pure pursuit, LQR) for an engine's task.
     Prefer :func:`carpool.controllers.make`."""
 
-    def __init__(
-        self, name: str, engine: BatchEngine, gains: dict[str, float] | None = None, vehicle: str | None = None
-    ) -> None: ...
+    def __new__(
+        cls, name: str, engine: BatchEngine, gains: dict[str, float] | None = None, vehicle: str | None = None
+    ) -> Self: ...
     def act(self, obs: _F32, out: _F32 | None = None) -> _F32:
         """Actions (N, action_dim) float32 for observations (N, obs_dim) float32."""
     def steer_rad(self, obs: _F32) -> list[float]:

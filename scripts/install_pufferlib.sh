@@ -11,7 +11,11 @@
 #     which carpool's environment (numpy 2, gymnasium 1.2, Ray 2.61) cannot have. The modules
 #     carpool uses (pufferlib, pufferlib.vector, pufferlib.pufferl) import only numpy,
 #     gymnasium, gym (for its spaces), psutil, torch, rich, rich_argparse and pyro (the
-#     trainer's sweeps), and work with numpy 2.4 / gymnasium 1.2.2 (tests/test_puffer.py).
+#     trainer's sweeps), and work with numpy 2.4 / gymnasium 1.2.2 (tests/puffer/test_puffer.py).
+#   * gym, the old package, is unmaintained, and its mere presence makes stable-baselines3
+#     print a deprecation notice at every import; PufferLib imports it in one place only
+#     (pufferlib/spaces.py, for tuples of both libraries' space classes). So gym is not
+#     installed, and that import falls back to gymnasium (a second patch, below).
 # So: those imports from PyPI; the sdist fetched by pip (hash-checked; its metadata step fails on
 # that NameError, and --no-clean keeps the unpacked source); the one line fixed; then built
 # without the Ocean envs and without dependencies against the environment's own torch
@@ -28,7 +32,7 @@ SHA256=7df3a3e3f5f894d78d2a1f5374097890aec01473183e748abefe4f3faa10eaa9
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
-"$PY" -m pip install 'gym==0.26.2' 'psutil>=5.9' 'rich>=13' 'rich-argparse>=1.4' 'pyro-ppl>=1.9'
+"$PY" -m pip install 'psutil>=5.9' 'rich>=13' 'rich-argparse>=1.4' 'pyro-ppl>=1.9'
 
 # Already there? (Run in $work: importing pufferlib makes a `resources` symlink in the cwd.)
 check='import importlib.metadata as m, sys; assert m.version("pufferlib") == sys.argv[1]
@@ -53,5 +57,9 @@ if [[ -z "$src" ]] || ! grep -q "NameError: name 'c_extension_paths'" "$work/fet
 fi
 grep -qx 'c_extensions = \[\]' "$src/setup.py"
 sed -i 's/^c_extensions = \[\]$/c_extensions = []\nc_extension_paths = []/' "$src/setup.py"
+# gym out: its one import in PufferLib's core falls back to gymnasium (the space tuples then
+# hold gymnasium's classes twice, which isinstance checks take as they are).
+grep -qx 'import gym' "$src/pufferlib/spaces.py"
+sed -i 's/^import gym$/try:\n    import gym\nexcept ImportError:  # carpool installs no gym (see install_pufferlib.sh)\n    import gymnasium as gym/' "$src/pufferlib/spaces.py"
 NO_OCEAN=1 "$PY" -m pip install --no-deps --no-build-isolation "$src"
 (cd "$work" && "$PY" -c "$check" "$VERSION" 2>/dev/null) && echo "pufferlib $VERSION installed for $PY"

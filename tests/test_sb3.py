@@ -290,3 +290,20 @@ def test_get_images_and_render_tile_every_envs_picture():
     plain = CarpoolVecEnv(carpool.VectorEnv(2, autoreset_mode=carpool.AutoresetMode.SAME_STEP))
     assert plain.get_images() == [None, None]
     plain.close()
+
+
+def test_importing_stable_baselines3_prints_nothing() -> None:
+    # The old gym is kept out of the environment (PufferLib's one import of it falls back
+    # to gymnasium): with it present, SB3 prints gym's deprecation notice at every import.
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-c", "import stable_baselines3, carpool.sb3"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == "" and out.stderr == "", out.stdout + out.stderr

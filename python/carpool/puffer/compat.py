@@ -34,7 +34,7 @@ PufferLibMissingError.__module__ = "carpool.puffer"  # its public home (this mod
 
 
 _INSTALL_HINT = (
-    "carpool.puffer needs PufferLib 3.0 (pufferlib==3.0.0) and the modules it imports (gym, psutil; its "
+    "carpool.puffer needs PufferLib 3.0 (pufferlib==3.0.0) and the modules it imports (psutil; its "
     "trainer also torch, rich, rich-argparse, pyro-ppl). Its PyPI sdist cannot be installed by a plain "
     "`pip install` beside carpool (it downloads raylib from GitHub and pins numpy<2, gymnasium<=0.29.1): "
     "run `bash scripts/install_pufferlib.sh PYTHON` from a carpool checkout (`make puffer` for the dev "
@@ -47,8 +47,8 @@ def pufferlib_import(what: str) -> Iterator[None]:
     """Imports PufferLib modules (``what`` names them in the error) without their side
     effects on this process: PufferLib's import adds a global ``ignore
     DeprecationWarning`` filter and a ``resources`` symlink in the current directory,
-    and gym (which it imports) prints a notice to stderr. An ``ImportError`` becomes a
-    :class:`PufferLibMissingError` with the install hint."""
+    and an old ``gym`` (which it imports if present) prints a notice to stderr. An
+    ``ImportError`` becomes a :class:`PufferLibMissingError` with the install hint."""
     had_link = os.path.lexists("resources")
     try:
         with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
@@ -65,7 +65,6 @@ def pufferlib_import(what: str) -> Iterator[None]:
 
 
 with pufferlib_import("pufferlib"):
-    import gym  # noqa: F401  (imported here so that its stderr notice is swallowed)
     import pufferlib
     import pufferlib.vector
 

@@ -29,7 +29,7 @@ PY_TARGET_DIR := target
 # the Rust rayon pool.
 TEST_ENV := OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 
-.PHONY: venv puffer build build-cli build-py build-tests c-examples test test-fast demo train benchmark leaderboard bench fmt lint lint-py clean distclean
+.PHONY: venv puffer build build-rust build-cli build-py build-tests c-examples header-check test test-fast demo train benchmark leaderboard bench fmt lint lint-py clean distclean
 
 venv: $(STAMP)
 .venv: $(STAMP)
@@ -48,17 +48,28 @@ puffer:
 	test -x $(VPY) || $(MAKE) $(STAMP)
 	bash scripts/install_pufferlib.sh $(VPY)
 
-# The CLI and the extension under make's jobserver (the `+` passes it on to cargo and
-# maturin's cargo). Only the extension needs the venv, so on a fresh machine the CLI
-# compiles while pip downloads and installs it (mostly waiting on the network and the
-# disk): three jobs on two cores, so that cargo has two while pip holds one. The two
-# cargo builds share target/ and take turns (cargo locks it); the second reuses the
-# first's crates.
-build:
-	+$(MAKE) -j3 build-cli build-py
+# Every Rust artifact but the extension in ONE cargo invocation, so that one feature
+# resolution serves them all: the tests and the binaries they run (the `carpool` CLI,
+# carpool-shm-tool), and the C API's static library (target/release/libcarpool_capi.a).
+# A `cargo build -p X` of one of them resolves features for X's dependencies alone and
+# compiles iceoryx2's tree (and serde, libc, ...) once more: measured 3.9 min on a fresh
+# clone for `-p carpool-capi`. `cargo test` afterwards finds everything fresh.
+CARGO_RUST := cargo build --workspace --exclude carpool-py --release --lib --bins --tests
+build-rust:
+	+$(CARGO_RUST)
 
-build-cli:
-	+cargo build --release -p carpool-cli
+# The CLI (target/release/carpool) and the Rust tests, compiled: both are build-rust.
+build-cli build-tests: build-rust
+
+# The CLI and the extension under make's jobserver (the `+` passes it on to cargo and
+# maturin's cargo). Only the extension needs the venv, so on a fresh machine the Rust
+# build runs while pip downloads and installs it (mostly waiting on the network and the
+# disk): three jobs on two cores, so that cargo has two while pip holds one. The two
+# cargo builds share target/ and take turns (cargo locks it); the extension's reuses the
+# Rust build's crates (maturin then compiles pyo3, numpy and carpool-py, and the three
+# carpool crates whose features its closure changes: ~1 min).
+build:
+	+$(MAKE) -j3 build-rust build-py
 
 # `maturin develop` installs carpool into the venv (editable: python/ is on
 # the path, the compiled _core lands in python/carpool/).
@@ -66,27 +77,20 @@ build-py: $(STAMP)
 	+VIRTUAL_ENV=$(CURDIR)/$(VENV) CARGO_TARGET_DIR=$(PY_TARGET_DIR) \
 		$(VENV)/bin/maturin develop --release
 
-# Release: the physics tests are heavy. `cargo test` builds the `carpool` binary too
-# (the CLI's tests run it), with the features the tests' dev-dependencies unify, so a
-# separate build-cli here would compile the carpool crates once more for nothing; the
-# Python tests run that binary. The test build runs while pip installs the venv; the
-# extension then builds on top of it (see build).
+# Release: the physics tests are heavy. The Rust build (build-rust: tests, CLI, C library)
+# runs while pip installs the venv; the extension and the C programs then build on top.
 # Rust first, then Python; either failing fails the target.
 test:
-	+$(MAKE) -j3 build-py build-tests c-examples
+	+$(MAKE) -j3 build-py c-examples
 	cargo test --workspace --release
 	$(TEST_ENV) $(VPY) -m pytest -q tests
 
 # For the edit-test loop: skips the tests marked `slow` in pyproject.toml (each takes
 # tens of seconds: Ray clusters, RLlib); `make test` still runs them.
 test-fast:
-	+$(MAKE) -j3 build-py build-tests c-examples
+	+$(MAKE) -j3 build-py c-examples
 	cargo test --workspace --release
 	$(TEST_ENV) $(VPY) -m pytest -q -m "not slow" tests
-
-# The Rust tests and the binaries they run, compiled (not run).
-build-tests:
-	+cargo test --workspace --release --no-run
 
 # The C API (crates/carpool-capi, include/carpool.h; docs/c-api.md): its header's check,
 # its static library, and against it, with the system's cc and c++, the examples
@@ -94,9 +98,7 @@ build-tests:
 # (target/c/bad_inputs, run by tests/capi/test_capi.py) and the latency bench
 # (target/c/shm_bench, benches/c/shm_bench.c). The link libraries are what `cargo rustc -p carpool-capi --release
 # --crate-type staticlib -- --print native-static-libs` prints. -ffp-contract=off: no FMA,
-# so float32 steering laws give the bits of numpy's. `cargo build -p carpool-capi`
-# resolves features for that crate alone, unlike the workspace's test build, so on a fresh
-# clone it compiles its dependency tree once more (measured: 3.9 min on 2 busy cores).
+# so float32 steering laws give the bits of numpy's. The library comes from build-rust.
 CAPI_LIB    := target/release/libcarpool_capi.a
 CAPI_LIBS   := -lgcc_s -lutil -lrt -lpthread -lm -ldl
 CAPI_CFLAGS := -O2 -Wall -Wextra -ffp-contract=off -Iinclude
@@ -108,10 +110,14 @@ C_PROGRAMS := target/c/lane_keeping target/c/lane_keeping_cpp target/c/bad_input
 
 # First the check that include/carpool.h is current (cbindgen, in a workspace of its own:
 # crates/carpool-capi/header-check/Cargo.toml says why).
-c-examples:
-	+cargo test --release --locked --manifest-path crates/carpool-capi/header-check/Cargo.toml --target-dir target
-	+cargo build --release -p carpool-capi
+c-examples: build-rust header-check
 	+$(MAKE) $(C_PROGRAMS)
+
+# The committed include/carpool.h is what cbindgen makes of the crate (a workspace of its
+# own, in a target dir of its own, so that it builds beside the main build).
+header-check:
+	+cargo test --release --locked --manifest-path crates/carpool-capi/header-check/Cargo.toml \
+		--target-dir target/header-check
 
 target/c/lane_keeping: examples/c/lane_keeping.c include/carpool.h $(CAPI_LIB)
 	mkdir -p $(@D)

@@ -1,7 +1,7 @@
 //! The committed `include/carpool.h` is what cbindgen makes of `crates/carpool-capi` now.
 //!
 //! After changing the C API, regenerate it with
-//! `CARPOOL_BLESS=1 cargo test --release --manifest-path crates/carpool-capi/header-check/Cargo.toml --target-dir target`
+//! `CARPOOL_BLESS=1 cargo test --release --manifest-path crates/carpool-capi/header-check/Cargo.toml --target-dir target/header-check`
 //! and commit it.
 
 use std::path::PathBuf;
@@ -28,6 +28,6 @@ fn committed_header_is_current() {
         old == fresh,
         "include/carpool.h differs from what cbindgen generates from crates/carpool-capi; regenerate it with \
          `CARPOOL_BLESS=1 cargo test --release --manifest-path crates/carpool-capi/header-check/Cargo.toml \
-         --target-dir target` (from the repository root) and commit it"
+         --target-dir target/header-check` (from the repository root) and commit it"
     );
 }

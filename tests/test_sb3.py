@@ -290,3 +290,62 @@ def test_get_images_and_render_tile_every_envs_picture():
     plain = CarpoolVecEnv(carpool.VectorEnv(2, autoreset_mode=carpool.AutoresetMode.SAME_STEP))
     assert plain.get_images() == [None, None]
     plain.close()
+
+
+def test_param_array_and_terminal_params_pair_each_episode_with_its_parameters():
+    """The privileged information: get_param_array is the new episodes' parameters (those
+    of the returned observations), each done env's info["terminal_params"] the ended
+    episode's, beside terminal_observation; both float32 with the columns of param_names."""
+    n = 6
+    kw = dict(config="carpool/LaneKeepingHard-v0", **SHORT)
+    venv = CarpoolVecEnv(n, seed=3, terminal_params=True, **kw)
+    ref = carpool.VectorEnv(n, autoreset_mode="same_step", info_keys=("params",), **kw)
+    names = venv.param_names
+    assert names == list(carpool.PARAM_NAMES) and names == ref.param_names
+    venv.reset()
+    _, rinfo = ref.reset(seed=3)
+
+    def as_array(params):
+        return np.stack([np.asarray(params[k], np.float64) for k in names], axis=1).astype(np.float32)
+
+    p = venv.get_param_array()
+    assert p.dtype == np.float32 and p.shape == (n, len(names))
+    np.testing.assert_array_equal(p, as_array(rinfo["params"]))
+    out = np.full_like(p, np.nan)
+    assert venv.get_param_array(out) is out
+    np.testing.assert_array_equal(out, p)
+    rng = np.random.default_rng(0)
+    ended = 0
+    for _ in range(60):
+        a = rng.uniform(-1, 1, size=(n, 1)).astype(np.float32)
+        before = venv.get_param_array()
+        _, _, dones, infos = venv.step(a)
+        _, _, te, tr, rinfo = ref.step(a)
+        now = venv.get_param_array()
+        np.testing.assert_array_equal(now, as_array(rinfo["params"]))
+        for i in range(n):
+            if dones[i]:
+                ended += 1
+                tp = infos[i]["terminal_params"]
+                assert tp.dtype == np.float32 and tp.shape == (len(names),)
+                np.testing.assert_array_equal(tp, before[i])  # the ended episode's
+                np.testing.assert_array_equal(tp, as_array(rinfo["final_info"]["params"])[i])
+                assert "terminal_observation" in infos[i]
+            else:
+                assert "terminal_params" not in infos[i]
+                np.testing.assert_array_equal(now[i], before[i])  # parameters change only at a reset
+    assert ended > n
+    # A new episode draws new parameters (the task randomizes friction).
+    assert len(np.unique(now[:, names.index("friction")])) > 1
+    with pytest.raises(carpool.InputError, match="float32"):
+        venv.get_param_array(np.zeros((n, len(names)), np.float64))
+    with pytest.raises(carpool.InputTypeError, match="terminal_params"):
+        CarpoolVecEnv(2, terminal_params=1)
+    plain = CarpoolVecEnv(2, seed=0, **SHORT)
+    plain.reset()
+    for _ in range(30):
+        *_, infos = plain.step(np.ones((2, 1), np.float32))
+        assert all("terminal_params" not in i for i in infos)
+    venv.close()
+    ref.close()
+    plain.close()

@@ -15,6 +15,14 @@ SB3's wrappers may write into the infos (``VecMonitor`` adds ``"episode"``) and
 callbacks may keep them, and the list costs about 10 µs at N = 4096 instead of the
 ~200 µs of 4096 new dicts (``benches/bench_python.py``).
 
+Privileged information (each env's drawn parameters: friction, stiffnesses, mass, yaw
+inertia, actuator lag, noise level, ...; for an asymmetric critic, a teacher or a
+system-identification head, never for the deployed policy): :meth:`~CarpoolVecEnv.get_param_array`
+returns them as one float32 (N, P) array, columns as :attr:`~CarpoolVecEnv.param_names`,
+for the episodes the returned observations belong to; with ``terminal_params=True`` each
+done env's info also holds ``"terminal_params"``, the float32 (P,) row of the episode that
+ended, next to its ``"terminal_observation"`` (docs/tasks.md, "Privileged information").
+
 Usage::
 
     from stable_baselines3 import PPO
@@ -56,6 +64,10 @@ class CarpoolVecEnv(VecEnv):
             ``DummyVecEnv`` seeds its envs, so env i runs the stream of (s + i, 0) and
             the run reproduces, bit for bit, a ``DummyVecEnv`` of
             ``gymnasium.make(id)`` envs seeded with s.
+        terminal_params: Put ``"terminal_params"`` (float32 (P,), the parameters of the
+            episode that ended, columns as :attr:`param_names`) into each done env's
+            info beside ``"terminal_observation"``. Costs one read of every env's
+            parameters in each step where an episode ended. Default False.
 
     ``seed(s)`` and ``set_options(...)`` apply at the next ``reset()``; ``seed(s)``
     seeds the engine with the int s (env i: the stream of (s, i)), so the same seed
@@ -75,10 +87,15 @@ class CarpoolVecEnv(VecEnv):
         info_keys: Sequence[str] | None = (),
         env_index_offset: int = 0,
         sb3_seeds: bool = False,
+        terminal_params: bool = False,
         **overrides: Any,
     ) -> None:
         if not isinstance(sb3_seeds, bool):
             raise InputTypeError(f"sb3_seeds must be a bool, got {type(sb3_seeds).__name__} {sb3_seeds!r}")
+        if not isinstance(terminal_params, bool):
+            raise InputTypeError(
+                f"terminal_params must be a bool, got {type(terminal_params).__name__} {terminal_params!r}"
+            )
         self.sb3_seeds = sb3_seeds
         if isinstance(num_envs, VectorEnv):
             if config is not None or seed is not None or num_threads is not None or overrides or info_keys:
@@ -115,6 +132,11 @@ class CarpoolVecEnv(VecEnv):
             [{} for _ in range(venv.num_envs)],
         )
         self._info_turn = 0
+        # terminal_params: every env's parameters as of the last reset or step (float64, the
+        # engine's layout): a done env's row is its ended episode's until it is refreshed.
+        self._params_now: np.ndarray | None = (
+            np.zeros((venv.num_envs, len(venv.param_names)), np.float64) if terminal_params else None
+        )
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         if seed is not None:
             self.seed(seed)
@@ -161,6 +183,8 @@ class CarpoolVecEnv(VecEnv):
         self._reset_seeds()
         self._base_seed = None
         self._reset_options()
+        if self._params_now is not None:
+            self.venv.core.params(self._params_now)
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -188,6 +212,13 @@ class CarpoolVecEnv(VecEnv):
                     info.update(final_info[i])
                 info["terminal_observation"] = final_obs[i]
                 info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+            held = self._params_now
+            if held is not None and dones.any():
+                ended = np.flatnonzero(dones)
+                rows = held[ended].astype(np.float32)
+                for j, i in enumerate(ended.tolist()):
+                    infos[i]["terminal_params"] = rows[j]
+                self.venv.core.params(held)  # the new episodes' rows
         return obs, rew, dones, infos
 
     def close(self) -> None:
@@ -226,6 +257,39 @@ class CarpoolVecEnv(VecEnv):
     def get_params(self) -> dict[str, np.ndarray]:
         """Each env's physical parameters (see :meth:`carpool.VectorEnv.get_params`)."""
         return self.venv.get_params()
+
+    @property
+    def param_names(self) -> list[str]:
+        """The P columns of :meth:`get_param_array` (``carpool.PARAM_NAMES``: the vehicle's
+        ``mass_kg`` ... ``max_steer_rad``, then ``speed_mps``, ``friction``,
+        ``obs_noise``, ``actuator_lag_s``, ``preset_index``, ``road_index``)."""
+        return list(self.venv.param_names)
+
+    def get_param_array(self, out: np.ndarray | None = None) -> np.ndarray:
+        """Every env's current parameters as one float32 (N, P) array, columns as
+        :attr:`param_names`, in SI units (the indices as whole numbers): those of the
+        episodes that the last returned observations belong to (after a done, the new
+        episode's; the ended one's is the info's ``"terminal_params"``).
+
+        Args:
+            out: A float32 (N, P) C-contiguous array to write into (None: a new one).
+        """
+        n, p = self.num_envs, len(self.venv.param_names)
+        if out is not None and (
+            not isinstance(out, np.ndarray)
+            or out.dtype != np.float32
+            or out.shape != (n, p)
+            or not out.flags.c_contiguous
+            or not out.flags.writeable
+        ):
+            got = f"{out.dtype} {out.shape}" if isinstance(out, np.ndarray) else type(out).__name__
+            raise InputError(f"out must be a writeable C-contiguous float32 array of shape {(n, p)}, got {got}")
+        buf = np.empty((n, p), np.float64)
+        self.venv.core.params(buf)
+        if out is None:
+            return buf.astype(np.float32)
+        out[...] = buf
+        return out
 
 
 def _unbatch(infos: Mapping[str, Any], n: int) -> list[dict[str, Any]]:

@@ -374,3 +374,52 @@ def test_pufferlib_trainer_trains_on_it_and_logs_the_episode_infos(tmp_path):
             trainer.utilization.stop()
             vecenv.close()
     assert not os.path.lexists("resources")
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_privileged_params_buffers_follow_the_episodes(mode):
+    """``privileged=True``: ``params`` float32 (n, P) is every env's current parameters
+    after each reset and step (a new episode's from the step that starts it), and in
+    same_step mode ``final_params`` holds the ended episodes' rows; get_param_array reads
+    them on demand either way."""
+    n = 6
+    kw = dict(config="carpool/LaneKeepingHard-v0", num_threads=1, autoreset_mode=mode, **SHORT)
+    env = CarpoolPufferEnv(n, privileged=True, **kw)
+    ref = carpool.VectorEnv(n, info_keys=("params",), **{k: v for k, v in kw.items() if k != "config"},
+                            config="carpool/LaneKeepingHard-v0")
+    names = env.param_names
+    assert names == list(carpool.PARAM_NAMES)
+
+    def as_array(params):
+        return np.stack([np.asarray(params[k], np.float64) for k in names], axis=1).astype(np.float32)
+
+    env.reset(seed=5)
+    _, rinfo = ref.reset(seed=5)
+    assert env.params.dtype == np.float32 and env.params.shape == (n, len(names))
+    np.testing.assert_array_equal(env.params, as_array(rinfo["params"]))
+    assert (env.final_params is not None) == (mode == "same_step")
+    rng = np.random.default_rng(5)
+    ended = 0
+    for _ in range(80):
+        a = _actions(rng, n)
+        before = env.params.copy()
+        _, _, te, tr, _ = env.step(a)
+        _, _, te_r, tr_r, rinfo = ref.step(a)
+        np.testing.assert_array_equal(env.params, as_array(rinfo["params"]))
+        np.testing.assert_array_equal(env.get_param_array(), env.params)
+        done = te | tr
+        ended += int(done.sum())
+        if mode == "same_step" and done.any():
+            np.testing.assert_array_equal(env.final_params[done], before[done])
+            np.testing.assert_array_equal(env.final_params[done], as_array(rinfo["final_info"]["params"])[done])
+    assert ended > n
+    plain = CarpoolPufferEnv(2, **kw)
+    assert plain.params is None and plain.final_params is None
+    plain.reset(seed=1)
+    assert plain.get_param_array().shape == (2, len(names))
+    with pytest.raises(carpool.InputTypeError, match="float32"):
+        plain.get_param_array(np.zeros((2, len(names))))
+    with pytest.raises(carpool.InputTypeError, match="privileged"):
+        CarpoolPufferEnv(2, privileged="yes")
+    for e in (env, ref, plain):
+        e.close()

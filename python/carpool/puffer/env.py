@@ -97,6 +97,12 @@ class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # 
             worker) ends that process once the owner is gone, which PufferLib's
             workers would otherwise outlive, spinning, if the owner dies without
             closing them. None: no such watch.
+        privileged: Keep :attr:`params` (float32 (n, P), every env's current drawn
+            parameters, columns as :attr:`param_names`) up to date after every reset and
+            step, and in same_step mode :attr:`final_params` (the rows of the envs that
+            ended in the last step: the ended episodes' parameters). Costs one read of
+            every env's parameters per reset and per step that ended an episode.
+            Default False (:meth:`get_param_array` reads them on demand either way).
         **overrides: Config keys set on top of ``config``, as for
             :class:`carpool.VectorEnv` (``**{"observation.normalize": True}``).
 
@@ -120,8 +126,11 @@ class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # 
         autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
         spin_us: float | tuple[float, float] | None = None,
         owner_pid: int | None = None,
+        privileged: bool = False,
         **overrides: Any,
     ) -> None:
+        if not isinstance(privileged, bool):
+            raise InputTypeError(f"privileged must be a bool, got {type(privileged).__name__} {privileged!r}")
         mode = parse_autoreset_mode(autoreset_mode)
         if mode == AutoresetMode.DISABLED:
             raise ConfigError(
@@ -161,6 +170,15 @@ class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # 
         self._len = np.zeros(n, np.int64)
         self._done = np.zeros(n, np.bool_)
         self._was_reset = False
+        p = len(core.param_names)
+        self._params64 = np.zeros((n, p), np.float64)  # the engine's layout, converted into `params`
+        #: float32 (n, P): every env's current parameters (``privileged=True``; else None).
+        self.params: F32 | None = np.zeros((n, p), np.float32) if privileged else None
+        #: float32 (n, P), same_step and ``privileged=True``: row i holds the parameters of the
+        #: episode env i ended in the last step (valid where ``terminals | truncations``).
+        self.final_params: F32 | None = (
+            np.zeros((n, p), np.float32) if privileged and mode == AutoresetMode.SAME_STEP else None
+        )
         if owner_pid is not None:
             exit_with_owner(owner_pid)
 
@@ -189,6 +207,12 @@ class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # 
     def num_threads(self) -> int:
         """Threads of the engine."""
         return int(self._core.num_threads)
+
+    @property
+    def param_names(self) -> list[str]:
+        """The P columns of :attr:`params`, :attr:`final_params` and
+        :meth:`get_param_array` (``carpool.PARAM_NAMES``)."""
+        return list(self._core.param_names)
 
     @property
     def closed(self) -> bool:
@@ -228,6 +252,8 @@ class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # 
         self._len.fill(0)
         self._done.fill(False)
         self._was_reset = True
+        if self.params is not None:
+            self._read_params(self.params)
         return self.observations, []
 
     def step(self, actions: npt.ArrayLike) -> tuple[F32, F32, Bools, Bools, list[dict[str, Any]]]:
@@ -253,7 +279,32 @@ class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # 
             self._core.step(a, obs, rew, term, trunc, None, None, self._final_obs)
         else:
             self._core.step(a, obs, rew, term, trunc)
-        return obs, rew, term, trunc, self._episode_infos()
+        # next_step mode: the envs that ended in the last step were reset in this one.
+        resetting = self._mode == AutoresetMode.NEXT_STEP and bool(self._done.any())
+        infos = self._episode_infos()
+        if self.params is not None and (infos or resetting):
+            if self.final_params is not None:
+                ended = self._done
+                self.final_params[ended] = self.params[ended]
+            self._read_params(self.params)
+        return obs, rew, term, trunc, infos
+
+    def get_param_array(self, out: F32 | None = None) -> F32:
+        """Every env's current drawn parameters as one float32 (n, P) array (columns as
+        :attr:`param_names`, SI units, the two indices as whole numbers): those of the
+        episodes the observations buffer belongs to. Read on demand (no per-step cost).
+
+        Args:
+            out: A float32 (n, P) C-contiguous writeable array to fill (None: a new one).
+        """
+        self._check_open("get_param_array")
+        shape = self._params64.shape
+        if out is None:
+            out = np.empty(shape, np.float32)
+        else:
+            _check_buffer("out", out, np.float32, shape, out=True)
+        self._read_params(out)
+        return out
 
     def close(self) -> None:
         """Releases the engine and its threads; idempotent. Later calls raise
@@ -269,6 +320,10 @@ class CarpoolPufferEnv(CoreSpec, pufferlib.PufferEnv):  # type: ignore[misc]  # 
         )
 
     # ------------------------------------------------------------- internals
+    def _read_params(self, out: F32) -> None:
+        self._core.params(self._params64)
+        out[...] = self._params64
+
     def _check_open(self, what: str) -> None:
         if self._core.closed:
             raise ClosedError(f"{what}() called on a closed carpool.puffer.CarpoolPufferEnv")

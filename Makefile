@@ -1,12 +1,13 @@
 # carpool: build, test and demo entry points.
-#   make demo   build everything and run the main example
+#   make demo   build everything, train an agent briefly on the hard task and show the benchmark (out/demo/)
 #   make test       cargo tests (release) + the C API's programs + every Python test (what CI runs)
 #   make c-examples the C API's static library, its C/C++ examples, test program and bench (target/c/)
 #   make test-fast  the same without the tests marked slow (the Ray/RLlib cluster tests)
 #   make train  train PPO (randomized vehicles) and compare it with the baseline controllers
 #   make benchmark    the classical controllers and the zero policy on every split of the hard task
-#   make leaderboard  train PPO on the hard task with and without randomization (2 x 4 M steps, ~2 x 3 min, then the benchmark),
-#                     benchmark everything, write docs/leaderboard.md
+#   make robust       the robust-agent recipe: PPO with history and a privileged critic, 3 seeds, validation-selected (~10 min)
+#   make leaderboard  train every learned agent with 3 seeds (PPO with and without randomization, the robust recipe),
+#                     benchmark everything with 95 % intervals, write docs/leaderboard.md (~25 min on 2 cores)
 SHELL := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
 .DEFAULT_GOAL := build
@@ -29,7 +30,7 @@ PY_TARGET_DIR := target
 # the Rust rayon pool.
 TEST_ENV := OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 
-.PHONY: venv puffer build build-cli build-py build-tests c-examples test test-fast demo train benchmark leaderboard bench fmt lint lint-py clean distclean
+.PHONY: venv puffer build build-cli build-py build-tests c-examples test test-fast demo train benchmark robust leaderboard bench fmt lint lint-py clean distclean
 
 venv: $(STAMP)
 .venv: $(STAMP)
@@ -143,6 +144,14 @@ BENCHMARK_ARGS ?=
 benchmark: $(STAMP) build-py
 	$(TEST_ENV) $(VPY) -m carpool.benchmark $(BENCHMARK_ARGS)
 
+# The robust-agent recipe (docs/tasks.md, "A learned agent at the limit"): trains on the
+# hard task's train split only, selects checkpoints on its validation split, then scores
+# every split; pass options with ROBUST_ARGS, e.g. ROBUST_ARGS="--seeds 0 1 2 3 4".
+ROBUST_ARGS ?=
+robust: $(STAMP) build-py
+	$(TEST_ENV) $(VPY) python/examples/train_robust.py $(ROBUST_ARGS)
+
+# Reuses the recipe's models in out/robust when `make robust` made them (else trains them).
 LEADERBOARD_ARGS ?=
 leaderboard: $(STAMP) build-py
 	$(TEST_ENV) $(VPY) python/examples/leaderboard.py $(LEADERBOARD_ARGS)

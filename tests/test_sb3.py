@@ -320,7 +320,7 @@ def test_param_array_and_terminal_params_pair_each_episode_with_its_parameters()
         a = rng.uniform(-1, 1, size=(n, 1)).astype(np.float32)
         before = venv.get_param_array()
         _, _, dones, infos = venv.step(a)
-        _, _, te, tr, rinfo = ref.step(a)
+        *_, rinfo = ref.step(a)
         now = venv.get_param_array()
         np.testing.assert_array_equal(now, as_array(rinfo["params"]))
         for i in range(n):

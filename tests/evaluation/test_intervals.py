@@ -92,6 +92,28 @@ def test_pooled_row_averages_seeds_and_reports_intervals():
     assert row["per_episode"]["departed"] == [[1, 0, 0, 0], [1, 1, 0, 0]]
     with pytest.raises(carpool.InputError, match="episode counts"):
         pooled_row([a, _result([True], [1.0])])
+    # evaluate lists episodes as they end; the row puts them in env order.
+    b.env_index = [3, 2, 1, 0]
+    assert pooled_row([b])["per_episode"]["departed"] == [[0, 0, 1, 1]]
+
+
+def test_per_episode_entries_are_the_episodes_of_their_envs():
+    """Entry e of a row's per-episode lists is env e's episode (the stream (eval_seed, e)),
+    whatever order the episodes ended in: what a single env with env_index_offset=e runs."""
+    from carpool.evaluation import evaluate
+    from carpool.evaluation.benchmark import evaluate_split
+
+    lqr = lambda env: carpool.controllers.make("lqr", env)  # noqa: E731
+    r = evaluate_split(None, HARD, "extreme", 12, num_threads=1, make_policy=lqr)
+    assert sorted(r.env_index) == list(range(12)) and r.env_index != list(range(12))  # they end out of order
+    row = pooled_row([r])
+    for e in (0, 7):
+        env = carpool.VectorEnv(1, config=HARD, split="extreme", num_threads=1, env_index_offset=e,
+                                info_keys=("status",))
+        one = evaluate(carpool.controllers.make("lqr", env), env, 1, seed=env.splits["extreme"]["eval_seed"])
+        env.close()
+        assert row["per_episode"]["returns"][0][e] == pytest.approx(one.mean_return, abs=1e-3)
+        assert row["per_episode"]["departed"][0][e] == int(one.departed[0])
 
 
 def test_overrides_file_round_trip_and_errors(tmp_path):

@@ -404,7 +404,7 @@ def test_privileged_params_buffers_follow_the_episodes(mode):
         a = _actions(rng, n)
         before = env.params.copy()
         _, _, te, tr, _ = env.step(a)
-        _, _, te_r, tr_r, rinfo = ref.step(a)
+        *_, rinfo = ref.step(a)
         np.testing.assert_array_equal(env.params, as_array(rinfo["params"]))
         np.testing.assert_array_equal(env.get_param_array(), env.params)
         done = te | tr

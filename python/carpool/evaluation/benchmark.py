@@ -293,7 +293,8 @@ def pooled_row(results: Sequence[EvalResult], paths: Sequence[str] | None = None
     one on the same episodes: each figure the mean over seeds × episodes, ``seeds`` S,
     ``intervals`` (:data:`INTERVAL_KEYS`: the 95 % bootstrap interval over seeds ×
     episodes, :func:`carpool.evaluation.intervals.mean_interval`), ``per_seed`` (each
-    seed's departures and return) and ``per_episode`` (S lists of each)."""
+    seed's departures and return) and ``per_episode`` (S lists of each, in env order:
+    entry e is env e's episode, the same episode for every seed)."""
     if not results:
         raise InputError("pooled_row needs at least one evaluation")
     counts = {r.episodes for r in results}
@@ -311,11 +312,16 @@ def pooled_row(results: Sequence[EvalResult], paths: Sequence[str] | None = None
     row["seeds"] = len(results)
     row["intervals"] = {}
     row["per_episode"] = {}
+    # Episodes in env order (evaluate lists them as they end): cell (s, e) is episode e
+    # for every seed s, as the crossed bootstrap needs.
+    orders = [np.argsort(np.asarray(r.env_index), kind="stable") if r.env_index else np.arange(r.episodes)
+              for r in results]
     for key, series in INTERVAL_KEYS:
-        cells = np.asarray([getattr(r, series) for r in results], np.float64)
+        cells = np.asarray([np.asarray(getattr(r, series), np.float64)[o]
+                            for r, o in zip(results, orders, strict=True)])
         row["intervals"][key] = mean_interval(cells).to_dict()
-        row["per_episode"][series] = [[int(v) if series == "departed" else round(v, 4) for v in getattr(r, series)]
-                                      for r in results]
+        row["per_episode"][series] = [[int(v) if series == "departed" else round(float(v), 4) for v in c]
+                                      for c in cells]
     row["per_seed"] = [
         {"lane_departure_fraction": r.lane_departure_fraction, "mean_return": r.mean_return,
          **({"model": paths[i]} if paths is not None else {})}
@@ -486,7 +492,7 @@ def plot(doc: dict[str, Any], out_dir: Path, title: str | None = None) -> list[P
     for task, by_split in doc["results"].items():
         splits = list(by_split)
         policies = list(dict.fromkeys(p for s in splits for p in by_split[s]))
-        fig, axes = plt.subplots(1, 2, figsize=(12, 4.4))
+        fig, axes = plt.subplots(1, 2, figsize=(12, 5.0))
         width = 0.8 / max(len(policies), 1)
         x = np.arange(len(splits))
         panels = [("lane_departure_fraction", "lane departures (share of episodes)"), ("mean_return", "return")]
@@ -514,9 +520,11 @@ def plot(doc: dict[str, Any], out_dir: Path, title: str | None = None) -> list[P
             ax.grid(axis="y", alpha=0.3)
         axes[0].set_ylim(0, 1)
         axes[0].yaxis.set_major_formatter(matplotlib.ticker.PercentFormatter(1.0))
-        axes[1].legend(fontsize=8)
+        handles, labels = axes[0].get_legend_handles_labels()
+        rows = -(-len(policies) // 5)
+        fig.legend(handles, labels, loc="lower center", ncol=min(len(policies), 5), fontsize=8, frameon=False)
         fig.suptitle(title or f"{task}: mean and 95 % bootstrap interval over seeds × episodes")
-        fig.tight_layout()
+        fig.tight_layout(rect=(0.0, 0.04 + 0.045 * rows, 1.0, 1.0))
         out_dir.mkdir(parents=True, exist_ok=True)
         path = out_dir / (task.replace("/", "_") + ".png")
         fig.savefig(path, dpi=110)

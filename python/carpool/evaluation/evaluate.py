@@ -48,7 +48,15 @@ from carpool.evaluation.metrics import METRIC_NAMES, episode_metrics
 
 __all__ = ["EvalResult", "as_policy", "evaluate", "trajectory"]
 
-_PER_EPISODE = ("returns", "lengths", "lateral_rms_per_episode", "heading_rms_per_episode", "departed", "per_episode")
+_PER_EPISODE = (
+    "returns",
+    "lengths",
+    "lateral_rms_per_episode",
+    "heading_rms_per_episode",
+    "departed",
+    "env_index",
+    "per_episode",
+)
 
 
 @dataclass
@@ -77,6 +85,10 @@ class EvalResult:
     departed: list[bool] = field(default_factory=list, repr=False)
     #: Every metric of :data:`carpool.evaluation.metrics.METRIC_NAMES` per episode, in episode order.
     per_episode: dict[str, list[float]] = field(default_factory=dict, repr=False)
+    #: The env that ran each episode. The per-episode lists are in the order the episodes
+    #: ended; sorting by this (stably) puts them in env order, which with one episode per
+    #: env (the benchmark's protocol) is the same episode for every policy.
+    env_index: list[int] = field(default_factory=list, repr=False)
 
     def to_dict(self, per_episode: bool = False) -> dict[str, Any]:
         """The figures as a dict (with the per-episode lists when ``per_episode``)."""
@@ -261,6 +273,7 @@ def evaluate(
                 res.lateral_rms_per_episode.append(m["lateral_rms_m"])
                 res.heading_rms_per_episode.append(m["heading_rms_rad"])
                 res.departed.append(off)
+                res.env_index.append(int(i))
             done_count[i] += 1
             ret[i] = 0.0
             steps[i] = 0

@@ -5,9 +5,9 @@
 #   make test-fast  the same without the tests marked slow (the Ray/RLlib cluster tests)
 #   make train  train PPO (randomized vehicles) and compare it with the baseline controllers
 #   make benchmark    the classical controllers and the zero policy on every split of the hard task
-#   make robust       the robust-agent recipe: PPO with history and a privileged critic, 3 seeds, validation-selected (~10 min)
-#   make leaderboard  train every learned agent with 3 seeds (PPO with and without randomization, the robust recipe),
-#                     benchmark everything with 95 % intervals, write docs/leaderboard.md (~25 min on 2 cores)
+#   make robust       the robust-agent recipe: a DAgger student of the MPC with observation history, 3 seeds (~5-20 min)
+#   make leaderboard  train every learned agent with 3 seeds (PPO with and without randomization, PPO with history and a
+#                     privileged critic, the robust recipe), benchmark everything with 95 % intervals, write docs/leaderboard.md
 SHELL := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
 .DEFAULT_GOAL := build
@@ -144,14 +144,14 @@ BENCHMARK_ARGS ?=
 benchmark: $(STAMP) build-py
 	$(TEST_ENV) $(VPY) -m carpool.benchmark $(BENCHMARK_ARGS)
 
-# The robust-agent recipe (docs/tasks.md, "A learned agent at the limit"): trains on the
-# hard task's train split only, selects checkpoints on its validation split, then scores
-# every split; pass options with ROBUST_ARGS, e.g. ROBUST_ARGS="--seeds 0 1 2 3 4".
+# The robust-agent recipe (docs/tasks.md, "A learned agent at the limit"): distils the MPC
+# into a policy network on the hard task's train split only, selects on its validation
+# split, then scores every split; pass options with ROBUST_ARGS, e.g. ROBUST_ARGS="--seeds 0 1 2 3 4".
 ROBUST_ARGS ?=
 robust: $(STAMP) build-py
-	$(TEST_ENV) $(VPY) python/examples/train_robust.py $(ROBUST_ARGS)
+	$(TEST_ENV) $(VPY) python/examples/distill_mpc.py $(ROBUST_ARGS)
 
-# Reuses the recipe's models in out/robust when `make robust` made them (else trains them).
+# Reuses the agents' seeds found in out/ (out/distill: `make robust`), trains the missing ones.
 LEADERBOARD_ARGS ?=
 leaderboard: $(STAMP) build-py
 	$(TEST_ENV) $(VPY) python/examples/leaderboard.py $(LEADERBOARD_ARGS)

@@ -1,16 +1,25 @@
-"""carpool's demo (``make demo``): the benchmark at a glance. Train a PPO agent briefly on
-carpool/LaneKeepingHard-v0's train split (the robust recipe of ``train_robust.py``, one
-seed, a short budget), score it beside the zero policy and the classical controllers
-(LQR, Stanley, pure pursuit, MPC) on every split, and write to ``out/demo/``:
+"""carpool's demo (``make demo``): the benchmark at a glance. Train an agent briefly on
+carpool/LaneKeepingHard-v0's train split (the recipe of ``make robust``, a DAgger student
+of the MPC, ``distill_mpc.py``, on a short budget: one seed, 128 envs, 4 iterations of 300
+steps; ``--agent ppo``: PPO of ``train_robust.py`` instead), score it beside the zero
+policy and the classical controllers (LQR, Stanley, pure pursuit, MPC) on every split,
+and write to ``out/demo/``:
 
 * ``benchmark.png``: lane departures and return per policy and split, with 95 %
   bootstrap intervals (the separation on the held-out ``extreme`` split);
 * ``extreme.mp4``: one ``extreme`` episode driven by LQR, MPC and the agent side by side,
-  each tile labelled with the policy, μ, the speed and the share of grip in use;
+  each tile labelled with the policy, μ, the speed and the share of grip in use; the
+  episode is the first of the benchmark's in which LQR leaves the lane and the agent
+  keeps it (else MPC keeps it, else the first), chosen to show the difference, not a
+  typical one (``benchmark.png`` is the typical);
 * ``fleet.mp4``: the agent driving 16 randomized vehicles of the train split;
 * ``results.json`` / ``results.md``: every figure, and the engine's throughput.
 
-    python python/examples/demo.py [--steps 600000] [--episodes 64] [--out out/demo]
+    python python/examples/demo.py [--agent student|ppo] [--episodes 64] [--out out/demo]
+
+The single-vehicle video and the LaneKeeping-v0 table of earlier demos are gone: the
+benchmark figure and the side-by-side extreme episode show what they showed (an agent
+beside the controllers on held-out vehicles), on the task that separates them.
 """
 
 from __future__ import annotations
@@ -31,6 +40,7 @@ import numpy as np
 import carpool
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import distill_mpc  # noqa: E402
 import train_robust  # noqa: E402
 
 TASK = "carpool/LaneKeepingHard-v0"
@@ -94,7 +104,7 @@ def _font() -> Any:
 
 def _label(frame: np.ndarray, lines: list[str], alert: str | None = None) -> np.ndarray:
     """``frame`` with ``lines`` drawn on a dark band at the top (and ``alert`` in red)."""
-    from PIL import Image, ImageDraw, ImageFont
+    from PIL import Image, ImageDraw
 
     img = Image.fromarray(frame)
     draw = ImageDraw.Draw(img)
@@ -196,7 +206,10 @@ def pick_episode(doc: dict[str, Any]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--steps", type=int, default=600_000, help="training steps (default 6e5; ~30-60 s)")
+    p.add_argument("--agent", choices=["student", "ppo"], default="student",
+                   help="student (default): DAgger of the MPC, 4 iterations of 128 envs x 300 steps; ppo: PPO with "
+                        "history and a privileged critic, --steps steps")
+    p.add_argument("--steps", type=int, default=600_000, help="PPO's training steps (default 6e5)")
     p.add_argument("--episodes", type=int, default=64, help="benchmark episodes per split (default 64)")
     p.add_argument("--splits", nargs="+", default=["train", "nominal", "validation", "extreme"],
                    help="splits scored (default: all four)")
@@ -215,11 +228,20 @@ def main(argv: list[str] | None = None) -> int:
     timings["throughput_s"] = time.perf_counter() - t0
 
     t = time.perf_counter()
-    args = train_robust.parse_args(["--seeds", "0", "--timesteps", str(a.steps), "--eval-every", "200000",
-                                    "--eval-episodes", "64", "--out", str(out / "agent")])
-    run = train_robust.train_seed(args, 0)
-    model_path = train_robust.export(run, out / "agent")
-    run["venv"].close()
+    if a.agent == "student":
+        dargs = distill_mpc.parse_args(["--seeds", "0", "--num-envs", "128", "--rollout-steps", "300",
+                                        "--iterations", "4", "--eval-episodes", "64", "--out", str(out / "agent")])
+        record = distill_mpc.distill_seed(dargs, 0, out / "agent")
+        model_path = out / "agent" / "model.zip"
+        what = f"a DAgger student of the MPC, {record['timesteps']:,} labelled steps"
+    else:
+        args = train_robust.parse_args(["--seeds", "0", "--timesteps", str(a.steps), "--eval-every", "200000",
+                                        "--eval-episodes", "64", "--out", str(out / "agent")])
+        run = train_robust.train_seed(args, 0)
+        model_path = train_robust.export(run, out / "agent")
+        run["venv"].close()
+        record = run["record"]
+        what = f"PPO, {record['timesteps']:,} steps"
     timings["training_s"] = time.perf_counter() - t
 
     from carpool.evaluation.benchmark import load_sb3_policy, load_task_overrides, markdown_table, plot, run_benchmark
@@ -232,8 +254,8 @@ def main(argv: list[str] | None = None) -> int:
     timings["benchmark_s"] = time.perf_counter() - t
     md = markdown_table(doc)
     print(md)
-    png = plot(doc, out, title=f"{TASK}: the agent ({run['record']['timesteps']:,} steps) and the controllers, "
-               f"{a.episodes} episodes per split, 95 % intervals")[0]
+    png = plot(doc, out, title=f"{TASK}: the agent ({what}) and the controllers\n"
+               f"{a.episodes} episodes per split; mean and 95 % bootstrap interval")[0]
     figure = png.rename(out / "benchmark.png")
 
     t = time.perf_counter()
@@ -250,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     timings["videos_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(
-        {"throughput": tp, "training": run["record"], "benchmark": doc, "video_episode": episode,
+        {"throughput": tp, "agent": a.agent, "training": record, "benchmark": doc, "video_episode": episode,
          "video_departures_step": left, "timings_s": {k: round(v, 1) for k, v in timings.items()}}, indent=2))
     (out / "results.md").write_text(md)
     print(f"extreme episode {episode} in the video: " + ", ".join(

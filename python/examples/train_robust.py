@@ -1,6 +1,9 @@
-"""The robust-agent recipe (``make robust``): PPO on carpool/LaneKeepingHard-v0's train
-split with an observation history and a privileged critic, checkpoints selected on the
-validation split, several seeds; then each split scored by the benchmark.
+"""PPO for robustness: PPO on carpool/LaneKeepingHard-v0's train split with an
+observation history, a privileged critic and training-only reward weights, checkpoints
+selected on the validation split and held-in train episodes, several seeds; then each
+split scored by the benchmark. (The recipe of ``make robust``, which reached the MPC on
+the extreme split, is ``distill_mpc.py``; this is the best PPO attempt: docs/tasks.md,
+"A learned agent at the limit".)
 
     python python/examples/train_robust.py                          # 3 seeds, the defaults below
     python python/examples/train_robust.py --seeds 0 1 2 3 4 --out out/robust

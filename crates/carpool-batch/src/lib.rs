@@ -7,6 +7,7 @@
 //! * [`buffers`]: the caller's output buffers and their checks.
 //! * [`seeding`]: how reset seeds map to per-env streams.
 //! * [`spin`]: how long the pool's threads busy-wait before they sleep.
+//! * [`panic`]: the text of a caught panic ([`panic_message`]).
 //!
 //! [`BlockTask`]: carpool_env::BlockTask
 
@@ -14,6 +15,7 @@ pub mod autoreset;
 pub mod buffers;
 pub mod engine;
 pub mod error;
+pub mod panic;
 mod pool;
 pub mod seeding;
 mod shard;
@@ -23,5 +25,6 @@ pub use autoreset::AutoresetMode;
 pub use buffers::StepBuffers;
 pub use engine::{Engine, EngineConfig, check_env_range, check_step_actions};
 pub use error::BatchError;
+pub use panic::panic_message;
 pub use seeding::Seeds;
 pub use spin::SpinBudget;

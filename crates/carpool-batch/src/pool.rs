@@ -25,7 +25,7 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::{BatchError, SpinBudget};
+use crate::{BatchError, SpinBudget, panic_message};
 
 /// A job borrowed for the duration of one [`ShardPool::run`] call.
 #[derive(Clone, Copy)]
@@ -79,14 +79,6 @@ fn watch(ready: impl Fn() -> bool, budget: Duration) -> bool {
         }
         std::thread::yield_now();
     }
-}
-
-/// The text of a caught panic.
-pub(crate) fn panic_message(e: &(dyn std::any::Any + Send)) -> String {
-    e.downcast_ref::<&str>()
-        .map(|s| (*s).to_owned())
-        .or_else(|| e.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "engine worker panicked (non-string payload)".to_owned())
 }
 
 /// Decrements the live-helper count when a helper thread's body ends, however it ends.

@@ -11,8 +11,8 @@ use carpool_dynamics::simd::SimdLevel;
 use carpool_env::rng::EnvRng;
 use carpool_env::{BlockOut, BlockTask};
 
-use crate::AutoresetMode;
-use crate::pool::{ShardPool, panic_message};
+use crate::pool::ShardPool;
+use crate::{AutoresetMode, panic_message};
 
 /// The per-env arrays that the parallel sections cut into shards.
 pub(crate) struct EnvState<T: BlockTask> {

@@ -121,12 +121,10 @@ pub(crate) fn guard_value<T>(fallback: T, f: impl FnOnce() -> T) -> T {
     catch_unwind(AssertUnwindSafe(f)).unwrap_or(fallback)
 }
 
+/// The message of a panic caught in `call` ([`carpool_batch::panic_message`] with the
+/// call's name).
 fn panic_message(call: &str, payload: &(dyn std::any::Any + Send)) -> String {
-    let what = payload
-        .downcast_ref::<&str>()
-        .map(|s| (*s).to_owned())
-        .or_else(|| payload.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "a panic without a message".to_owned());
+    let what = carpool_batch::panic_message(payload);
     format!("{call}: internal error in the carpool C API (a bug, please report it): {what}")
 }
 

@@ -33,7 +33,7 @@
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
-use carpool_batch::BatchError;
+use carpool_batch::{BatchError, panic_message};
 use carpool_dynamics::params::VEHICLE_FIELDS;
 use carpool_dynamics::preset::PresetError;
 use carpool_dynamics::{DynamicsError, SimulateError};
@@ -446,17 +446,6 @@ impl From<CoreError> for PyErr {
             e => e.to_string(),
         };
         e.kind().err(message)
-    }
-}
-
-/// The text of a panic payload.
-fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
-    if let Some(s) = payload.downcast_ref::<&str>() {
-        (*s).to_owned()
-    } else if let Some(s) = payload.downcast_ref::<String>() {
-        s.clone()
-    } else {
-        "(panic payload is not a string)".to_owned()
     }
 }
 

@@ -135,17 +135,6 @@ fn service_name(name: &str) -> Result<ServiceName, ShmError> {
     ServiceName::new(name).map_err(|e| ShmError::Protocol(format!("invalid service name `{name}`: {e:?}")))
 }
 
-/// A panic payload as text.
-pub(crate) fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
-    if let Some(s) = p.downcast_ref::<&str>() {
-        (*s).to_owned()
-    } else if let Some(s) = p.downcast_ref::<String>() {
-        s.clone()
-    } else {
-        "non-string panic payload".to_owned()
-    }
-}
-
 impl<T: BlockTask> Server<T> {
     /// Creates (or, after a crash, re-opens) the services of `cfg.service` and attaches to
     /// them. Fails with [`ShmError::ServiceInUse`] when another server holds the name.
@@ -579,7 +568,7 @@ impl<T: BlockTask> Server<T> {
             Ok(Err(e @ carpool_batch::BatchError::NotReset { .. })) => Err(Reject(Status::NotReset, e.to_string())),
             Ok(Err(e)) => Err(Reject(Status::InvalidInput, e.to_string())),
             Err(p) => {
-                let msg = format!("engine panicked in {what}: {}", panic_text(&*p));
+                let msg = format!("engine panicked in {what}: {}", carpool_batch::panic_message(&*p));
                 self.log(&format!("{msg}; refusing reset/step/get-params until restarted"));
                 self.poisoned = Some(msg.clone());
                 Err(Reject(Status::Internal, msg))

@@ -7,6 +7,7 @@
 //! * [`buffers`]: the caller's output buffers and their checks.
 //! * [`seeding`]: how reset seeds map to per-env streams.
 //! * [`spin`]: how long the pool's threads busy-wait before they sleep.
+//! * [`stepper`]: the thread of asynchronous steps ([`Stepper`]).
 //! * [`panic`]: the text of a caught panic ([`panic_message`]).
 //!
 //! [`BlockTask`]: carpool_env::BlockTask
@@ -20,6 +21,7 @@ mod pool;
 pub mod seeding;
 mod shard;
 pub mod spin;
+pub mod stepper;
 
 pub use autoreset::AutoresetMode;
 pub use buffers::StepBuffers;
@@ -28,3 +30,4 @@ pub use error::BatchError;
 pub use panic::panic_message;
 pub use seeding::Seeds;
 pub use spin::SpinBudget;
+pub use stepper::{JobOutputs, SharedEngine, Stepper, StepperError};

@@ -11,7 +11,9 @@
 
 use std::sync::{Arc, Mutex, TryLockError};
 
-use carpool_batch::{AutoresetMode, Engine, EngineConfig, SpinBudget, check_step_actions};
+use carpool_batch::{
+    AutoresetMode, Engine, EngineConfig, JobOutputs, SharedEngine, SpinBudget, Stepper, check_step_actions,
+};
 use carpool_env::config::NonFiniteAction;
 use carpool_env::{BlockTask, EnvSpec, LaneKeeping};
 use pyo3::prelude::*;
@@ -21,7 +23,6 @@ use crate::actions::actions_f32;
 use crate::args::*;
 use crate::errors::{CoreError, ErrorKind, call_detached};
 use crate::step_outputs::{CallerArrays, KeptOutputs, OutputArrays, OutputSlices, Wanted};
-use crate::stepper::{JobOutputs, SharedEngine, Stepper};
 use crate::task_config::{build_config, describe, resolve_config};
 
 // ---------------------------------------------------------------------------
@@ -30,7 +31,7 @@ use crate::task_config::{build_config, describe, resolve_config};
 /// N lane-keeping envs stepped in parallel into caller-provided numpy arrays.
 #[pyclass(name = "BatchEngine", module = "carpool._core", frozen)]
 pub struct BatchEngine {
-    engine: SharedEngine,
+    engine: SharedEngine<LaneKeeping>,
     /// The stepping thread of asynchronous steps, started by the first `submit_step`.
     stepper: Mutex<Option<Arc<Stepper>>>,
     /// The arrays `step_outputs(copy=False)` hands out at every step (made at its first).
@@ -482,7 +483,8 @@ impl BatchEngine {
         let mut stepper = self.stepper.lock().unwrap_or_else(|p| p.into_inner());
         if stepper.is_none() {
             let same_step = self.autoreset == AutoresetMode::SameStep;
-            let started = Stepper::start(self.engine.clone(), self.spec.obs_dim(), self.spec.n_terms(), same_step)?;
+            let started = Stepper::start(self.engine.clone(), self.spec.obs_dim(), self.spec.n_terms(), same_step)
+                .map_err(CoreError::Batch)?;
             *stepper = Some(Arc::new(started));
         }
         Ok(stepper.as_ref().expect("started above").submit(envs, a))

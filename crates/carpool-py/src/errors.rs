@@ -33,7 +33,7 @@
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
-use carpool_batch::{BatchError, panic_message};
+use carpool_batch::{BatchError, StepperError, panic_message};
 use carpool_dynamics::params::VEHICLE_FIELDS;
 use carpool_dynamics::preset::PresetError;
 use carpool_dynamics::{DynamicsError, SimulateError};
@@ -346,6 +346,18 @@ pub enum CoreError {
     /// Use of a closed object.
     #[error("{0}")]
     Closed(String),
+}
+
+/// An asynchronous step's error: the engine's as it is, the stepper's own as the
+/// conversion layer's input and closed errors.
+impl From<StepperError> for CoreError {
+    fn from(e: StepperError) -> Self {
+        match e {
+            StepperError::Batch(b) => Self::Batch(b),
+            StepperError::UnknownTicket { .. } => Self::Input(e.to_string()),
+            StepperError::Closed | StepperError::ShutDown => Self::Closed(e.to_string()),
+        }
+    }
 }
 
 impl From<std::convert::Infallible> for CoreError {

@@ -15,7 +15,6 @@ pub mod jacobians;
 pub mod render;
 pub mod shm_client;
 pub mod step_outputs;
-pub mod stepper;
 pub mod task_config;
 
 use pyo3::prelude::*;

@@ -1,12 +1,13 @@
-//! The stepping thread of asynchronous steps (`VectorEnv.send` / `recv`): a plain Rust
-//! thread that steps ranges of envs handed to it, in the order they were submitted, and
-//! keeps each one's outputs until they are collected.
+//! The stepping thread of asynchronous steps (Python's `VectorEnv.send` / `recv`): a
+//! plain thread that steps ranges of envs handed to it, in the order they were
+//! submitted, and keeps each one's outputs until they are collected.
 //!
-//! It never touches Python, so it never waits for the GIL: a policy running in Python
-//! (which holds the GIL between its native calls) cannot hold up a step, and a step
-//! starts the moment it is submitted. Each job writes buffers of its own, which the
-//! binding copies out to the caller's arrays (no array the caller holds is ever written
-//! while Python runs) and then hands back for later jobs: once warm, a step allocates
+//! It holds no lock of its caller while it steps, so a front end that submits a step and
+//! then runs other work (a policy in Python, which holds the GIL between its native
+//! calls) cannot hold the step up, and a step starts the moment it is submitted. Each job
+//! writes buffers of its own ([`JobOutputs`]), which the front end copies out to its
+//! caller's arrays (no array the caller holds is ever written while the caller runs) and
+//! then hands back ([`Stepper::recycle`]) for later jobs: once warm, a step allocates
 //! nothing.
 
 use std::collections::{HashMap, VecDeque};
@@ -15,28 +16,58 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 
-use carpool_batch::{Engine, StepBuffers};
-use carpool_env::LaneKeeping;
+use carpool_env::BlockTask;
 
-use crate::errors::CoreError;
+use crate::{BatchError, Engine, StepBuffers};
 
-/// The engine, shared by the binding's calls and the stepping thread; `None` once closed.
-pub(crate) type SharedEngine = Arc<Mutex<Option<Engine<LaneKeeping>>>>;
+/// The engine, shared by a front end's calls and the stepping thread; `None` once closed.
+pub type SharedEngine<T> = Arc<Mutex<Option<Engine<T>>>>;
 
-/// One job's outputs, `n` rows each.
-pub(crate) struct JobOutputs {
-    pub(crate) obs: Vec<f32>,
-    pub(crate) reward: Vec<f32>,
-    pub(crate) terminated: Vec<bool>,
-    pub(crate) truncated: Vec<bool>,
-    pub(crate) terms: Vec<f32>,
-    pub(crate) status: Vec<u8>,
-    /// Same_step mode only.
-    pub(crate) final_obs: Option<Vec<f32>>,
+/// Why a submitted step has no outputs to collect.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StepperError {
+    /// The engine refused the step or panicked in it ([`BatchError::Panicked`], also for
+    /// a panic on the stepping thread outside the engine's parallel work).
+    #[error(transparent)]
+    Batch(#[from] BatchError),
+    /// No step with this ticket is queued, running or waiting to be collected: it was
+    /// collected (or discarded) already, or never issued.
+    #[error("no step with ticket {ticket} is in flight or waiting")]
+    UnknownTicket {
+        /// The ticket asked for.
+        ticket: u64,
+    },
+    /// The engine was closed (its [`SharedEngine`] set to `None`) before the step ran.
+    #[error("the engine was closed with this step in flight")]
+    Closed,
+    /// The step was submitted after [`Stepper::shutdown`]: it never ran.
+    #[error("the stepping thread was shut down before this step was submitted")]
+    ShutDown,
+}
+
+/// One job's outputs, a row per env of its range (as [`Engine::step_envs`] writes them).
+#[derive(Debug)]
+pub struct JobOutputs {
+    /// Observations, `rows × obs_dim`.
+    pub obs: Vec<f32>,
+    /// Rewards, one per row.
+    pub reward: Vec<f32>,
+    /// Whether each env's episode terminated.
+    pub terminated: Vec<bool>,
+    /// Whether each env's episode was truncated.
+    pub truncated: Vec<bool>,
+    /// Reward terms, `rows × n_terms`.
+    pub terms: Vec<f32>,
+    /// Status bits, one per row.
+    pub status: Vec<u8>,
+    /// Final observations (`rows × obs_dim`; only the rows of envs that ended are
+    /// written), same_step autoreset only.
+    pub final_obs: Option<Vec<f32>>,
 }
 
 impl JobOutputs {
-    fn rows(&self) -> usize {
+    /// Rows (envs) of the job.
+    pub fn rows(&self) -> usize {
         self.reward.len()
     }
 
@@ -76,7 +107,7 @@ struct Queue {
     jobs: VecDeque<Job>,
     /// The ticket of the job being stepped.
     running: Option<u64>,
-    done: HashMap<u64, Result<JobOutputs, CoreError>>,
+    done: HashMap<u64, Result<JobOutputs, StepperError>>,
     next_ticket: u64,
     stop: bool,
     /// Buffers of collected jobs and their actions, for the next jobs (at most
@@ -101,36 +132,59 @@ impl Shared {
     }
 }
 
-/// The stepping thread and its queue, shared (`Arc`) by the calls that wait on it.
-/// [`Stepper::shutdown`] (or dropping it) stops the thread after the jobs submitted so
-/// far and joins it.
-pub(crate) struct Stepper {
+/// The stepping thread (named `carpool-step`) and its queue, shared (`Arc`) by the calls
+/// that wait on it. [`Stepper::shutdown`] (or dropping it) stops the thread after the
+/// jobs submitted so far and joins it.
+pub struct Stepper {
     shared: Arc<Shared>,
     thread: Mutex<Option<JoinHandle<()>>>,
 }
 
+impl std::fmt::Debug for Stepper {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let q = self.shared.lock();
+        f.debug_struct("Stepper")
+            .field("queued", &q.jobs.len())
+            .field("running", &q.running)
+            .field("done", &q.done.len())
+            .finish_non_exhaustive()
+    }
+}
+
 impl Stepper {
     /// Starts the thread for `engine`, whose steps have `obs_dim` observations and
-    /// `n_terms` reward terms (and final observations when `same_step`).
-    pub(crate) fn start(
-        engine: SharedEngine,
+    /// `n_terms` reward terms (and final observations when `same_step`: the engine's
+    /// autoreset is [`crate::AutoresetMode::SameStep`]). The engine is not locked here
+    /// (a caller may hold it). Fails with [`BatchError::ThreadPool`] when the thread
+    /// cannot be started.
+    pub fn start<T: BlockTask + 'static>(
+        engine: SharedEngine<T>,
         obs_dim: usize,
         n_terms: usize,
         same_step: bool,
-    ) -> Result<Self, CoreError> {
+    ) -> Result<Self, BatchError> {
         let shared = Arc::new(Shared { queue: Mutex::new(Queue::default()), changed: Condvar::new() });
         let for_thread = shared.clone();
         let thread = std::thread::Builder::new()
             .name("carpool-step".into())
             .spawn(move || run(&for_thread, &engine, obs_dim, n_terms, same_step))
-            .map_err(|e| CoreError::Batch(carpool_batch::BatchError::ThreadPool(e.to_string())))?;
+            .map_err(|e| BatchError::ThreadPool(e.to_string()))?;
         Ok(Self { shared, thread: Mutex::new(Some(thread)) })
     }
 
-    /// Queues a step of the envs `envs` with `actions` (checked by the caller, copied);
-    /// its ticket.
-    pub(crate) fn submit(&self, envs: Range<usize>, actions: &[f32]) -> u64 {
+    /// Queues a step of the envs `envs` with `actions` (`envs.len() × action_dim`,
+    /// copied; checked by the caller, e.g. with [`crate::check_step_actions`], since a
+    /// refusal is only reported at collect); its ticket. Tickets count up from 0. After
+    /// [`Stepper::shutdown`] the step does not run: its collect is
+    /// [`StepperError::ShutDown`].
+    pub fn submit(&self, envs: Range<usize>, actions: &[f32]) -> u64 {
         let mut q = self.shared.lock();
+        if q.stop {
+            let ticket = q.next_ticket;
+            q.next_ticket += 1;
+            q.done.insert(ticket, Err(StepperError::ShutDown));
+            return ticket;
+        }
         let mut buf = q.spare_actions.pop().unwrap_or_default();
         buf.clear();
         buf.extend_from_slice(actions);
@@ -144,8 +198,8 @@ impl Stepper {
 
     /// Waits for job `ticket` and takes its outputs (or the error its step raised).
     /// A ticket that is neither queued, running nor done (collected already, or never
-    /// issued) is an error at once, never a wait.
-    pub(crate) fn collect(&self, ticket: u64) -> Result<JobOutputs, CoreError> {
+    /// issued) is [`StepperError::UnknownTicket`] at once, never a wait.
+    pub fn collect(&self, ticket: u64) -> Result<JobOutputs, StepperError> {
         let mut q = self.shared.lock();
         loop {
             if let Some(r) = q.done.remove(&ticket) {
@@ -153,38 +207,37 @@ impl Stepper {
             }
             let pending = q.running == Some(ticket) || q.jobs.iter().any(|j| j.ticket == ticket);
             if !pending {
-                return Err(CoreError::Input(format!("no step with ticket {ticket} is in flight or waiting")));
+                return Err(StepperError::UnknownTicket { ticket });
             }
             q = self.shared.changed.wait(q).unwrap_or_else(|p| p.into_inner());
         }
     }
 
     /// Waits until no job is queued or running (their outputs wait to be collected).
-    pub(crate) fn wait_idle(&self) {
+    pub fn wait_idle(&self) {
         let mut q = self.shared.lock();
         while !q.jobs.is_empty() || q.running.is_some() {
             q = self.shared.changed.wait(q).unwrap_or_else(|p| p.into_inner());
         }
     }
 
-    /// Hands a collected job's buffers back for later jobs.
-    pub(crate) fn recycle(&self, out: JobOutputs) {
+    /// Hands a collected job's buffers back for later jobs of as many rows.
+    pub fn recycle(&self, out: JobOutputs) {
         let mut q = self.shared.lock();
         if q.spare_outputs.len() < SPARES {
             q.spare_outputs.push(out);
         }
     }
 
-    /// Drops every job's outputs not yet collected (after `wait_idle`).
-    pub(crate) fn discard_done(&self) {
+    /// Drops every job's outputs not yet collected (call after [`Stepper::wait_idle`]:
+    /// jobs still queued or running are kept).
+    pub fn discard_done(&self) {
         self.shared.lock().done.clear();
     }
-}
 
-impl Stepper {
-    /// Stops the thread once the jobs submitted so far are stepped, and joins it;
-    /// idempotent.
-    pub(crate) fn shutdown(&self) {
+    /// Stops the thread once the jobs submitted so far are stepped (their outputs wait to
+    /// be collected), and joins it; idempotent. Jobs submitted afterwards do not run.
+    pub fn shutdown(&self) {
         self.shared.lock().stop = true;
         self.shared.changed.notify_all();
         let thread = self.thread.lock().unwrap_or_else(|p| p.into_inner()).take();
@@ -202,7 +255,7 @@ impl Drop for Stepper {
 
 /// The thread: steps the queued jobs in order until stopped (the jobs queued before the
 /// stop are still stepped, so every submitted ticket gets its outputs).
-fn run(shared: &Shared, engine: &SharedEngine, od: usize, nt: usize, same_step: bool) {
+fn run<T: BlockTask>(shared: &Shared, engine: &SharedEngine<T>, od: usize, nt: usize, same_step: bool) {
     loop {
         let (job, spare) = {
             let mut q = shared.lock();
@@ -229,12 +282,12 @@ fn run(shared: &Shared, engine: &SharedEngine, od: usize, nt: usize, same_step: 
         let result = catch_unwind(AssertUnwindSafe(|| {
             let mut guard = engine.lock().unwrap_or_else(|p| p.into_inner());
             match guard.as_mut() {
-                None => Err(CoreError::Closed("the engine was closed with this step in flight".into())),
-                Some(e) => e.step_envs(job.envs.clone(), &job.actions, out.buffers()).map_err(CoreError::Batch),
+                None => Err(StepperError::Closed),
+                Some(e) => Ok(e.step_envs(job.envs.clone(), &job.actions, out.buffers())?),
             }
         }))
         .unwrap_or_else(|_| {
-            Err(CoreError::Batch(carpool_batch::BatchError::Panicked {
+            Err(StepperError::Batch(BatchError::Panicked {
                 op: "step",
                 message: "a panic in the stepping thread, outside the engine's parallel work".into(),
             }))

@@ -1,18 +1,16 @@
 //! Sessions, queued requests and strict fields over shared memory: no
 //! client gets another's reply, every request read gets exactly one reply.
 
-mod common;
-
 use std::time::Duration;
 
+use crate::common::{Proc, bits, opts, unique};
 use carpool_batch::{AutoresetMode, Seeds};
 use carpool_shm::protocol::*;
 use carpool_shm::{Client, ShmError};
-use common::{Proc, bits, opts, unique};
 
 /// The in-process engine the tool's server runs, next_step mode.
 fn reference(n: usize) -> carpool_batch::Engine<carpool_env::LaneKeeping> {
-    common::reference(n, AutoresetMode::NextStep)
+    crate::common::reference(n, AutoresetMode::NextStep)
 }
 
 fn remote(r: Result<(ResponseHeader, Vec<u8>), ShmError>) -> (Status, String) {

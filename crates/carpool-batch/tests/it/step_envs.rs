@@ -1,12 +1,10 @@
 //! `Engine::step_envs`: stepping ranges of envs gives each env the bits it has under
 //! whole-batch steps, leaves the other envs untouched, and refuses bad ranges.
 
-mod common;
-
+use crate::common::{Outputs, action, engine, task};
 use carpool_batch::{AutoresetMode, BatchError, Seeds, StepBuffers, check_step_actions};
 use carpool_env::config::NonFiniteAction;
 use carpool_env::{BlockTask, TaskConfig};
-use common::{Outputs, action, engine, task};
 
 const N: usize = 43; // the last range ends at N, off a block boundary
 const STEPS: usize = 60;

@@ -1,14 +1,12 @@
 //! Server and Rust client over shared memory: bits, bad input, faults.
 //! Each test uses its own service name and kills its processes on drop.
 
-mod common;
-
 use std::time::{Duration, Instant};
 
+use crate::common::{Proc, actions, bits, opts, reference, unique};
 use carpool_batch::{AutoresetMode, Seeds, StepBuffers};
 use carpool_shm::protocol::*;
 use carpool_shm::{Client, ConnectOptions, ShmError};
-use common::{Proc, actions, bits, opts, reference, unique};
 
 #[test]
 fn layout_is_aligned_and_disjoint() {
@@ -231,7 +229,7 @@ fn bad_input_gets_error_replies_and_changes_nothing() {
 fn second_server_and_second_client_are_refused() {
     let service = unique("busy");
     let _server = Proc::server(&service, 4, "next_step");
-    let out = std::process::Command::new(common::TOOL).args(["serve", &service, "4"]).output().unwrap();
+    let out = std::process::Command::new(crate::common::TOOL).args(["serve", &service, "4"]).output().unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("already served"), "{err}");

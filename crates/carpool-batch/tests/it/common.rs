@@ -1,6 +1,7 @@
 //! Helpers shared by the engine tests.
 #![allow(dead_code)]
 
+use std::process::Command;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -167,4 +168,35 @@ impl BlockTask for PanicTask {
     fn write_params(&self, block: &Self::Block, index: usize, lane: &Self::Lane, out: &mut [f64]) {
         self.inner.write_params(block, index, lane, out);
     }
+}
+
+/// The variable that tells a child process of this test binary which test it runs alone.
+const ALONE_VAR: &str = "CARPOOL_TEST_ALONE";
+
+/// Whether the calling test, `name` (its path in this binary: `module::function`), should
+/// run its body here: true in a child process of this test binary that runs that test
+/// alone (`--exact`, one test thread). Elsewhere this runs that child, fails unless it
+/// ran exactly that test and it passed, and returns false.
+///
+/// For tests that observe the whole process (its threads in /proc/self/task, every
+/// allocation of a counting global allocator): in this binary other tests run in
+/// parallel threads and would disturb them, in the child nothing else runs.
+pub fn run_alone(name: &str) -> bool {
+    if std::env::var_os(ALONE_VAR).is_some_and(|v| v == name) {
+        return true;
+    }
+    let exe = std::env::current_exe().expect("the test binary's path");
+    let out = Command::new(exe)
+        .args([name, "--exact", "--test-threads=1", "--nocapture"])
+        .env(ALONE_VAR, name)
+        .output()
+        .expect("the test binary runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && stdout.contains("test result: ok. 1 passed"),
+        "{name}, run alone in a child process ({}):\n{stdout}\n{stderr}",
+        out.status
+    );
+    false
 }

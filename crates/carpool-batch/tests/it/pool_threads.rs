@@ -3,14 +3,12 @@
 //! budgets change no bits.
 //!
 //! Threads are counted by name (`carpool-*`, the names the pool gives them) in
-//! /proc/self/task, so this file holds one test: no other engine of this process runs
-//! meanwhile.
+//! /proc/self/task, so the test runs alone in a child process of the test binary
+//! ([`run_alone`]): no other engine of that process runs meanwhile.
 
-mod common;
-
+use crate::common::{rollout, run_alone, task};
 use carpool_batch::{AutoresetMode, BatchError, Engine, EngineConfig, SpinBudget};
 use carpool_env::TaskConfig;
-use common::{rollout, task};
 
 /// Threads of this process whose name starts with `carpool-`.
 #[cfg(target_os = "linux")]
@@ -50,6 +48,9 @@ fn engine(threads: usize, spin: SpinBudget) -> Result<Engine<carpool_env::LaneKe
 
 #[test]
 fn helpers_are_joined_on_drop_spin_budgets_keep_bits_and_absurd_budgets_are_rejected() {
+    if !run_alone("pool_threads::helpers_are_joined_on_drop_spin_budgets_keep_bits_and_absurd_budgets_are_rejected") {
+        return;
+    }
     #[cfg(target_os = "linux")]
     {
         assert_eq!(helper_threads(), 0);

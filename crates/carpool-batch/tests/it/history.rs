@@ -4,15 +4,13 @@
 //! bits do not depend on threads, chunks, SIMD level; and the observation proper, the
 //! rewards and the trajectories are those of the task without history.
 
-mod common;
-
 use std::sync::Arc;
 
+use crate::common::Outputs;
 use carpool_batch::{AutoresetMode, Engine, EngineConfig, Seeds};
 use carpool_dynamics::simd::SimdLevel;
 use carpool_env::history::VALID_FRAMES_NAME;
 use carpool_env::{BlockTask, LaneKeeping, TaskConfig};
-use common::Outputs;
 
 const K: usize = 3;
 const N: usize = 203; // not a multiple of the lane count
@@ -51,10 +49,10 @@ fn engine(
     Engine::new(task.clone(), &ec).unwrap()
 }
 
-/// The actions of step t: [`common::actions`], with some out of [−1, 1] and some NaN
+/// The actions of step t: [`crate::common::actions`], with some out of [−1, 1] and some NaN
 /// (zeroed by the `zero` policy), which a frame holds clamped.
 fn actions(ad: usize, t: usize) -> Vec<f32> {
-    let mut a = common::actions(N, ad, t);
+    let mut a = crate::common::actions(N, ad, t);
     for i in (3..N).step_by(17) {
         a[i * ad] = if t.is_multiple_of(7) { f32::NAN } else { 3.0 * a[i * ad] + 1.5 };
     }

@@ -4,11 +4,9 @@
 //! size of the error the scheme is allowed to make; a wrong sign or term in a model
 //! misses it by orders of magnitude.
 
-mod common;
-
+use crate::common::{hold, max_abs_diff, options, oversteer, rk4, run, sedan, understeer_gradient};
 use carpool_dynamics::simulate::Model;
 use carpool_dynamics::{Integrator, TireModel};
-use common::{hold, max_abs_diff, options, oversteer, rk4, run, sedan, understeer_gradient};
 
 /// §1: with constant steer the kinematic model turns at the constant rate
 /// ψ̇ = V·cos β·(tan δf − tan δr)/L, its CG on a circle of radius R = V/ψ̇ about the

@@ -1,13 +1,11 @@
 //! Rejected calls name the problem and change nothing; failed vehicles are contained.
 
-mod common;
-
+use crate::common::{Outputs, actions, engine, task};
 use carpool_batch::{AutoresetMode, BatchError, Engine, EngineConfig, Seeds};
 use carpool_env::config::NonFiniteAction;
 use carpool_env::lane_keeping::observation::STATUS_NUMERICAL_FAILURE;
 use carpool_env::randomization::{DistKind, ParamDist};
 use carpool_env::{BlockTask, TaskConfig};
-use common::{Outputs, actions, engine, task};
 
 #[test]
 fn non_finite_action_is_rejected_with_env_and_value_and_state_is_untouched() {

@@ -2,13 +2,11 @@
 //! give the bits of whole-batch steps in process; bad ranges and misuse are refused and
 //! change nothing.
 
-mod common;
-
+use crate::common::{Proc, actions, bits, opts, reference, unique};
 use carpool_batch::{AutoresetMode, Engine, Seeds, StepBuffers};
 use carpool_env::LaneKeeping;
 use carpool_shm::protocol::*;
 use carpool_shm::{Client, ShmError};
-use common::{Proc, actions, bits, opts, reference, unique};
 
 /// Whole-batch outputs of one reference step.
 struct Outputs {

@@ -1,13 +1,11 @@
 //! The lane-keeping task through the engine: exactness, randomization, parameters.
 
-mod common;
-
+use crate::common::{Outputs, engine, task};
 use carpool_batch::{AutoresetMode, Seeds};
 use carpool_dynamics::preset;
 use carpool_env::randomization::RandomizationConfig;
 use carpool_env::road::{RoadSpec, Segment};
 use carpool_env::{BlockTask, TaskConfig};
-use common::{Outputs, engine, task};
 
 fn straight_road() -> RoadSpec {
     RoadSpec::Segments {
@@ -178,7 +176,8 @@ fn next_inputs_give_the_steer_the_step_then_holds_bit_for_bit() {
     // NEXT_STEP autoreset: an env that ended last step is reset by this one instead.
     let mut ended = vec![false; n];
     for step in 0..40 {
-        let a: Vec<f32> = (0..n).map(|i| 1.5 * common::action(i, step) * if i % 3 == 0 { 4.0 } else { 1.0 }).collect();
+        let a: Vec<f32> =
+            (0..n).map(|i| 1.5 * crate::common::action(i, step) * if i % 3 == 0 { 4.0 } else { 1.0 }).collect();
         e.next_inputs(&a, &mut next).unwrap();
         e.step(&a, out.buffers()).unwrap();
         e.model_states(&mut after).unwrap();

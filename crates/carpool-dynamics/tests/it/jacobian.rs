@@ -2,12 +2,10 @@
 //! every model, both integrators and both tires; its next state against `simulate`'s
 //! bits; and its errors.
 
-mod common;
-
+use crate::common::{options, oversteer, sedan};
 use carpool_dynamics::jacobian::{Batch, PARAM_NAMES, StepJacobians, step, step_jacobians};
 use carpool_dynamics::simulate::{Model, SimulateOptions, simulate};
 use carpool_dynamics::{Integrator, SimulateError, TireModel, VehicleParams};
-use common::{options, oversteer, sedan};
 
 /// Rows of (vehicle, friction, state, input) for `model`: 11 rows (a partial lane
 /// group), two vehicles, frictions and speeds that vary, slips of both signs but well

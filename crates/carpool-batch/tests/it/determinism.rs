@@ -1,11 +1,9 @@
 //! Same seed ⇒ the same bits, whatever the thread count, chunking or SIMD level.
 
-mod common;
-
+use crate::common::{Outputs, rollout, task};
 use carpool_batch::{AutoresetMode, Engine, EngineConfig};
 use carpool_dynamics::simd::SimdLevel;
 use carpool_env::TaskConfig;
-use common::{Outputs, rollout, task};
 
 fn run(threads: usize, chunk: usize, simd: Option<SimdLevel>, mode: AutoresetMode, seed: u64) -> Vec<Outputs> {
     let mut cfg = TaskConfig::default();

@@ -4,15 +4,13 @@
 //! env recovers it, to the very bits of a fresh engine. With one thread (no pool) and
 //! with several (the panicking shard run by the caller or by a helper).
 
-mod common;
-
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
+use crate::common::{Outputs, PANIC_ACTION, PanicTask, actions};
 use carpool_batch::{AutoresetMode, BatchError, Engine, EngineConfig, Seeds, StepBuffers};
 use carpool_env::config::NonFiniteAction;
 use carpool_env::{BlockTask, TaskConfig};
-use common::{Outputs, PANIC_ACTION, PanicTask, actions};
 
 /// 4 shards of 512 envs (the last one short), so a panic hits one shard of several.
 const N: usize = 1900;

@@ -1,10 +1,8 @@
 //! The three autoreset modes and the engine's time limit.
 
-mod common;
-
+use crate::common::{Outputs, engine, task};
 use carpool_batch::{AutoresetMode, BatchError, Seeds};
 use carpool_env::{BlockTask, TaskConfig};
-use common::{Outputs, engine, task};
 
 fn short_episodes() -> TaskConfig {
     let mut cfg = TaskConfig::default();

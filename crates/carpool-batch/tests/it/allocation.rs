@@ -1,13 +1,14 @@
-//! The step path allocates nothing: a counting global allocator proves it.
-
-mod common;
+//! The step path allocates nothing: a counting global allocator proves it. It counts the
+//! allocations of every thread (the engine's helpers' too), so each test here runs alone
+//! in a child process of the test binary ([`run_alone`]), where no other test allocates
+//! meanwhile; in this binary the allocator only counts, for every test.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+use crate::common::{Outputs, actions, engine, run_alone, task};
 use carpool_batch::AutoresetMode;
 use carpool_env::{BlockTask, TaskConfig};
-use common::{Outputs, actions, engine, task};
 
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
@@ -34,6 +35,9 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn steps_allocate_nothing_with_one_and_two_threads() {
+    if !run_alone("allocation::steps_allocate_nothing_with_one_and_two_threads") {
+        return;
+    }
     let t = task(TaskConfig::default());
     let spec = t.spec().clone();
     for threads in [1, 2] {

@@ -3,12 +3,10 @@
 //! axle loads, the linear tire's `friction` factor, and the bound on a vehicle's lateral
 //! acceleration that the friction limit implies.
 
-mod common;
-
+use crate::common::{G_MPS2, hold, options, oversteer, run, sedan};
 use carpool_dynamics::simulate::Model;
 use carpool_dynamics::tire::{fiala_force_n, fiala_sliding_tan, lateral_force_n, static_axle_loads_n};
 use carpool_dynamics::{Integrator, TireModel};
-use common::{G_MPS2, hold, options, oversteer, run, sedan};
 
 /// A sedan front axle on a wet road: Cα = 160 kN/rad, Fz = 9.1 kN, μ = 0.6, so the axle
 /// slides fully from tan α = 3μFz/Cα ≈ 0.10 (about 5.9°).

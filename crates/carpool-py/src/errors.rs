@@ -33,7 +33,7 @@
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
-use carpool_batch::BatchError;
+use carpool_batch::{BatchError, StepperError, panic_message};
 use carpool_dynamics::params::VEHICLE_FIELDS;
 use carpool_dynamics::preset::PresetError;
 use carpool_dynamics::{DynamicsError, SimulateError};
@@ -348,6 +348,18 @@ pub enum CoreError {
     Closed(String),
 }
 
+/// An asynchronous step's error: the engine's as it is, the stepper's own as the
+/// conversion layer's input and closed errors.
+impl From<StepperError> for CoreError {
+    fn from(e: StepperError) -> Self {
+        match e {
+            StepperError::Batch(b) => Self::Batch(b),
+            StepperError::UnknownTicket { .. } => Self::Input(e.to_string()),
+            StepperError::Closed | StepperError::ShutDown => Self::Closed(e.to_string()),
+        }
+    }
+}
+
 impl From<std::convert::Infallible> for CoreError {
     fn from(e: std::convert::Infallible) -> Self {
         match e {}
@@ -446,17 +458,6 @@ impl From<CoreError> for PyErr {
             e => e.to_string(),
         };
         e.kind().err(message)
-    }
-}
-
-/// The text of a panic payload.
-fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
-    if let Some(s) = payload.downcast_ref::<&str>() {
-        (*s).to_owned()
-    } else if let Some(s) = payload.downcast_ref::<String>() {
-        s.clone()
-    } else {
-        "(panic payload is not a string)".to_owned()
     }
 }
 

@@ -1,7 +1,7 @@
 """Observation history (``observation.history_steps``, issue 26 §1) through every front end.
 
 The engine writes the history into the step's rows (its own tests, in
-crates/carpool-batch/tests/history.rs, check it bit by bit in every autoreset mode and
+crates/carpool-batch/tests/it/history.rs, check it bit by bit in every autoreset mode and
 thread count); here each front end is checked to take the width, names and bounds from
 the spec, and to return the engine's rows: the VectorEnv (step, async send/recv, copy=False),
 the single env, SB3, shared memory, PufferLib and the Ray fleet.

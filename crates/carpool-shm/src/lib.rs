@@ -11,8 +11,9 @@
 //!   replies of other sessions or requests; a dead server is reported as
 //!   [`ShmError::ServerDied`] within the poll slice.
 //! * [`info`]: [`ServerInfo`], the get-spec reply (spaces and names as data).
-//! * `check`: the checks every request passes before it runs; `reply`: which reply a
-//!   client takes (its session, its seq) and session ids.
+//! * [`check`]: the checks every request passes before it runs (for servers, and for
+//!   anyone validating requests); [`reply`]: which reply a client takes (its session,
+//!   its seq) and session ids.
 //!
 //! The protocol for client writers in any language: `docs/shm-protocol.md`.
 //!
@@ -21,12 +22,12 @@
 //!
 //! [`StepLayout::new`]: protocol::StepLayout::new
 
-mod check;
+pub mod check;
 pub mod client;
 pub mod error;
 pub mod info;
 pub mod protocol;
-mod reply;
+pub mod reply;
 pub mod server;
 
 pub use client::{Client, ConnectOptions, StepView};

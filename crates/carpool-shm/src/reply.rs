@@ -9,7 +9,7 @@ use crate::protocol::{MAGIC, PROTOCOL_VERSION, ResponseHeader};
 
 /// A fresh nonzero session id: a hash, keyed by the process's random `RandomState`, of
 /// this client's node id, the process id and the time.
-pub(crate) fn new_session_id(node_id: u128) -> u64 {
+pub fn new_session_id(node_id: u128) -> u64 {
     use std::hash::{BuildHasher, Hasher};
     let mut h = std::collections::hash_map::RandomState::new().build_hasher();
     h.write_u128(node_id);
@@ -20,7 +20,8 @@ pub(crate) fn new_session_id(node_id: u128) -> u64 {
 }
 
 /// What a received reply is to the request waited for.
-pub(crate) enum Verdict {
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
     /// Its reply.
     Mine,
     /// Another session's, or another request's of this session: drop it.
@@ -29,7 +30,7 @@ pub(crate) enum Verdict {
     OtherVersion,
 }
 
-pub(crate) fn verdict(rh: &ResponseHeader, session: u64, seq: u64) -> Verdict {
+pub fn verdict(rh: &ResponseHeader, session: u64, seq: u64) -> Verdict {
     if rh.magic != MAGIC {
         Verdict::Foreign
     } else if rh.version != PROTOCOL_VERSION {
@@ -38,34 +39,5 @@ pub(crate) fn verdict(rh: &ResponseHeader, session: u64, seq: u64) -> Verdict {
         Verdict::Foreign
     } else {
         Verdict::Mine
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::protocol::ResponseHeader;
-
-    fn reply(session: u64, seq: u64) -> ResponseHeader {
-        ResponseHeader { magic: MAGIC, version: PROTOCOL_VERSION, session, seq, ..ResponseHeader::default() }
-    }
-
-    #[test]
-    fn only_this_sessions_reply_to_this_request_is_taken() {
-        assert!(matches!(verdict(&reply(7, 3), 7, 3), Verdict::Mine));
-        // Another session's reply with the same seq (a client that left with requests
-        // queued numbered them from 1 too), and an earlier reply of this session.
-        assert!(matches!(verdict(&reply(8, 3), 7, 3), Verdict::Foreign));
-        assert!(matches!(verdict(&reply(7, 2), 7, 3), Verdict::Foreign));
-        assert!(matches!(verdict(&ResponseHeader { magic: 0, ..reply(7, 3) }, 7, 3), Verdict::Foreign));
-        // A server of another version: its layout past the fixed prefix is unknown.
-        assert!(matches!(verdict(&ResponseHeader { version: 1, ..reply(0, 3) }, 7, 3), Verdict::OtherVersion));
-    }
-
-    #[test]
-    fn session_ids_are_nonzero_and_fresh() {
-        let a = new_session_id(1);
-        let b = new_session_id(1);
-        assert!(a != 0 && b != 0 && a != b);
     }
 }

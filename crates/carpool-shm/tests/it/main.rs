@@ -3,7 +3,9 @@
 //! shared helpers. Servers run as child processes of `carpool-shm-tool`
 //! (`CARGO_BIN_EXE_carpool-shm-tool`).
 
+mod check;
 mod common;
+mod reply;
 mod session;
 mod shm;
 mod step_envs;

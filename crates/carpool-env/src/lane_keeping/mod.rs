@@ -13,12 +13,14 @@ pub mod reward;
 mod step;
 pub mod vehicle_block;
 
+pub use step::held_steer;
+
 use std::sync::Arc;
 
 use carpool_dynamics::dynamic::{DynamicState, HeldInput, Steer, derivative_of, tire_forces_of};
 use carpool_dynamics::params::VEHICLE_FIELDS;
 use carpool_dynamics::simd::SimdLevel;
-use carpool_dynamics::{F64x8, Real, VehicleParams, preset};
+use carpool_dynamics::{F64x8, Real, TireModel, VehicleParams, preset};
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 
@@ -265,6 +267,22 @@ impl LaneKeeping {
         &self.layout
     }
 
+    /// The nominal values randomization starts from (the task's vehicle, speed, friction,
+    /// actuator lag).
+    pub fn nominal(&self) -> &Nominal {
+        &self.nominal
+    }
+
+    /// How every env integrates a control period (integrator, sub-steps, blend, tire).
+    pub fn period(&self) -> &PeriodIntegrator {
+        &self.period
+    }
+
+    /// The actuator's steering rate limit per control period, rad (0: none).
+    pub fn rate_limit_rad_per_period(&self) -> f64 {
+        self.rate_limit_rad_per_period
+    }
+
     /// Lane `i`'s vehicle as it is now (for rendering and controllers).
     pub fn snapshot(&self, block: &LaneBlock, i: usize, lane: &LaneState) -> VehicleSnapshot {
         let v = &block.vehicles;
@@ -353,6 +371,20 @@ impl LaneKeeping {
             }
         }
     }
+}
+
+/// The friction coefficient an episode's chassis is built with (`Chassis::with_friction`):
+/// μ for a saturating tire; 1 for the linear tire, which has no grip limit (its friction
+/// scales the stiffnesses at the draw instead, and its diagnostics measure grip use
+/// against μ = 1).
+pub fn grip_friction(tire: TireModel, friction: f64) -> f64 {
+    if tire.saturates() { friction } else { 1.0 }
+}
+
+/// The fraction α of the gap to the steering target that an actuator with time constant
+/// `lag_s` closes over a control period `dt_s`: 1 − exp(−dt/lag), 1 without lag.
+pub fn lag_alpha(dt_s: f64, lag_s: f64) -> f64 {
+    if lag_s > 0.0 { 1.0 - (-dt_s / lag_s).exp() } else { 1.0 }
 }
 
 /// Where a projection put a vehicle on its road: the cursor's interval and
@@ -447,15 +479,12 @@ impl BlockTask for LaneKeeping {
         b.vx_mps.set_lane(i, params.speed_mps);
         b.steer_rad.set_lane(i, 0.0);
         b.accel_mps2.set_lane(i, 0.0);
-        // The linear tire has no grip limit; its diagnostics measure grip use against μ = 1.
-        let grip_friction = if self.config.tire.saturates() { params.friction } else { 1.0 };
-        b.set_chassis(i, &params.vehicle, grip_friction);
-        let tau = params.actuator_lag_s;
+        b.set_chassis(i, &params.vehicle, grip_friction(self.config.tire, params.friction));
         block.road[i] = road_index;
         block.cursor[i] = road.cursor_at(s0);
         block.s_m.set_lane(i, pose.s_m);
         block.max_steer_rad.set_lane(i, params.vehicle.max_steer_rad);
-        block.lag_alpha.set_lane(i, if tau > 0.0 { 1.0 - (-self.config.dt_s / tau).exp() } else { 1.0 });
+        block.lag_alpha.set_lane(i, lag_alpha(self.config.dt_s, params.actuator_lag_s));
         block.obs_noise.set_lane(i, params.obs_noise);
         lane.params = params;
         self.observe_lane(block, i, rng, obs);

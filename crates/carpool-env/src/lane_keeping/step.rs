@@ -206,9 +206,9 @@ fn write_terms(out: &mut [f32], terms: &[f64; 5], reward: &mut f32) {
 /// `prev`, then blended by the first-order lag (`lag_alpha` = 1 − exp(−dt/lag)). One
 /// code for a step's lane group and for one env's next input
 /// ([`BlockTask::write_next_input`](crate::block_task::BlockTask::write_next_input)), so
-/// both give the same bits.
+/// both give the same bits; the MPC predicts with it too (`crate::controllers::Mpc`).
 #[inline(always)]
-pub(super) fn held_steer<T: Real>(command: T, prev: T, max_steer: T, lag_alpha: T, rate_limit: f64) -> T {
+pub fn held_steer<T: Real>(command: T, prev: T, max_steer: T, lag_alpha: T, rate_limit: f64) -> T {
     let mut target = command * max_steer;
     if rate_limit > 0.0 {
         let r = T::splat(rate_limit);

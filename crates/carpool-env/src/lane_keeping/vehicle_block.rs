@@ -133,22 +133,38 @@ impl PeriodIntegrator {
     /// [`PeriodIntegrator::advance`] with tire law `tire`.
     #[inline(always)]
     fn advance_with<L: TireLaw>(&self, tire: L, b: &mut VehicleBlock) {
-        let h = F64x8::splat(self.h_s);
-        let (ib, ir) = (F64x8::splat(self.inv_blend_speed), F64x8::splat(self.inv_relaxation));
-        let (zero, vmax) = (F64x8::splat(0.0), F64x8::splat(self.max_speed_mps));
-        let steer = Steer::new(b.steer_rad);
-        let chassis = b.chassis;
-        let mut state = b.state;
-        let mut vx = b.vx_mps;
-        let mut heading = SinCos::of(state.yaw_rad);
-        for _ in 0..self.substeps {
-            let held = HeldInput::new(&chassis, vx, steer, ib, ir);
-            (state, heading) =
-                HeldDynamics { chassis: &chassis, input: &held, tire }.step(self.integrator, state, heading, h);
-            vx = (vx + b.accel_mps2 * h).clamp(zero, vmax);
-        }
+        let (state, vx) = self.period(tire, &b.chassis, b.state, b.vx_mps, b.steer_rad, b.accel_mps2);
         b.state = state.flush_tiny();
         b.vx_mps = vx;
+    }
+
+    /// One period of vehicles of type `T` (a lane group, one vehicle, or dual numbers for
+    /// the derivatives of the period) with tire law `tire`: `steer_rad` and `accel_mps2`
+    /// held, Vx changing between sub-steps (clamped to [0, max speed]). Returns the state
+    /// and Vx after the period, before [`PeriodIntegrator::advance`] flushes tiny lateral
+    /// states (a flush would zero the derivatives at a state at rest). The code of every
+    /// env's step, and of the MPC's prediction (`crate::controllers::Mpc`).
+    #[inline(always)]
+    pub fn period<T: Real, L: TireLaw>(
+        &self,
+        tire: L,
+        chassis: &Chassis<T>,
+        mut state: DynamicState<T>,
+        mut vx: T,
+        steer_rad: T,
+        accel_mps2: T,
+    ) -> (DynamicState<T>, T) {
+        let h = T::splat(self.h_s);
+        let (ib, ir) = (T::splat(self.inv_blend_speed), T::splat(self.inv_relaxation));
+        let (zero, vmax) = (T::splat(0.0), T::splat(self.max_speed_mps));
+        let steer = Steer::new(steer_rad);
+        let mut heading = SinCos::of(state.yaw_rad);
+        for _ in 0..self.substeps {
+            let held = HeldInput::new(chassis, vx, steer, ib, ir);
+            (state, heading) = HeldDynamics { chassis, input: &held, tire }.step(self.integrator, state, heading, h);
+            vx = (vx + accel_mps2 * h).clamp(zero, vmax);
+        }
+        (state, vx)
     }
 }
 

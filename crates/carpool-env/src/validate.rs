@@ -8,7 +8,7 @@ use carpool_dynamics::tire::{MAX_FRICTION, MIN_FRICTION};
 
 use crate::EnvError;
 use crate::config::TaskConfig;
-use crate::controllers::{CONTROLLER_NAMES, ControllerKind};
+use crate::controllers::{BASELINE_NAMES, ControllerKind};
 use crate::limits::*;
 use crate::randomization::{Nominal, ParamDist, RandomizationConfig};
 use crate::road::RoadSpec;
@@ -171,7 +171,7 @@ impl TaskConfig {
                     origin,
                     &key,
                     name,
-                    &format!("unknown controller; one of {}", CONTROLLER_NAMES.join(", ")),
+                    &format!("unknown controller; one of {}", BASELINE_NAMES.join(", ")),
                 )
             })?;
             for (gain, &value) in gains {

@@ -14,6 +14,15 @@ pub enum GainBound {
     Positive,
     /// >= 0 (0 switches the term off).
     NonNegative,
+    /// In (0, 1] (a filter's gain: 1 passes the input as it is).
+    Fraction,
+    /// A whole number in [`min`, `max`] (a count: a horizon, iterations).
+    Whole {
+        /// Smallest value accepted.
+        min: u32,
+        /// Largest value accepted.
+        max: u32,
+    },
 }
 
 impl GainBound {
@@ -22,13 +31,17 @@ impl GainBound {
             && match self {
                 Self::Positive => value > 0.0,
                 Self::NonNegative => value >= 0.0,
+                Self::Fraction => value > 0.0 && value <= 1.0,
+                Self::Whole { min, max } => value.fract() == 0.0 && f64::from(min) <= value && value <= f64::from(max),
             }
     }
 
-    fn reason(self) -> &'static str {
+    fn reason(self) -> String {
         match self {
-            Self::Positive => "must be finite and > 0",
-            Self::NonNegative => "must be finite and >= 0",
+            Self::Positive => "must be finite and > 0".to_owned(),
+            Self::NonNegative => "must be finite and >= 0".to_owned(),
+            Self::Fraction => "must be in (0, 1]".to_owned(),
+            Self::Whole { min, max } => format!("must be a whole number in [{min}, {max}]"),
         }
     }
 }

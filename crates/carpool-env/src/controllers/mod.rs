@@ -9,14 +9,19 @@
 //!   Control*, ch. 3) built from the linear model of `docs/equations.md` §4, discretized at the
 //!   task's control period and solved by Riccati iteration at construction, gain-scheduled
 //!   by speed, with the steady-state curvature feed-forward.
+//! * [`Mpc`]: nonlinear MPC by iLQR on the task's own model at its nominal parameters,
+//!   warm started per env.
 //!
-//! Each is a pure function of one observation row (SI units recovered from the layout's
-//! scales when the task normalizes observations): [`Controller::act`] maps an N × obs_dim
-//! batch to an N × action_dim batch without allocating. The action is δ / max steer of the
-//! design vehicle, clipped to [−1, 1]; a second (acceleration) component is 0.
+//! The first three are pure functions of one observation row (SI units recovered from the
+//! layout's scales when the task normalizes observations): [`Controller::act`] maps an
+//! N × obs_dim batch to an N × action_dim batch without allocating. [`Mpc`] keeps a plan
+//! per env between calls (its own type, [`Mpc::act`] on `&mut self`). The action is
+//! δ / max steer of the design vehicle, clipped to [−1, 1]; a second (acceleration)
+//! component is 0.
 
 mod gains;
 mod lqr;
+pub mod mpc;
 mod pure_pursuit;
 mod stanley;
 
@@ -26,9 +31,12 @@ use carpool_dynamics::VehicleParams;
 
 use crate::LaneKeeping;
 use crate::lane_keeping::observation::{E_PSI, E_Y, FIRST_PREVIEW, SPEED, STEER, VY, YAW_RATE};
+use crate::lane_keeping::vehicle_block::PeriodIntegrator;
+use crate::randomization::Nominal;
 
 pub use gains::{GainBound, GainSpec, Gains, NamedGains};
 pub use lqr::{Lqr, LqrGains, discretize, solve_dare};
+pub use mpc::{Mpc, MpcChunk, MpcGains, MpcPass, MpcPlan, MpcPrediction};
 pub use pure_pursuit::{PurePursuit, PurePursuitGains};
 pub use stanley::{Stanley, StanleyGains};
 
@@ -43,17 +51,24 @@ pub enum ControllerError {
     UnknownGain { controller: &'static str, name: String, available: String },
     /// A gain value out of range.
     #[error("controller {controller}: invalid gain `{name}` = {value}: {reason}")]
-    InvalidGain { controller: &'static str, name: String, value: f64, reason: &'static str },
+    InvalidGain { controller: &'static str, name: String, value: f64, reason: String },
     /// Batch arrays of inconsistent sizes.
     #[error("controller: {what} has {got} values, expected {expected}")]
     Shape { what: &'static str, got: usize, expected: usize },
     /// The Riccati iteration did not converge (the gains make the problem ill-posed).
     #[error("controller lqr: the Riccati iteration did not converge at speed {speed_mps} m/s")]
     NoConvergence { speed_mps: f64 },
+    /// A controller that keeps state between calls asked of [`Controller`].
+    #[error("controller {name} keeps a plan per env between calls: build it as carpool_env::controllers::Mpc")]
+    Stateful { name: &'static str },
 }
 
-/// The names [`ControllerKind::from_name`] accepts.
+/// The stateless controllers' names: the [`Controller`]s.
 pub const CONTROLLER_NAMES: [&str; 3] = ["stanley", "pure_pursuit", "lqr"];
+
+/// Every controller's name, [`ControllerKind::from_name`]'s and a task's
+/// `[controllers.<name>]`'s: the [`Controller`]s and `mpc` ([`Mpc`]).
+pub const BASELINE_NAMES: [&str; 4] = ["stanley", "pure_pursuit", "lqr", "mpc"];
 
 /// Which controller.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -64,19 +79,21 @@ pub enum ControllerKind {
     PurePursuit,
     /// [`Lqr`].
     Lqr,
+    /// [`Mpc`] (not a [`Controller`]: it keeps state).
+    Mpc,
 }
 
 impl ControllerKind {
-    /// By name: `stanley`, `pure_pursuit` (or `pure-pursuit`, `purepursuit`), `lqr`.
+    /// By name: `stanley`, `pure_pursuit` (or `pure-pursuit`, `purepursuit`), `lqr`, `mpc`.
     pub fn from_name(name: &str) -> Result<Self, ControllerError> {
         match name.trim().to_ascii_lowercase().replace('-', "_").as_str() {
             "stanley" => Ok(Self::Stanley),
             "pure_pursuit" | "purepursuit" | "pp" => Ok(Self::PurePursuit),
             "lqr" => Ok(Self::Lqr),
-            _ => Err(ControllerError::UnknownController {
-                name: name.to_owned(),
-                available: CONTROLLER_NAMES.join(", "),
-            }),
+            "mpc" => Ok(Self::Mpc),
+            _ => {
+                Err(ControllerError::UnknownController { name: name.to_owned(), available: BASELINE_NAMES.join(", ") })
+            }
         }
     }
 
@@ -86,6 +103,7 @@ impl ControllerKind {
             Self::Stanley => "stanley",
             Self::PurePursuit => "pure_pursuit",
             Self::Lqr => "lqr",
+            Self::Mpc => "mpc",
         }
     }
 
@@ -96,6 +114,7 @@ impl ControllerKind {
             Self::Stanley => StanleyGains::from_pairs(gains).map(drop),
             Self::PurePursuit => PurePursuitGains::from_pairs(gains).map(drop),
             Self::Lqr => LqrGains::from_pairs(gains).map(drop),
+            Self::Mpc => MpcGains::from_pairs(gains).map(drop),
         }
     }
 }
@@ -119,6 +138,13 @@ pub struct TaskInfo {
     /// Gains tuned for the task, per canonical controller name (the task's
     /// `[controllers.<name>]`), applied before the gains a controller is made with.
     pub tuned_gains: BTreeMap<String, BTreeMap<String, f64>>,
+    /// The task's nominal episode (friction, actuator lag; its vehicle is the task's,
+    /// [`TaskInfo::vehicle`] the design vehicle): what a model of the task starts from.
+    pub nominal: Nominal,
+    /// How the task integrates a control period (integrator, sub-steps, blend, tire).
+    pub period: PeriodIntegrator,
+    /// The actuator's steering rate limit per period, rad (0: none).
+    pub rate_limit_rad_per_period: f64,
 }
 
 impl TaskInfo {
@@ -136,6 +162,9 @@ impl TaskInfo {
             speed_mps: task.config().speed_mps,
             vehicle,
             tuned_gains: task.config().controllers.clone(),
+            nominal: task.nominal().clone(),
+            period: *task.period(),
+            rate_limit_rad_per_period: task.rate_limit_rad_per_period(),
         })
     }
 
@@ -166,7 +195,6 @@ pub(crate) struct Errors {
     pub e_psi_rad: f64,
     pub vy_mps: f64,
     pub yaw_rate_radps: f64,
-    #[allow(dead_code)]
     pub steer_rad: f64,
     pub speed_mps: f64,
 }
@@ -316,6 +344,7 @@ impl Controller {
                 Self::PurePursuit(PurePursuit::new(info, PurePursuitGains::from_pairs(gains)?))
             }
             ControllerKind::Lqr => Self::Lqr(Lqr::new(info, LqrGains::from_pairs(gains)?)?),
+            ControllerKind::Mpc => return Err(ControllerError::Stateful { name: kind.name() }),
         })
     }
 

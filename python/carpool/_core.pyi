@@ -256,6 +256,7 @@ _StepOutputs: TypeAlias = tuple[
     npt.NDArray[np.uint8] | None,
     _F32 | None,
 ]
+_U32: TypeAlias = npt.NDArray[np.uint32]
 
 @final
 class BatchEngine:
@@ -632,6 +633,15 @@ class ShmClient:
 # Baseline controllers (crates/carpool-py/src/controllers.rs)
 
 CONTROLLER_NAMES: Final[list[str]]
+"""The stateless controllers' names (``stanley``, ``pure_pursuit``, ``lqr``)."""
+BASELINE_NAMES: Final[list[str]]
+"""Every controller's name: :data:`CONTROLLER_NAMES` and ``mpc``."""
+MPC_DEFAULT_GAINS: Final[dict[str, float]]
+"""The MPC's default options (``horizon``, ``iterations``, cost weights, filter gains)."""
+MPC_DEFAULT_HORIZON: Final[int]
+MPC_DEFAULT_ITERATIONS: Final[int]
+MPC_MAX_HORIZON: Final[int]
+MPC_MAX_ITERATIONS: Final[int]
 
 @final
 class Controller:
@@ -652,6 +662,44 @@ class Controller:
     def name(self) -> str: ...
     @property
     def vehicle(self) -> str: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...
+
+class Mpc:
+    """The MPC baseline for an engine's task, with a plan per env between calls.
+    Prefer :func:`carpool.controllers.make` (``"mpc"``)."""
+
+    def __init__(
+        self,
+        engine: BatchEngine,
+        gains: dict[str, Any] | None = None,
+        vehicle: str | None = None,
+        threads: int | None = None,
+    ) -> None: ...
+    def act(self, obs: _F32, out: _F32 | None = None, episode_steps: _U32 | None = None) -> _F32:
+        """One control step: actions (N, action_dim) float32 for observations (N, obs_dim)
+        float32; ``episode_steps``: the engine's episode step counts (uint32 (N,))."""
+    def time_pass(self, obs: _F32, name: str) -> None:
+        """Runs ``"forward"`` or ``"jacobians"`` alone over the horizon, for timing."""
+    def reset(self, mask: list[bool] | None = None) -> None:
+        """Forgets every env's plan (None) or those where ``mask`` is True."""
+    def plan(self) -> dict[str, npt.NDArray[np.float64]]:
+        """``x`` (N, H+1, 5), ``u`` (N, H), ``s_m`` (N, H+1), ``cost``, ``cost_start`` (N,)."""
+    def gains(self) -> dict[str, float]: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def vehicle(self) -> str: ...
+    @property
+    def horizon(self) -> int: ...
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def threads(self) -> int: ...
+    @property
+    def num_envs(self) -> int: ...
     @property
     def obs_dim(self) -> int: ...
     @property

@@ -1,6 +1,8 @@
-"""The MPC baseline (carpool.mpc, carpool.controllers.make("mpc", ...)): the model's
-derivatives, the solver's descent, lane keeping against LQR, determinism, batch sizes,
-errors."""
+"""The MPC baseline (carpool.controllers.make("mpc", ...), the Rust
+carpool_env::controllers::Mpc): the solver's descent, lane keeping against LQR,
+determinism over threads, batch sizes, restarts, errors. The model's prediction against
+the engine's step and its derivatives against finite differences are tested in Rust
+(crates/carpool-env/tests/mpc.rs)."""
 
 from __future__ import annotations
 
@@ -10,9 +12,8 @@ import numpy as np
 import pytest
 
 import carpool
+from carpool.controllers import MPC_DEFAULT_GAINS, BaselineController, MpcController
 from carpool.evaluation.benchmark import evaluate_split
-from carpool.controllers import BaselineController
-from carpool.mpc import MpcController, _Preview
 
 HARD = "carpool/LaneKeepingHard-v0"
 
@@ -27,62 +28,19 @@ def test_make_returns_the_mpc_with_the_common_interface() -> None:
     assert isinstance(pol, MpcController) and isinstance(pol, BaselineController)
     assert isinstance(carpool.controllers.make("lqr", env), BaselineController)
     assert pol.name == "mpc" and pol.vehicle == "sedan" and pol.horizon == 12 and pol.iterations == 3
-    assert pol.gains["q_e_y"] == 8.0 and set(pol.gains) == set(carpool.mpc.DEFAULT_GAINS)
+    assert pol.gains["q_e_y"] == 8.0 and set(pol.gains) == set(MPC_DEFAULT_GAINS)
+    assert pol.gains["horizon"] == 12 and MPC_DEFAULT_GAINS["horizon"] == carpool._core.MPC_DEFAULT_HORIZON
     assert carpool.controllers.make("mpc", env, vehicle="suv").vehicle == "suv"
     assert "mpc" in carpool.controllers.BASELINE_NAMES
+    assert "mpc" not in carpool.controllers.CONTROLLER_NAMES  # not a stateless Controller
     env.close()
 
 
-def test_step_derivatives_match_finite_differences() -> None:
-    """A, B of the composed step (actuator, vehicle, projection onto the arc) against
-    central differences of the same step, away from the clip and at a curve (with the
-    derivatives taken at the rollouts' own 5 sub-steps; the default 1 sub-step gives them
-    to about 1 %)."""
-    env = _env(1)
-    pol = carpool.controllers.make("mpc", env, jacobian_substeps=5)
-    coarse = carpool.controllers.make("mpc", env)
-    rng = np.random.default_rng(3)
-    m = 6
-    x = np.column_stack(
-        [
-            rng.uniform(-0.8, 0.8, m),
-            rng.uniform(-0.1, 0.1, m),
-            rng.uniform(-0.5, 0.5, m),
-            rng.uniform(-0.3, 0.3, m),
-            rng.uniform(-0.2, 0.2, m),
-        ]
-    )
-    u = rng.uniform(-0.8, 0.8, m)
-    vx = rng.uniform(10.0, 30.0, m)
-    kap = np.array([0.0, 0.01, -0.02, 0.03, -0.005, 1e-14])
-    r = pol._step(x, u, vx, kap, jac=True)
-    h = 1e-6
-    for j in range(5):
-        e = np.zeros(5)
-        e[j] = h
-        fd = (pol._step(x + e, u, vx, kap, False)["x_next"] - pol._step(x - e, u, vx, kap, False)["x_next"]) / (2 * h)
-        np.testing.assert_allclose(r["A"][:, :, j], fd, rtol=1e-5, atol=1e-7, err_msg=f"column {j}")
-    fd_u = (pol._step(x, u + h, vx, kap, False)["x_next"] - pol._step(x, u - h, vx, kap, False)["x_next"]) / (2 * h)
-    np.testing.assert_allclose(r["B"], fd_u, rtol=1e-5, atol=1e-7)
-    rc = coarse._step(x, u, vx, kap, jac=True)
-    # At the task's sub-steps the linearized step is the rollout's step, bit for bit.
-    np.testing.assert_array_equal(r["x_next"], pol._step(x, u, vx, kap, jac=False)["x_next"])
-    np.testing.assert_allclose(rc["A"], r["A"], rtol=0, atol=0.03 * np.abs(r["A"]).max())
-    np.testing.assert_allclose(rc["B"], r["B"], rtol=0, atol=0.03 * np.abs(r["B"]).max())
-    # The projection: on a straight road the step is the world step itself.
-    straight = pol._step(x, u, vx, np.zeros(m), False)
-    world = carpool.dynamics.step(
-        "dynamic",
-        "sedan",
-        np.column_stack([np.zeros(m), x[:, 0:4]]),
-        np.column_stack([vx, straight["x_next"][:, 4]]),
-        0.05,
-        substeps=5,
-        tire="fiala",
-        friction=0.75,
-    )
-    np.testing.assert_allclose(straight["x_next"][:, :4], world[:, 1:5], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(straight["ds"], world[:, 0], rtol=0, atol=1e-12)
+def test_a_task_tunes_the_mpc() -> None:
+    """A task's ``[controllers.mpc]`` table sets the MPC's options; gains given win."""
+    env = carpool.VectorEnv(2, config=HARD, split="nominal", num_threads=1, controllers={"mpc": {"horizon": 9}})
+    assert carpool.controllers.make("mpc", env).horizon == 9
+    assert carpool.controllers.make("mpc", env, horizon=11).horizon == 11
     env.close()
 
 
@@ -90,7 +48,7 @@ def test_ilqr_lowers_the_cost_on_an_offset_start() -> None:
     """A known problem: 16 vehicles of the hard task started 0.6 m off the centreline
     (the rate limit binds: many controls sit on the box). Each iteration lowers every
     env's cost (never raises it), 1 iteration lowers it below the initial guess's, and 8
-    converge below the cost of holding the steer."""
+    converge below half of it."""
     env = _env(16)
     obs, _ = env.reset(seed=5)
     obs = obs.copy()
@@ -105,13 +63,7 @@ def test_ilqr_lowers_the_cost_on_an_offset_start() -> None:
     for a, b in itertools.pairwise(costs):
         assert np.all(b <= a)
     assert float(np.sum(costs[-1])) < 0.5 * float(np.sum(start))
-    # The cost of holding the current steer (u = 0) over the horizon.
-    si = obs.astype(np.float64) * pol._inv_gain
-    vx = si[:, pol._cols[5]]
-    dss, hss = pol._refs(vx)
-    road = _Preview(si[:, pol._preview_cols], pol._preview_m, 16)
-    hold = pol._rollout(si[:, pol._cols[:5]], vx, road, dss, hss, u_open=np.zeros((25, 16))).cost
-    assert np.all(np.isfinite(hold)) and np.all(costs[-1] < hold)
+    assert np.all(np.isfinite(costs[-1]))
     env.close()
 
 
@@ -153,7 +105,7 @@ def test_nominal_split_against_lqr() -> None:
 def test_extreme_split_against_lqr() -> None:
     """The extreme split (32 episodes: μ 0.25-0.45, the held-out light truck, slow
     actuator, noisy sensors) with the nominal model: fewer departures and a higher
-    return than LQR (measured: 37.5 % against 56 %, 516 against 328)."""
+    return than LQR."""
     mpc, lqr = _split("mpc", "extreme"), _split("lqr", "extreme")
     assert mpc.failure_fraction == 0.0 and np.isfinite(mpc.lateral_rms_m)
     assert mpc.lane_departure_fraction < lqr.lane_departure_fraction
@@ -216,12 +168,10 @@ def test_episode_restart_starts_cold() -> None:
     env.close()
 
 
-def test_engine_episode_counter_restarts_the_env_it_resets(monkeypatch: pytest.MonkeyPatch) -> None:
-    """An env reset by the engine (its episode step count goes back) starts cold, with
-    the observation-jump detection off: its action equals a fresh controller's; the
-    others keep their warm start."""
-    for name in ("_RESET_SPEED_MPS", "_RESET_E_Y_M", "_RESET_E_PSI_RAD"):
-        monkeypatch.setattr(carpool.mpc, name, 1e9)
+def test_engine_episode_counter_restarts_the_env_it_resets() -> None:
+    """An env reset by the engine (its episode step count goes back) starts cold: its
+    action equals a fresh controller's; the others keep their warm start. The counter
+    alone (the same observations, no jump) restarts the env whose count goes back."""
     env = _env(4, split="train")
     obs, _ = env.reset(seed=1)
     pol = carpool.controllers.make("mpc", env)
@@ -232,12 +182,27 @@ def test_engine_episode_counter_restarts_the_env_it_resets(monkeypatch: pytest.M
     a, f = pol(obs), fresh(obs)
     assert a[0, 0] == f[0, 0]
     assert np.all(a[1:, 0] != f[1:, 0])
+    # The counter alone, given to the Rust controller: env 1's count goes back.
+    obs, *_ = env.step(a)
+    steps = np.full(4, 20, np.uint32)
+    pol.core.act(obs, episode_steps=steps)
+    obs, *_ = env.step(a)
+    warm = carpool.controllers.make("mpc", env)
+    warm.core.act(obs, episode_steps=steps)  # no history: cold everywhere
+    steps[:] = 21
+    steps[1] = 0
+    twin = carpool.controllers.make("mpc", env)
+    before = obs.copy()
+    got = pol.core.act(obs, episode_steps=steps)
+    ref = twin.core.act(before)
+    assert got[1, 0] == ref[1, 0]
+    assert np.all(got[[0, 2, 3], 0] != ref[[0, 2, 3], 0])
     env.close()
 
 
 def test_threads_give_the_same_actions() -> None:
     env = _env(600, split="train")
-    one = carpool.controllers.make("mpc", env, horizon=6)
+    one = carpool.controllers.make("mpc", env, horizon=6, threads=1)
     two = carpool.controllers.make("mpc", env, horizon=6, threads=2)
     obs, _ = env.reset(seed=3)
     for _ in range(3):
@@ -245,8 +210,8 @@ def test_threads_give_the_same_actions() -> None:
         np.testing.assert_array_equal(a, two(obs))
         obs, *_ = env.step(a)
     two.close()
-    np.testing.assert_array_equal(one(obs), two(obs))  # the pool restarts on demand
-    two.close()
+    np.testing.assert_array_equal(one(obs), two(obs))  # close() changes nothing
+    assert one.threads == 1 and two.threads == 2
     env.close()
 
 
@@ -307,10 +272,14 @@ def test_normalized_observations_give_the_same_actions() -> None:
         ({"horizon": True}, carpool.InputTypeError, "True"),
         ({"iterations": 0}, carpool.ConfigError, "0"),
         ({"q_lateral": 1.0}, carpool.ConfigError, "q_lateral"),
-        ({"q_e_y": -1.0}, carpool.ConfigError, "-1.0"),
+        ({"q_e_y": -1.0}, carpool.ConfigError, "-1"),
         ({"q_e_y": 0.0}, carpool.ConfigError, "q_e_y"),
-        ({"q_steer": float("nan")}, carpool.ConfigError, "nan"),
+        ({"q_steer": float("nan")}, carpool.ConfigError, "NaN"),
         ({"terminal": "big"}, carpool.InputTypeError, "big"),
+        ({"steer_filter": 1.5}, carpool.ConfigError, "1.5"),
+        ({"substeps": 5}, carpool.ConfigError, "substeps"),
+        ({"threads": 0}, carpool.ConfigError, "0"),
+        ({"threads": 1.5}, carpool.InputTypeError, "1.5"),
     ],
 )
 def test_bad_options_raise_naming_the_value(kwargs: dict[str, object], cls: type, named: str) -> None:
@@ -319,6 +288,8 @@ def test_bad_options_raise_naming_the_value(kwargs: dict[str, object], cls: type
         carpool.controllers.make("mpc", env, **kwargs)  # type: ignore[arg-type]
     assert isinstance(info.value, carpool.CarpoolError)
     assert named in str(info.value)
+    key = next(iter(kwargs))
+    assert "mpc" in str(info.value) and key in str(info.value)  # names the controller and the option
     env.close()
 
 

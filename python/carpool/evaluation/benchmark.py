@@ -13,11 +13,11 @@ The protocol (the same for everyone, so that results compare):
   ``eval_seed``: env i runs one episode, the first of the stream (eval_seed, i). The
   episodes are thus fixed by (task, split, episodes) alone, whatever the thread count
   or machine, and two evaluations give the same numbers for a deterministic policy;
-* policies: ``zero`` (no steering), the classical controllers of
+* policies: ``zero`` (no steering), the baseline controllers of
   :mod:`carpool.controllers` (``lqr`` designed on the linear model at the task's
-  nominal vehicle, ``stanley``, ``pure_pursuit``; ``mpc``, the iLQR MPC of
-  :mod:`carpool.mpc` on the nonlinear model, opt-in: it costs hundreds of times LQR
-  per step, ~70 s per split at 256 envs on 2 cores, see ``docs/performance.md``), and any stable-baselines3 model file
+  nominal vehicle, ``stanley``, ``pure_pursuit``; ``mpc``, the iLQR MPC on the
+  nonlinear model, opt-in: it costs some hundred times LQR per step,
+  ``benches/bench_mpc.py``), and any stable-baselines3 model file
   (``--model name=path.zip``; its ``VecNormalize`` statistics are read from
   ``vecnormalize.pkl`` beside it when present; deterministic actions);
 * figures: those of :func:`carpool.evaluate` (return, lane departures, lateral RMS,
@@ -358,7 +358,7 @@ def _parse_gain(text: str) -> tuple[str, str, float]:
     return name, key, number
 
 
-_INT_GAINS = ("horizon", "iterations", "substeps", "jacobian_substeps", "threads")
+_INT_GAINS = ("horizon", "iterations", "threads")
 """The MPC's integer options: ``--gains`` passes their whole values as ints."""
 
 

@@ -152,6 +152,7 @@ fn check_prediction(task: &LaneKeeping, kappa: f64, tol: f64, road_tol: f64) {
     let ad = task.spec().action_dim();
     let done = vec![false; n];
     let mut actions = vec![0.0f32; n * ad];
+    let mut largest_vy: f64 = 0.0;
     for step in 0..12 {
         let starts: Vec<_> = (0..n).map(|i| sim.state(i)).collect();
         let mut controls = vec![0.0; n];
@@ -173,6 +174,7 @@ fn check_prediction(task: &LaneKeeping, kappa: f64, tol: f64, road_tol: f64) {
             let p = mpc.predict(&x, controls[i], vx, kappa, false);
             let (got, _) = sim.state(i);
             assert!(!p.failed);
+            largest_vy = largest_vy.max(got[2].abs());
             for k in 2..5 {
                 let err = (p.x[k] - got[k]).abs();
                 assert!(err <= tol * got[k].abs(), "env {i} step {step}: x[{k}] {} vs the engine's {}", p.x[k], got[k]);
@@ -182,6 +184,7 @@ fn check_prediction(task: &LaneKeeping, kappa: f64, tol: f64, road_tol: f64) {
             }
         }
     }
+    assert!(largest_vy > 0.01, "the vehicles barely moved sideways (|Vy| <= {largest_vy} m/s)");
 }
 
 /// The rate command u that sends action `c` from held steer `steer` (bisection on the

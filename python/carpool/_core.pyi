@@ -11,28 +11,37 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "BASELINE_NAMES",
     "BUILTIN_TASKS",
-    "BatchEngine",
     "CONTROLLER_NAMES",
-    "CarpoolError",
-    "ClosedError",
-    "ConfigError",
-    "Controller",
     "DIAGNOSTIC_NAMES",
-    "InputError",
-    "InputTypeError",
-    "InternalError",
     "JACOBIAN_PARAMS",
     "MAX_EPISODE_STEPS",
-    "NoServerError",
+    "MPC_DEFAULT_GAINS",
+    "MPC_DEFAULT_HORIZON",
+    "MPC_DEFAULT_ITERATIONS",
+    "MPC_MAX_HORIZON",
+    "MPC_MAX_ITERATIONS",
     "PARAM_NAMES",
     "REQUIRED_SPLITS",
-    "ReplyTimeoutError",
-    "RequestNotDeliveredError",
     "SHM_PROTOCOL_VERSION",
     "STATUS_NUMERICAL_FAILURE",
     "STATUS_OFF_LANE",
     "STATUS_ROAD_END",
+    "TIRE_MODELS",
+    "VEHICLE_FIELDS",
+    "BatchEngine",
+    "CarpoolError",
+    "ClosedError",
+    "ConfigError",
+    "Controller",
+    "InputError",
+    "InputTypeError",
+    "InternalError",
+    "Mpc",
+    "NoServerError",
+    "ReplyTimeoutError",
+    "RequestNotDeliveredError",
     "ServerBusyError",
     "ServerDiedError",
     "SessionError",
@@ -41,8 +50,6 @@ __all__ = [
     "ShmProtocolError",
     "ShmVersionError",
     "StateError",
-    "TIRE_MODELS",
-    "VEHICLE_FIELDS",
     "__version__",
     "_panic_for_tests",
     "_shm_status_error",
@@ -667,17 +674,18 @@ class Controller:
     @property
     def action_dim(self) -> int: ...
 
+@final
 class Mpc:
     """The MPC baseline for an engine's task, with a plan per env between calls.
     Prefer :func:`carpool.controllers.make` (``"mpc"``)."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         engine: BatchEngine,
         gains: dict[str, Any] | None = None,
         vehicle: str | None = None,
         threads: int | None = None,
-    ) -> None: ...
+    ) -> Self: ...
     def act(self, obs: _F32, out: _F32 | None = None, episode_steps: _U32 | None = None) -> _F32:
         """One control step: actions (N, action_dim) float32 for observations (N, obs_dim)
         float32; ``episode_steps``: the engine's episode step counts (uint32 (N,))."""

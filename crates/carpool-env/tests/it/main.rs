@@ -3,5 +3,6 @@
 
 mod config_limits;
 mod controllers;
+mod mpc;
 mod road;
 mod tasks;

@@ -75,3 +75,14 @@ def reference() -> Iterator[Callable[..., carpool.VectorEnv]]:
     yield make
     for env in envs:
         env.close()
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _sb3_logs_in_pytest_tmp(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """stable-baselines3 makes a log directory for every ``learn`` (``$TMPDIR/SB3-<date>``
+    unless ``SB3_LOGDIR`` is set): point it at pytest's own temporary directory, which
+    pytest prunes, so the suite leaves nothing behind in /tmp."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("SB3_LOGDIR", str(tmp_path_factory.mktemp("sb3-logs")))
+    yield
+    mp.undo()

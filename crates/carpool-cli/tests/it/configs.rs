@@ -14,9 +14,10 @@ fn tasks_dir() -> PathBuf {
     repo_root().join("configs/tasks")
 }
 
-/// A scratch file in a directory of this test binary's own.
+/// A scratch file in a directory of this test process's own, under the target directory
+/// (cargo's scratch space for integration tests), so runs leave nothing in /tmp.
 fn scratch(name: &str, text: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("carpool-cli-test-{}", std::process::id()));
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("carpool-cli-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
@@ -120,7 +121,7 @@ fn bench_json_and_rollout_csv() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("\"mode\":\"integrate\""));
 
-    let csv = std::env::temp_dir().join(format!("carpool-cli-rollout-{}.csv", std::process::id()));
+    let csv = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("carpool-cli-rollout-{}.csv", std::process::id()));
     let out = Command::new(exe)
         .arg("rollout")
         .arg("--config")

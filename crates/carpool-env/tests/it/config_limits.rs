@@ -3,7 +3,7 @@
 //! ranges, randomized draws stay within their fixed value's range, and every error names
 //! the file, the key and the value.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use carpool_env::limits::{MAX_HISTORY_STEPS, MAX_POOL_SIZE, MAX_TABLE_SAMPLES};
 use carpool_env::road::{RoadPool, RoadPoolSpec, RoadSpec};
@@ -49,7 +49,7 @@ fn rejects_table(text: &str, parts: &[&str]) -> String {
 }
 
 fn scratch(name: &str, text: &[u8]) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("carpool-env-limits-{}", std::process::id()));
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("carpool-env-limits-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
@@ -111,7 +111,7 @@ fn long_roads_and_fine_spacings_are_rejected_before_allocation() {
 fn point_files_are_read_with_a_size_cap() {
     let csv = |path: &str| format!("[road]\npool_size = 1\n[road.spec]\nkind = \"csv\"\npath = \"{path}\"\n");
     rejects(&csv("/dev/zero"), &["`road.spec.path`", "/dev/zero", "not a regular file"]);
-    let big = std::env::temp_dir().join(format!("carpool-env-limits-big-{}.csv", std::process::id()));
+    let big = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("carpool-env-limits-big-{}.csv", std::process::id()));
     std::fs::File::create(&big).unwrap().set_len((64 << 20) + 1).unwrap(); // sparse
     rejects(&csv(big.to_str().unwrap()), &["`road.spec.path`", big.to_str().unwrap(), "67108865 bytes", "67108864"]);
     std::fs::remove_file(&big).ok();

@@ -63,9 +63,9 @@ pub use gains::{DEFAULT_HORIZON, DEFAULT_ITERATIONS, MAX_HORIZON, MAX_ITERATIONS
 use super::gains::{Gains, NamedGains};
 use super::{ControllerError, ObsReader, TaskInfo};
 use cost::{References, Weights};
-use forward::{Controls, Problem, Trajectory};
+use forward::Problem;
 use memory::{Filters, MemoryChunk, MpcMemory};
-use model::{Linear, Model, NX};
+use model::{Model, NX};
 use preview::{Distances, RoadAhead};
 use solve::Workspace;
 
@@ -308,9 +308,9 @@ impl Mpc {
     }
 
     /// One period of the prediction model from state `x` (e_y [m], e_ψ [rad], Vy [m/s],
-    /// r [rad/s], held δ [rad]) with control `u` (clipped to [−1, 1]) at speed `vx_mps` on
-    /// a road of curvature `kappa_1pm`; with `derivatives`, from the dual pass, with its A
-    /// and B (the states have the same bits either way).
+    /// r [rad/s], held δ [rad]) with control `u` at speed `vx_mps` on a road of curvature
+    /// `kappa_1pm`; with `derivatives`, from the dual pass, with its A and B (the states
+    /// have the same bits either way).
     pub fn predict(&self, x: &[f64; 5], u: f64, vx_mps: f64, kappa_1pm: f64, derivatives: bool) -> MpcPrediction {
         match self.solver.model.tire() {
             TireModel::Linear => self.predict_with(LinearTire, x, u, vx_mps, kappa_1pm, derivatives),
@@ -318,8 +318,6 @@ impl Mpc {
         }
     }
 
-    /// One stage of the rollouts' own kernels (those of a solve, per SIMD level) on a
-    /// road of constant curvature.
     fn predict_with<L: TireLaw>(
         &self,
         tire: L,
@@ -329,36 +327,20 @@ impl Mpc {
         kappa: f64,
         derivatives: bool,
     ) -> MpcPrediction {
-        let s = &self.solver;
-        let vs = F64x8::splat(vx);
-        let (dist, road) = (Distances::single(), RoadAhead::constant(F64x8::splat(kappa)));
-        let refs = References::new(&s.model.vehicle, vs);
-        let p = Problem {
-            model: &s.model,
-            weights: &s.weights,
-            dist: &dist,
-            road: &road,
-            refs: &refs,
-            x0: x.map(F64x8::splat),
-            vx: vs,
-        };
-        let u_open = [F64x8::splat(u)];
-        let controls = Controls::Open { u: &u_open, cold: Mask8::splat(false) };
-        let mut t = Trajectory::new(1);
+        let m = &self.solver.model;
+        let (xs, us, vs, ks) = (x.map(F64x8::splat), F64x8::splat(u), F64x8::splat(vx), F64x8::splat(kappa));
         let lane = |v: F64x8| v.lane(0);
-        let (a, b) = if derivatives {
-            let mut lin = [Linear::default()];
-            forward::linearize(tire, &p, controls, &mut t, &mut lin);
-            (lin[0].a.map(|r| r.map(lane)), lin[0].b.map(lane))
+        let (next, a, b) = if derivatives {
+            let (next, lin) = m.step_linear(tire, &m.chassis(), &xs, us, vs, ks);
+            (next, lin.a.map(|r| r.map(lane)), lin.b.map(lane))
         } else {
-            forward::simulate(tire, &p, controls, &mut t);
-            ([[f64::NAN; NX]; NX], [f64::NAN; NX])
+            (m.step(tire, &m.chassis(), &xs, us, vs, ks), [[f64::NAN; NX]; NX], [f64::NAN; NX])
         };
         MpcPrediction {
-            x: t.x[1].map(lane),
-            ds_m: lane(t.s[1]),
-            rate_radps: lane(t.rate[0]),
-            failed: !lane(t.cost).is_finite(),
+            x: next.x.map(lane),
+            ds_m: lane(next.ds_m),
+            rate_radps: lane(next.rate_radps),
+            failed: next.failed.lane(0),
             a,
             b,
         }

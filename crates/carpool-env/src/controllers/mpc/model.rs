@@ -58,7 +58,7 @@ pub(super) struct Next {
 }
 
 /// The derivatives of one period: x' ≈ A·x + B·u, and of its steering rate.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy)]
 pub(super) struct Linear {
     /// ∂x'/∂x: `a[i][j]` = ∂x'_i/∂x_j.
     pub a: [State; NX],

@@ -25,11 +25,6 @@ impl Distances {
         }
         Self { d, len: preview.len }
     }
-
-    /// One preview, at the projection.
-    pub fn single() -> Self {
-        Self { d: [0.0; MAX], len: 1 }
-    }
 }
 
 /// One lane group's previewed curvature: on interval j (from distance d_j to d_{j+1})
@@ -41,13 +36,6 @@ pub(super) struct RoadAhead {
 }
 
 impl RoadAhead {
-    /// A road of curvature `kappa` (with [`Distances::single`]).
-    pub fn constant(kappa: F64x8) -> Self {
-        let mut k0 = [F64x8::splat(0.0); MAX];
-        k0[0] = kappa;
-        Self { k0, slope: [F64x8::splat(0.0); MAX] }
-    }
-
     /// From each lane's previews (`previews[l]`, sorted by distance as `dist` is).
     pub fn new(dist: &Distances, previews: &[Preview; LANES]) -> Self {
         let mut k0 = [F64x8::splat(0.0); MAX];

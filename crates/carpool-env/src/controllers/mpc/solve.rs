@@ -43,11 +43,12 @@ pub(super) struct Workspace {
 impl Workspace {
     pub fn new(horizon: usize) -> Self {
         let z = F64x8::splat(0.0);
+        let zero_lin = Linear { a: [[z; 5]; 5], b: [z; 5], drate_dsteer: z, drate_du: z };
         Self {
             t: Trajectory::new(horizon),
             cand: Trajectory::new(horizon),
             best: Trajectory::new(horizon),
-            lin: vec![Linear::default(); horizon],
+            lin: vec![zero_lin; horizon],
             policy: Policy::new(horizon),
             u_open: vec![z; horizon],
         }

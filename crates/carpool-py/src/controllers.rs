@@ -9,6 +9,7 @@
 //! scoped threads.
 
 use carpool_dynamics::preset;
+use carpool_env::LaneKeeping;
 use carpool_env::controllers::mpc::{DEFAULT_HORIZON, DEFAULT_ITERATIONS, MAX_HORIZON, MAX_ITERATIONS};
 use carpool_env::controllers::{
     BASELINE_NAMES, CONTROLLER_NAMES, Controller, ControllerError, ControllerKind, Mpc, MpcChunk, MpcGains, MpcPass,
@@ -104,14 +105,7 @@ impl PyController {
         let task = engine.task_handle()?;
         let vehicle = vehicle.map(str::to_owned);
         let (inner, design) = call_detached(py, move || -> Result<_, CoreError> {
-            let mut info = TaskInfo::from_task(&task)?;
-            let design = match &vehicle {
-                Some(v) => {
-                    info = info.with_vehicle(preset::load(v).map_err(CoreError::Preset)?);
-                    v.clone()
-                }
-                None => task.config().vehicle.clone(),
-            };
+            let (info, design) = design_info(&task, vehicle.as_deref())?;
             let refs: Vec<(&str, f64)> = pairs.iter().map(|(k, v)| (k.as_str(), *v)).collect();
             Ok((Controller::new(kind, &info, &refs).map_err(controller_error)?, design))
         })?;
@@ -269,6 +263,16 @@ fn mpc_run(
     Ok(())
 }
 
+/// What a controller is designed on: the task's description with its own vehicle, or with
+/// the preset `vehicle` (a name or a file) in its place, and that vehicle's name.
+fn design_info(task: &LaneKeeping, vehicle: Option<&str>) -> Result<(TaskInfo, String), CoreError> {
+    let info = TaskInfo::from_task(task)?;
+    match vehicle {
+        Some(v) => Ok((info.with_vehicle(preset::load(v).map_err(CoreError::Preset)?), v.to_owned())),
+        None => Ok((info, task.config().vehicle.clone())),
+    }
+}
+
 /// `(name, value)` pairs from a dict of MPC options: `horizon` and `iterations` must be
 /// Python ints (not bools), the others numbers.
 fn mpc_pairs(gains: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<(String, f64)>> {
@@ -371,14 +375,7 @@ impl PyMpc {
         let task = engine.task_handle()?;
         let vehicle = vehicle.map(str::to_owned);
         let (inner, design) = call_detached(py, move || -> Result<_, CoreError> {
-            let mut info = TaskInfo::from_task(&task)?;
-            let design = match &vehicle {
-                Some(v) => {
-                    info = info.with_vehicle(preset::load(v).map_err(CoreError::Preset)?);
-                    v.clone()
-                }
-                None => task.config().vehicle.clone(),
-            };
+            let (info, design) = design_info(&task, vehicle.as_deref())?;
             let refs: Vec<(&str, f64)> = pairs.iter().map(|(k, v)| (k.as_str(), *v)).collect();
             Ok((Box::new(Mpc::new(&info, &refs).map_err(controller_error)?), design))
         })?;

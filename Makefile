@@ -21,9 +21,11 @@ export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
 # The extension builds in target/ with the tests and the CLI: carpool-py has no Rust
 # tests (`test = false`), so `cargo test` never builds pyo3 and maturin's pyo3 settings
-# never invalidate the test build, and maturin compiles only pyo3, numpy and the crates
-# above them on top of what the tests built (measured: 1 min, against 10.7 min in a
-# target dir of its own on a fresh CI clone).
+# never invalidate the test build. Its feature set still differs from the Rust build's
+# (pyo3's macros turn on syn's extra-traits and visit-mut, numpy num-traits' i128), so on
+# a fresh clone maturin recompiles the proc macros and everything above them, the
+# carpool crates included: 6 m 20 s of its own, overlapping the Rust build, in the
+# clean-clone run of 2026-12-24 (docs/development.md, "Build, test, and what they cost").
 PY_TARGET_DIR := target
 
 # Keep BLAS/OpenMP single-threaded in tests; the 2-core CI box is shared with
@@ -66,9 +68,8 @@ build-cli build-tests: build-rust
 # maturin's cargo). Only the extension needs the venv, so on a fresh machine the Rust
 # build runs while pip downloads and installs it (mostly waiting on the network and the
 # disk): three jobs on two cores, so that cargo has two while pip holds one. The two
-# cargo builds share target/ and take turns (cargo locks it); the extension's reuses the
-# Rust build's crates (maturin then compiles pyo3, numpy and carpool-py, and the three
-# carpool crates whose features its closure changes: ~1 min).
+# cargo builds share target/ and take turns (cargo locks it); the extension's shares
+# what its feature set has in common with the Rust build's (see PY_TARGET_DIR).
 build:
 	+$(MAKE) -j3 build-rust build-py
 
@@ -136,7 +137,9 @@ target/c/shm_bench: benches/c/shm_bench.c include/carpool.h $(CAPI_LIB)
 	mkdir -p $(@D)
 	$(CC) -std=c11 $(CAPI_CFLAGS) $< $(CAPI_LIB) $(CAPI_LIBS) -o $@
 
-demo: $(STAMP) build
+# `build` makes the venv (build-py needs it) while the Rust build runs: on a fresh machine
+# pip's downloads overlap the compile instead of preceding it.
+demo: build
 	$(TEST_ENV) $(VPY) python/examples/demo.py
 
 # PPO on carpool/LaneKeeping-v0 (randomized); pass options with TRAIN_ARGS, e.g.

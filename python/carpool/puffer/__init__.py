@@ -47,6 +47,12 @@ episode's rewards (as the env returned them, before any clipping by a trainer) a
 its number of steps. PufferLib's trainer averages every key over the dicts it
 receives (its log's ``environment/episode_return``...). ``reset`` returns ``[]``.
 
+Privileged information (for an asymmetric critic or a teacher; never the policy's
+input): :meth:`CarpoolPufferEnv.get_param_array` reads every env's drawn parameters
+(float32 (n, P), columns :attr:`CarpoolPufferEnv.param_names`) on demand; with
+``privileged=True`` the env keeps them in :attr:`CarpoolPufferEnv.params` at every step,
+and in same_step mode the ended episodes' in :attr:`CarpoolPufferEnv.final_params`.
+
 PufferLib's trainer does not bootstrap truncated episodes (it reads only
 ``terminals``); carpool truncates at ``max_episode_steps`` and at the road's end.
 For that trainer (``pufferlib.pufferl.PuffeRL``): :func:`import_pufferl` imports it

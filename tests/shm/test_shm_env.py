@@ -26,6 +26,7 @@ shm = pytest.importorskip("carpool.shm")
 
 from support.servers import CARPOOL, Server, unique  # noqa: E402
 from support.raw_client import RawClient
+from support.trajectories import assert_steps_equal
 
 if not CARPOOL.exists():
     pytest.skip(f"{CARPOOL} not built (make build-cli)", allow_module_level=True)
@@ -211,10 +212,7 @@ def test_bad_messages_get_error_replies_and_change_nothing() -> None:
             bad[2, 0] = np.inf
             with pytest.raises(carpool.InputError, match="inf for env 2"):
                 env.step(bad)
-            rng = np.random.default_rng(1)
-            for _ in range(5):
-                a = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
-                np.testing.assert_array_equal(env.step(a)[0], ref.step(a)[0])
+            assert_steps_equal(env, ref, steps=5, seed=1)
         finally:
             env.close()
             ref.close()

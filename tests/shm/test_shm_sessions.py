@@ -23,6 +23,7 @@ shm = pytest.importorskip("carpool.shm")
 
 from support.servers import CARPOOL, TOOL, Server, unique
 from support.raw_client import RawClient
+from support.trajectories import assert_steps_equal
 
 if not CARPOOL.exists():
     pytest.skip(f"{CARPOOL} not built (make build-cli)", allow_module_level=True)
@@ -189,10 +190,7 @@ def test_requests_of_another_session_are_refused_and_change_nothing() -> None:
                 env.step(np.zeros((n, 1), np.float32))
             env.reset(seed=1)
             ref.reset(seed=1)
-            rng = np.random.default_rng(2)
-            for _ in range(3):
-                a = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
-                np.testing.assert_array_equal(env.step(a)[0], ref.step(a)[0])
+            assert_steps_equal(env, ref, steps=3, seed=2)
         finally:
             env.close()
             ref.close()
@@ -221,10 +219,7 @@ def test_kept_exceptions_never_wedge_the_client() -> None:
             assert len(kept) == 2 * (3 * L.BORROWED + 1)
             assert all(e.__traceback__ is not None for e in kept)
             # More kept errors than the subscriber may borrow samples: calls still work.
-            rng = np.random.default_rng(4)
-            for _ in range(5):
-                a = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
-                np.testing.assert_array_equal(env.step(a)[0], ref.step(a)[0])
+            assert_steps_equal(env, ref, steps=5, seed=4)
             env.reset(seed=9)
             assert env.get_params().keys() == ref.get_params().keys()
         finally:
@@ -263,10 +258,7 @@ def test_zero_mask_and_stray_flags_are_rejected_like_in_process() -> None:
                 env.core.raw_request(L.CMD_GET_PARAMS, first_env=8, env_count=3)
             with pytest.raises(shm.ShmProtocolError, match=r"env range 0\.\.4 of an engine of 8 envs must start at"):
                 env.core.raw_request(L.CMD_STEP_ENVS, acts[:16], n_values=4, first_env=0, env_count=4)
-            rng = np.random.default_rng(7)
-            for _ in range(3):
-                a = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
-                np.testing.assert_array_equal(env.step(a)[0], ref.step(a)[0])
+            assert_steps_equal(env, ref, steps=3, seed=7)
         finally:
             env.close()
             ref.close()

@@ -19,6 +19,17 @@ SHORT = {"max_episode_steps": 9}
 N, B, STEPS = 64, 16, 30
 
 
+def assert_steps_equal(env: Any, ref: Any, steps: int, seed: int) -> None:
+    """Steps ``env`` and the reference ``ref`` (both reset alike, one action column) with
+    the same ``steps`` random action batches (from ``seed``) and asserts that their
+    observations are equal, bit for bit: what a test checks after errors that must have
+    changed nothing."""
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        a = rng.uniform(-1, 1, (env.num_envs, 1)).astype(np.float32)
+        np.testing.assert_array_equal(env.step(a)[0], ref.step(a)[0])
+
+
 def per_env_actions(steps: int, n: int, seed: int = 7) -> np.ndarray:
     """Action k of env i: (steps, n, 1) float32."""
     rng = np.random.default_rng(seed)

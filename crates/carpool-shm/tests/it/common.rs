@@ -8,9 +8,11 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, mpsc};
 use std::time::Duration;
 
+use carpool_batch::Seeds;
 use carpool_batch::{AutoresetMode, Engine, EngineConfig};
 use carpool_env::{LaneKeeping, TaskConfig};
-use carpool_shm::ConnectOptions;
+use carpool_shm::protocol::Status;
+use carpool_shm::{Client, ConnectOptions, ShmError};
 
 pub const TOOL: &str = env!("CARGO_BIN_EXE_carpool-shm-tool");
 
@@ -130,4 +132,36 @@ pub fn actions(n: usize, t: usize) -> Vec<f32> {
 /// The bits of `x`, for exact comparisons.
 pub fn bits(x: &[f32]) -> Vec<u32> {
     x.iter().map(|v| v.to_bits()).collect()
+}
+
+/// A tool server of `n` next_step envs on a fresh service named after `tag`, a client of
+/// it and the reference engine, both reset with `seed`.
+pub struct Connected {
+    /// The service's name.
+    pub service: String,
+    /// The server process, killed when this is dropped.
+    pub server: Proc,
+    pub client: Client,
+    pub reference: Engine<LaneKeeping>,
+    /// The reference's observations after the reset (N × obs_dim).
+    pub obs: Vec<f32>,
+}
+
+pub fn connected(tag: &str, n: usize, seed: u64) -> Connected {
+    let service = unique(tag);
+    let server = Proc::server(&service, n, "next_step");
+    let mut client = Client::connect(&service, opts()).unwrap();
+    let mut reference = reference(n, AutoresetMode::NextStep);
+    let mut obs = vec![0.0f32; n * reference.spec().obs_dim()];
+    reference.reset(Seeds::Base(seed), None, &mut obs).unwrap();
+    client.reset(Seeds::Base(seed), None).unwrap();
+    Connected { service, server, client, reference, obs }
+}
+
+/// The status and message of the server's error reply `r` (panics on anything else).
+pub fn remote<T: std::fmt::Debug>(r: Result<T, ShmError>) -> (Status, String) {
+    match r {
+        Err(ShmError::Remote { status, message, .. }) => (status, message),
+        other => panic!("expected an error reply, got {other:?}"),
+    }
 }

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use crate::common::{Proc, bits, opts, unique};
+use crate::common::{Connected, Proc, bits, connected, opts, remote, unique};
 use carpool_batch::{AutoresetMode, Seeds};
 use carpool_shm::protocol::*;
 use carpool_shm::{Client, ShmError};
@@ -11,13 +11,6 @@ use carpool_shm::{Client, ShmError};
 /// The in-process engine the tool's server runs, next_step mode.
 fn reference(n: usize) -> carpool_batch::Engine<carpool_env::LaneKeeping> {
     crate::common::reference(n, AutoresetMode::NextStep)
-}
-
-fn remote(r: Result<(ResponseHeader, Vec<u8>), ShmError>) -> (Status, String) {
-    match r {
-        Err(ShmError::Remote { status, message, .. }) => (status, message),
-        other => panic!("expected an error reply, got {other:?}"),
-    }
 }
 
 fn step_header(c: &mut Client, flags: u32) -> RequestHeader {
@@ -63,13 +56,7 @@ fn a_client_leaving_with_slow_steps_queued_never_disturbs_the_next() {
 #[test]
 fn requests_of_another_session_change_nothing() {
     let n = 8;
-    let service = unique("session");
-    let _server = Proc::server(&service, n, "next_step");
-    let mut c = Client::connect(&service, opts()).unwrap();
-    let mut e = reference(n);
-    let mut obs = vec![0.0f32; n * e.spec().obs_dim()];
-    e.reset(Seeds::Base(2), None, &mut obs).unwrap();
-    c.reset(Seeds::Base(2), None).unwrap();
+    let Connected { service, server: _server, client: mut c, reference: mut e, mut obs } = connected("session", n, 2);
     let me = c.session();
     // A step of another session: refused, the engine untouched.
     let mut h = step_header(&mut c, 0);
@@ -161,13 +148,7 @@ fn queued_requests_are_answered_in_order() {
 #[test]
 fn flags_and_fields_a_command_does_not_use_are_rejected() {
     let n = 8;
-    let service = unique("flags");
-    let _server = Proc::server(&service, n, "next_step");
-    let mut c = Client::connect(&service, opts()).unwrap();
-    let mut e = reference(n);
-    let mut obs = vec![0.0f32; n * e.spec().obs_dim()];
-    e.reset(Seeds::Base(4), None, &mut obs).unwrap();
-    c.reset(Seeds::Base(4), None).unwrap();
+    let Connected { server: _server, client: mut c, reference: mut e, mut obs, .. } = connected("flags", n, 4);
     let acts = zero_actions(&c);
     let h = step_header(&mut c, FLAG_MASK);
     let (s, m) = remote(c.raw_request(h, &acts));

@@ -3,7 +3,7 @@
 
 use std::time::{Duration, Instant};
 
-use crate::common::{Proc, actions, bits, opts, reference, unique};
+use crate::common::{Connected, Proc, actions, bits, connected, opts, reference, remote, unique};
 use carpool_batch::{AutoresetMode, Seeds, StepBuffers};
 use carpool_shm::protocol::*;
 use carpool_shm::{Client, ConnectOptions, ShmError};
@@ -133,19 +133,8 @@ fn same_seed_same_bits_same_step() {
 #[test]
 fn bad_input_gets_error_replies_and_changes_nothing() {
     let n = 8;
-    let service = unique("bad");
-    let _server = Proc::server(&service, n, "next_step");
-    let mut c = Client::connect(&service, opts()).unwrap();
-    let mut e = reference(n, AutoresetMode::NextStep);
-    let od = e.spec().obs_dim();
-    let mut obs = vec![0.0f32; n * od];
-    e.reset(Seeds::Base(3), None, &mut obs).unwrap();
-    c.reset(Seeds::Base(3), None).unwrap();
+    let Connected { server: _server, client: mut c, reference: mut e, mut obs, .. } = connected("bad", n, 3);
 
-    let remote = |r: Result<(ResponseHeader, Vec<u8>), ShmError>| match r {
-        Err(ShmError::Remote { status, message, .. }) => (status, message),
-        other => panic!("expected an error reply, got {other:?}"),
-    };
     let good_actions: Vec<u8> = actions(n, 0).iter().flat_map(|a| a.to_le_bytes()).collect();
     // Wrong protocol version.
     let mut h = c.header(Command::Step, 0);

@@ -2,7 +2,7 @@
 //! give the bits of whole-batch steps in process; bad ranges and misuse are refused and
 //! change nothing.
 
-use crate::common::{Proc, actions, bits, opts, reference, unique};
+use crate::common::{Connected, Proc, actions, bits, connected, opts, reference, unique};
 use carpool_batch::{AutoresetMode, Engine, Seeds, StepBuffers};
 use carpool_env::LaneKeeping;
 use carpool_shm::protocol::*;
@@ -130,14 +130,8 @@ fn ranges_in_flight_give_whole_step_bits_same_step() {
 #[test]
 fn bad_ranges_and_misuse_are_refused_and_change_nothing() {
     let n = 24;
-    let service = unique("step-envs-bad");
-    let _server = Proc::server(&service, n, "next_step");
-    let mut c = Client::connect(&service, opts()).unwrap();
-    let mut e = reference(n, AutoresetMode::NextStep);
+    let Connected { server: _server, client: mut c, reference: mut e, .. } = connected("step-envs-bad", n, 3);
     let od = e.spec().obs_dim();
-    let mut obs = vec![0.0f32; n * od];
-    e.reset(Seeds::Base(3), None, &mut obs).unwrap();
-    c.reset(Seeds::Base(3), None).unwrap();
 
     // Refused by the client, nothing sent: not on a block, past N, empty, ragged.
     for (first, count, why) in [(4, 8, "multiple of 8"), (16, 16, "within"), (8, 0, "positive whole number")] {

@@ -286,10 +286,13 @@ fn run<T: BlockTask>(shared: &Shared, engine: &SharedEngine<T>, od: usize, nt: u
                 Some(e) => Ok(e.step_envs(job.envs.clone(), &job.actions, out.buffers())?),
             }
         }))
-        .unwrap_or_else(|_| {
+        .unwrap_or_else(|p| {
             Err(StepperError::Batch(BatchError::Panicked {
                 op: "step",
-                message: "a panic in the stepping thread, outside the engine's parallel work".into(),
+                message: format!(
+                    "a panic in the stepping thread, outside the engine's parallel work: {}",
+                    crate::panic_message(&*p)
+                ),
             }))
         });
         let mut q = shared.lock();

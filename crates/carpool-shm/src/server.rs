@@ -115,11 +115,9 @@ pub struct Server<T: BlockTask> {
     notifier: Notifier<Ipc>,
     poisoned: Option<String>,
     session: Option<u64>,
-    /// The node of the client whose request is being served: its reply goes to that
+    /// The publisher of the request being served and its client's node (None: that
+    /// publisher is gone already), looked up once per publisher: its reply goes to that
     /// client only.
-    requester: Option<UniqueNodeId>,
-    /// The last request publisher seen and its node (a client's publisher, looked up
-    /// once per client).
     publisher_node: Option<(UniquePublisherId, Option<UniqueNodeId>)>,
     stop: Arc<AtomicBool>,
     stats: ServeStats,
@@ -265,7 +263,6 @@ impl<T: BlockTask> Server<T> {
             notifier,
             poisoned: None,
             session: None,
-            requester: None,
             publisher_node: None,
             stop: Arc::new(AtomicBool::new(false)),
             stats: ServeStats::default(),
@@ -393,13 +390,11 @@ impl<T: BlockTask> Server<T> {
         }
     }
 
-    /// The node of the client that published through `publisher` (None: that publisher
-    /// is gone already), looked up once per publisher.
-    fn node_of(&mut self, publisher: UniquePublisherId) -> Option<UniqueNodeId> {
-        if let Some((p, node)) = self.publisher_node
-            && p == publisher
-        {
-            return node;
+    /// Notes `publisher` as the requester's (in [`Server::publisher_node`]), finding its
+    /// node when the publisher is another than the last one's.
+    fn note_requester(&mut self, publisher: UniquePublisherId) {
+        if matches!(self.publisher_node, Some((p, _)) if p == publisher) {
+            return;
         }
         let mut node = None;
         self.request_service.dynamic_config().list_publishers(|d| {
@@ -410,7 +405,6 @@ impl<T: BlockTask> Server<T> {
             CallbackProgression::Continue
         });
         self.publisher_node = Some((publisher, node));
-        node
     }
 
     /// Whether the client of `node` is still attached: it has the subscriber on
@@ -429,7 +423,8 @@ impl<T: BlockTask> Server<T> {
     /// one iceoryx2 could not deliver. A reply whose client has left is not sent: it would
     /// land in the next client's queue.
     fn send(&mut self, req: &RequestHeader, sample: SampleMut<Ipc, [Block64], ResponseHeader>) -> Result<(), Reject> {
-        if !self.client_present(self.requester) {
+        let requester = self.publisher_node.and_then(|(_, node)| node);
+        if !self.client_present(requester) {
             self.stats.departed += 1;
             self.log(&format!("reply to seq {} of session {:#x} not sent: its client has left", req.seq, req.session));
             return Ok(());
@@ -476,7 +471,7 @@ impl<T: BlockTask> Server<T> {
         let req = *sample.user_header();
         // Its reply goes to its client alone (checked when it is sent): a client that left
         // with requests queued gets nothing, and its replies never reach the next one's.
-        self.requester = self.node_of(sample.header().publisher_id());
+        self.note_requester(sample.header().publisher_id());
         let payload = as_bytes(sample.payload());
         if let Some(v) = self.cfg.pretend_version {
             drop(sample);

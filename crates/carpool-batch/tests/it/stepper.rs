@@ -239,9 +239,12 @@ fn shutdown_steps_the_queued_jobs_then_refuses_new_ones() {
         let stepper = Stepper::start(shared.clone(), od, nt, false).unwrap();
         for s in 0..20 {
             stepper.submit(0..N, &range_actions(&(0..N), s));
+            sync.step(&range_actions(&(0..N), s), out.buffers()).unwrap();
         }
         drop(stepper);
-        assert!(shared.lock().unwrap().is_some(), "the engine stays its owner's");
+        let guard = shared.lock().unwrap();
+        let stepped = guard.as_ref().expect("the engine stays its owner's");
+        assert_eq!(stepped.episode_steps(), sync.episode_steps(), "the drop stepped every queued job");
     });
 }
 
@@ -267,6 +270,7 @@ fn wait_idle_waits_for_every_queued_job_and_discard_drops_their_outputs() {
         for &k in &tickets {
             assert_eq!(stepper.collect(k).unwrap_err(), StepperError::UnknownTicket { ticket: k });
         }
-        assert!(format!("{stepper:?}").contains("Stepper"));
+        // Nothing queued, running or kept after the discard.
+        assert_eq!(format!("{stepper:?}"), "Stepper { queued: 0, running: None, done: 0, .. }");
     });
 }

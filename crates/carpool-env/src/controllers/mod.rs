@@ -148,6 +148,13 @@ pub struct TaskInfo {
 }
 
 impl TaskInfo {
+    /// The gains controller `name` is made with: the task's tuned ones
+    /// ([`TaskInfo::tuned_gains`]), then `gains` (a later pair of a name wins).
+    pub fn gains_for<'a>(&'a self, name: &str, gains: Gains<'a>) -> Vec<(&'a str, f64)> {
+        let tuned = self.tuned_gains.get(name);
+        tuned.into_iter().flatten().map(|(k, v)| (k.as_str(), *v)).chain(gains.iter().copied()).collect()
+    }
+
     /// From a task: its layout, control period, nominal speed and nominal vehicle.
     pub fn from_task(task: &LaneKeeping) -> Result<Self, crate::EnvError> {
         let layout = task.layout();
@@ -334,9 +341,7 @@ impl Controller {
     /// Builds `kind` for the task described by `info`: the controller's defaults, then the
     /// task's tuned gains ([`TaskInfo::tuned_gains`]), then `gains`.
     pub fn new(kind: ControllerKind, info: &TaskInfo, gains: Gains<'_>) -> Result<Self, ControllerError> {
-        let tuned = info.tuned_gains.get(kind.name());
-        let merged: Vec<(&str, f64)> =
-            tuned.into_iter().flatten().map(|(k, v)| (k.as_str(), *v)).chain(gains.iter().copied()).collect();
+        let merged = info.gains_for(kind.name(), gains);
         let gains = merged.as_slice();
         Ok(match kind {
             ControllerKind::Stanley => Self::Stanley(Stanley::new(info, StanleyGains::from_pairs(gains)?)),

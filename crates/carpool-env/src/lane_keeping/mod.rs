@@ -194,7 +194,7 @@ impl LaneKeeping {
             obs_names: layout.names.clone(),
             obs_low,
             obs_high,
-            obs_gain: layout.scale.iter().map(|s| if config.observation.normalize { 1.0 / s } else { 1.0 }).collect(),
+            obs_gain: layout.out_gain.clone(),
             action_names,
             action_low: vec![-1.0; adim],
             action_high: vec![1.0; adim],
@@ -304,7 +304,7 @@ impl LaneKeeping {
         if fraction <= 0.0 {
             return rng.random_range(0..self.roads.len() as u32);
         }
-        let grip = if self.config.tire.saturates() { params.friction } else { 1.0 };
+        let grip = grip_friction(self.config.tire, params.friction);
         let v2 = params.speed_mps * params.speed_mps;
         let max_curvature = if v2 > 0.0 { fraction * grip * GRAVITY_MPS2 / v2 } else { f64::INFINITY };
         let fitting = self.roads_by_curvature.partition_point(|(k, _)| *k <= max_curvature).max(1);

@@ -273,7 +273,8 @@ class MpcController:
         """Runs a part of a step's work alone, for timing (``benches/bench_mpc.py``):
         ``"forward"``, the rollout of the warm start over the horizon, or
         ``"jacobians"``, the same rollout with every stage's exact derivatives (dual
-        numbers). Changes nothing."""
+        numbers). Changes nothing; ``obs`` is the batch of the last call (another size is
+        refused: it would forget every plan)."""
         self._c.time_pass(np.ascontiguousarray(obs, dtype=np.float32), name)
 
     def close(self) -> None:

@@ -122,31 +122,9 @@ impl PyController {
         out: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let (od, ad) = (self.inner.obs_dim(), self.inner.action_dim());
-        let untyped = obs
-            .cast::<PyUntypedArray>()
-            .map_err(|_| CoreError::InputType("`obs` must be a numpy float32 array".into()))?;
-        let shape = untyped.shape().to_vec();
-        if shape.len() != 2 || shape[1] != od {
-            return Err(CoreError::Input(format!("`obs` must have shape (N, {od}), got {shape:?}")).into());
-        }
-        let n = shape[0];
-        let obs = obs
-            .cast::<PyArray2<f32>>()
-            .map_err(|_| CoreError::InputType(format!("`obs` must have dtype float32, got {}", untyped.dtype())))?;
-        let out: Bound<'py, PyArray2<f32>> = match out.filter(|o| !o.is_none()) {
-            None => PyArray2::zeros(py, [n, ad], false),
-            Some(o) => {
-                let a = o.cast::<PyArray2<f32>>().map_err(|_| {
-                    CoreError::InputType("`out` must be a float32 numpy array of shape (N, action_dim)".into())
-                })?;
-                if a.shape() != [n, ad] {
-                    return Err(
-                        CoreError::Input(format!("`out` must have shape ({n}, {ad}), got {:?}", a.shape())).into()
-                    );
-                }
-                a.clone()
-            }
-        };
+        let obs = obs_array(obs, od, "")?;
+        let n = obs.shape()[0];
+        let out = actions_out(py, out, n, ad)?;
         {
             let o = obs.try_readonly().map_err(|e| CoreError::Input(format!("`obs` cannot be read: {e}")))?;
             let mut w = out.try_readwrite().map_err(|e| CoreError::Input(format!("`out` cannot be written: {e}")))?;
@@ -263,6 +241,38 @@ fn mpc_run(
     Ok(())
 }
 
+/// `obs` checked as a float32 (N, `obs_dim`) numpy array; the errors start with `who`.
+fn obs_array<'py>(obs: &Bound<'py, PyAny>, obs_dim: usize, who: &str) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let untyped =
+        obs.cast::<PyUntypedArray>().map_err(|_| CoreError::InputType("`obs` must be a numpy float32 array".into()))?;
+    let shape = untyped.shape().to_vec();
+    if shape.len() != 2 || shape[1] != obs_dim {
+        return Err(CoreError::Input(format!("{who}`obs` must have shape (N, {obs_dim}), got {shape:?}")).into());
+    }
+    Ok(obs
+        .cast::<PyArray2<f32>>()
+        .map_err(|_| CoreError::InputType(format!("{who}`obs` must have dtype float32, got {}", untyped.dtype())))?
+        .clone())
+}
+
+/// The array a controller writes its actions into: `out` checked as float32 (n, ad), or a
+/// new one when it is None.
+fn actions_out<'py>(
+    py: Python<'py>,
+    out: Option<&Bound<'py, PyAny>>,
+    n: usize,
+    ad: usize,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let Some(o) = out.filter(|o| !o.is_none()) else { return Ok(PyArray2::zeros(py, [n, ad], false)) };
+    let a = o
+        .cast::<PyArray2<f32>>()
+        .map_err(|_| CoreError::InputType("`out` must be a float32 numpy array of shape (N, action_dim)".into()))?;
+    if a.shape() != [n, ad] {
+        return Err(CoreError::Input(format!("`out` must have shape ({n}, {ad}), got {:?}", a.shape())).into());
+    }
+    Ok(a.clone())
+}
+
 /// What a controller is designed on: the task's description with its own vehicle, or with
 /// the preset `vehicle` (a name or a file) in its place, and that vehicle's name.
 fn design_info(task: &LaneKeeping, vehicle: Option<&str>) -> Result<(TaskInfo, String), CoreError> {
@@ -322,20 +332,9 @@ impl std::fmt::Debug for PyMpc {
 }
 
 impl PyMpc {
-    /// `obs` checked as a float32 (N, obs_dim) C-contiguous array.
+    /// `obs` checked as a float32 (N, obs_dim) array.
     fn obs<'py>(&self, obs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let od = self.inner.obs_dim();
-        let untyped = obs
-            .cast::<PyUntypedArray>()
-            .map_err(|_| CoreError::InputType("`obs` must be a numpy float32 array".into()))?;
-        let shape = untyped.shape().to_vec();
-        if shape.len() != 2 || shape[1] != od {
-            return Err(CoreError::Input(format!("mpc: `obs` must have shape (N, {od}), got {shape:?}")).into());
-        }
-        Ok(obs
-            .cast::<PyArray2<f32>>()
-            .map_err(|_| CoreError::InputType(format!("mpc: `obs` must have dtype float32, got {}", untyped.dtype())))?
-            .clone())
+        obs_array(obs, self.inner.obs_dim(), "mpc: ")
     }
 }
 
@@ -397,20 +396,7 @@ impl PyMpc {
         let obs = self.obs(obs)?;
         let n = obs.shape()[0];
         let ad = self.inner.action_dim();
-        let out: Bound<'py, PyArray2<f32>> = match out.filter(|o| !o.is_none()) {
-            None => PyArray2::zeros(py, [n, ad], false),
-            Some(o) => {
-                let a = o.cast::<PyArray2<f32>>().map_err(|_| {
-                    CoreError::InputType("`out` must be a float32 numpy array of shape (N, action_dim)".into())
-                })?;
-                if a.shape() != [n, ad] {
-                    return Err(
-                        CoreError::Input(format!("`out` must have shape ({n}, {ad}), got {:?}", a.shape())).into()
-                    );
-                }
-                a.clone()
-            }
-        };
+        let out = actions_out(py, out, n, ad)?;
         let steps: Option<Vec<u32>> = match episode_steps.filter(|s| !s.is_none()) {
             None => None,
             Some(s) => {
@@ -433,7 +419,8 @@ impl PyMpc {
 
     /// Runs a part of a step's work alone on `obs`, for timing: `"forward"` (the rollout
     /// of the warm start) or `"jacobians"` (the same rollout on dual numbers, with every
-    /// stage's derivatives); changes nothing.
+    /// stage's derivatives); changes nothing. `obs` is the batch of the last solve (another
+    /// size is refused: it would forget every plan).
     fn time_pass<'py>(&mut self, py: Python<'py>, obs: &Bound<'py, PyAny>, name: &str) -> PyResult<()> {
         let pass = match name {
             "forward" => MpcPass::Forward,

@@ -481,3 +481,33 @@ fn the_nominal_car_keeps_its_lane_and_the_mpc_beats_lqr_on_the_extreme_split() {
     eprintln!("extreme split, {n} envs: mpc {mpc_departures} departures, lqr {lqr_departures}");
     assert!(mpc_departures < lqr_departures, "mpc {mpc_departures}, lqr {lqr_departures}");
 }
+
+#[test]
+fn a_timing_pass_leaves_the_plans_be() {
+    let t = hard("nominal", "");
+    let mut sim = Sim::new(&t, 1, 1);
+    let mut m = mpc(&t, &[]);
+    let n = sim.n();
+    let mut a = vec![0.0f32; n];
+    for _ in 0..5 {
+        m.act(&sim.obs, &mut a, None).unwrap();
+        sim.step(&a, &vec![false; n]);
+    }
+    let mut untimed = m.clone();
+    let mut scratch = vec![0.0f32; n];
+    for pass in [MpcPass::Forward, MpcPass::Jacobians] {
+        m.chunks(&sim.obs, &mut scratch, None, n, pass).unwrap().into_iter().for_each(|c| c.run());
+    }
+    // Another batch size would have to forget every plan: refused.
+    let od = t.spec().obs_dim();
+    let bigger = [sim.obs.clone(), vec![0.0; LANES * od]].concat();
+    let mut more = vec![0.0f32; n + LANES];
+    let Err(e) = m.chunks(&bigger, &mut more, None, n, MpcPass::Forward) else {
+        panic!("another batch size is refused")
+    };
+    assert!(e.to_string().contains("timing pass"), "{e}");
+    let (mut timed_next, mut untimed_next) = (vec![0.0f32; n], vec![0.0f32; n]);
+    m.act(&sim.obs, &mut timed_next, None).unwrap();
+    untimed.act(&sim.obs, &mut untimed_next, None).unwrap();
+    assert_eq!(timed_next, untimed_next);
+}

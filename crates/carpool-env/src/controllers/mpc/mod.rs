@@ -174,10 +174,7 @@ impl Mpc {
     /// The MPC for the task described by `info`: the defaults, then the task's tuned
     /// gains (`[controllers.mpc]`), then `gains` (names of [`MpcGains`]).
     pub fn new(info: &TaskInfo, gains: Gains<'_>) -> Result<Self, ControllerError> {
-        let tuned = info.tuned_gains.get(MpcGains::CONTROLLER);
-        let merged: Vec<(&str, f64)> =
-            tuned.into_iter().flatten().map(|(k, v)| (k.as_str(), *v)).chain(gains.iter().copied()).collect();
-        let gains = MpcGains::from_pairs(&merged)?;
+        let gains = MpcGains::from_pairs(&info.gains_for(MpcGains::CONTROLLER, gains))?;
         let reader = ObsReader::new(info);
         let dist = Distances::of(&reader.preview(&vec![0.0; info.obs_dim()]));
         let solver = Solver {
@@ -290,7 +287,17 @@ impl Mpc {
         {
             return Err(ControllerError::Shape { what: "episode_steps", got: steps.len(), expected: n });
         }
-        self.memory.resize(n, h);
+        if pass == MpcPass::Solve {
+            self.memory.resize(n, h);
+        } else if n != self.memory.n {
+            // A timing pass reads the plans of the last solve and must leave them be: it
+            // runs on that solve's batch only (a resize would forget every plan).
+            return Err(ControllerError::Shape {
+                what: "obs of a timing pass (the last solve's batch)",
+                got: obs.len(),
+                expected: self.memory.n * od,
+            });
+        }
         if n == 0 {
             return Ok(Vec::new());
         }

@@ -133,17 +133,15 @@ pub(crate) fn non_null<T>(p: *const T, what: &str) -> CallResult {
     if p.is_null() { Err(Failure::new(CarpoolStatus::NullArgument, format!("{what} is NULL"))) } else { Ok(()) }
 }
 
-/// The slice `p[..len]`: `Err(NullArgument)` when `p` is NULL (whatever `len`), or
-/// `Err(WrongLength)` when `len` is not `want` (`want` describes it).
-///
-/// # Safety
-/// `p` is NULL or points to `len` readable values that stay put during the call.
-pub(crate) unsafe fn slice_of<'a, T>(
+/// `Err(NullArgument)` when `p` is NULL (whatever `len`), or `Err(WrongLength)` when
+/// `len` is not `want` (`want` describes it): the checks of a caller's buffer, made
+/// without reading it (an output buffer may be uninitialized).
+pub(crate) fn check_buffer<T>(
     p: *const T,
     len: usize,
     what: &str,
     want: Option<(usize, &dyn Fn() -> String)>,
-) -> Result<&'a [T], Failure> {
+) -> CallResult {
     non_null(p, what)?;
     if let Some((n, describe)) = want
         && len != n
@@ -153,6 +151,21 @@ pub(crate) unsafe fn slice_of<'a, T>(
             format!("{what} has {len} values; it needs {}", describe()),
         ));
     }
+    Ok(())
+}
+
+/// The slice `p[..len]`, after [`check_buffer`].
+///
+/// # Safety
+/// `p` is NULL or points to `len` readable, initialized values that stay put during the
+/// call.
+pub(crate) unsafe fn slice_of<'a, T>(
+    p: *const T,
+    len: usize,
+    what: &str,
+    want: Option<(usize, &dyn Fn() -> String)>,
+) -> Result<&'a [T], Failure> {
+    check_buffer(p, len, what, want)?;
     // SAFETY: the caller's contract; non-null checked.
     Ok(unsafe { std::slice::from_raw_parts(p, len) })
 }

@@ -5,7 +5,7 @@
 use carpool_batch::Seeds;
 use carpool_shm::StepView;
 
-use crate::boundary::{CallResult, Failure, non_null, slice_of, with_client};
+use crate::boundary::{CallResult, Failure, check_buffer, non_null, slice_of, with_client};
 use crate::client::CarpoolClient;
 use crate::status::CarpoolStatus;
 
@@ -350,8 +350,8 @@ pub unsafe extern "C" fn carpool_client_get_params(
         let s = h.spec.spec;
         let want = s.num_envs * s.n_params;
         let describe = || format!("num_envs × n_params = {} × {} = {want}", s.num_envs, s.n_params);
-        // SAFETY: checked by slice_of (read-only use: length and null).
-        unsafe { slice_of(out.cast_const(), n_out, "out", Some((want, &describe))) }?;
+        // `out` is the caller's, maybe uninitialized: checked, never read.
+        check_buffer(out.cast_const(), n_out, "out", Some((want, &describe)))?;
         // (The client reads N × P values, the same count.)
         let p = h.open()?.params()?;
         // SAFETY: `out` holds n_out = want doubles (checked), the caller's contract.

@@ -2,8 +2,9 @@
 //! for C and C++ programs that talk to `carpool serve` (header: `include/carpool.h`,
 //! generated from this crate by cbindgen; guide: `docs/c-api.md`).
 //!
-//! Nothing here has logic of its own beyond conversion: C arguments (pointers and
-//! lengths) become the Rust client's arguments, its replies become pointers into the
+//! Nothing here has logic of its own beyond conversion and the checks of the caller's
+//! pointers and lengths (NULL, a buffer's length): C arguments become the Rust client's
+//! arguments, its replies become pointers into the
 //! received sample, and every [`carpool_shm::ShmError`] becomes a [`CarpoolStatus`]
 //! (one exhaustive `match`, in `status`). Every exported function:
 //!

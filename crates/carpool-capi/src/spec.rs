@@ -3,6 +3,7 @@
 
 use std::ffi::{CString, c_char};
 
+use carpool_batch::AutoresetMode;
 use carpool_shm::ServerInfo;
 
 use crate::boundary::{Failure, c_string};
@@ -90,16 +91,16 @@ impl SpecStore {
     /// The spec of `info`; a protocol failure for an autoreset mode this client does not
     /// know.
     pub fn new(info: &ServerInfo) -> Result<Self, Failure> {
-        let autoreset = match info.autoreset.as_str() {
-            "next_step" => CarpoolAutoreset::NextStep,
-            "same_step" => CarpoolAutoreset::SameStep,
-            "disabled" => CarpoolAutoreset::Disabled,
-            other => {
-                return Err(Failure::new(
-                    CarpoolStatus::Protocol,
-                    format!("the server's autoreset mode `{other}` is none of next_step, same_step, disabled"),
-                ));
-            }
+        let mode = AutoresetMode::from_name(&info.autoreset).ok_or_else(|| {
+            Failure::new(
+                CarpoolStatus::Protocol,
+                format!("the server's autoreset mode `{}` is none of next_step, same_step, disabled", info.autoreset),
+            )
+        })?;
+        let autoreset = match mode {
+            AutoresetMode::NextStep => CarpoolAutoreset::NextStep,
+            AutoresetMode::SameStep => CarpoolAutoreset::SameStep,
+            AutoresetMode::Disabled => CarpoolAutoreset::Disabled,
         };
         let mut strings = Vec::new();
         let mut tables = Vec::new();

@@ -76,7 +76,7 @@ def distill_seed(args: argparse.Namespace, seed: int, run_dir: Path, log: Any = 
     torch.set_num_threads(1)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    overrides = {"observation.history_steps": args.history} if args.history else {}
+    overrides = train_robust.overrides_of(args)
     t0 = time.perf_counter()
     load = [round(x, 2) for x in os.getloadavg()]
     env = carpool.VectorEnv(args.num_envs, config=TASK, num_threads=1, **overrides)
@@ -93,11 +93,8 @@ def distill_seed(args: argparse.Namespace, seed: int, run_dir: Path, log: Any = 
     xs: list[np.ndarray] = []
     ys: list[np.ndarray] = []
 
-    def student_act(obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            o = torch.as_tensor(norm.normalize_obs(obs), dtype=torch.float32)
-            mean = policy.get_distribution(o).distribution.mean
-        return np.clip(mean.numpy(), -1.0, 1.0).astype(np.float32)
+    # The student as the benchmark scores it: normalized, deterministic, clipped.
+    student_act = carpool.evaluation.as_policy(student, norm)
 
     history: list[dict[str, Any]] = []
     best: dict[str, Any] = {}
@@ -187,15 +184,12 @@ def main(argv: list[str] | None = None) -> int:
         models.append((args.name, str(run_dir / "model.zip")))
     if not args.benchmark:
         return 0
-    from carpool.evaluation.benchmark import markdown_table, run_benchmark
+    from carpool.evaluation.benchmark import markdown_table, run_benchmark, write_results
 
     doc = run_benchmark([TASK], splits=args.splits, policies=(), models=models, episodes=args.episodes,
                         num_threads=1, progress=False)
     doc["training"] = {args.name: records}
-    bench = out / "benchmark"
-    bench.mkdir(parents=True, exist_ok=True)
-    (bench / "results.json").write_text(json.dumps(doc, indent=2))
-    (bench / "results.md").write_text(markdown_table(doc))
+    write_results(doc, out / "benchmark")
     print(markdown_table(doc))
     print(f"wrote {out} ({time.perf_counter() - t_all:.0f} s in all)")
     return 0

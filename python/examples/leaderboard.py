@@ -56,7 +56,7 @@ import distill_mpc  # noqa: E402
 import train_ppo  # noqa: E402
 import train_robust  # noqa: E402
 
-from carpool.evaluation.benchmark import DEFAULT_POLICIES, markdown_table, plot, run_benchmark  # noqa: E402
+from carpool.evaluation.benchmark import DEFAULT_POLICIES, markdown_table, plot, run_benchmark, write_results  # noqa: E402
 
 TASK = "carpool/LaneKeepingHard-v0"
 ROOT = Path(__file__).resolve().parents[2]
@@ -147,12 +147,10 @@ def main(argv: list[str] | None = None) -> int:
                         num_threads=args.threads)
     bench_s = time.perf_counter() - t0
     bench_dir = out / "benchmark"
-    bench_dir.mkdir(parents=True, exist_ok=True)
     command = "python python/examples/leaderboard.py " + " ".join(sys.argv[1:] if argv is None else argv)
     doc["command"] = command
     doc["training"] = trained
-    (bench_dir / "results.json").write_text(json.dumps(doc, indent=2))
-    (bench_dir / "results.md").write_text(markdown_table(doc))
+    write_results(doc, bench_dir)
     pngs = plot(doc, bench_dir, title=f"{TASK}: lane departures and return per split, "
                 "mean and 95 % bootstrap interval over seeds × episodes")
     docs = Path(args.docs)

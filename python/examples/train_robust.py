@@ -393,16 +393,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"trained {len(records)} seeds: {steps} steps, {secs} s ({sum(secs) / 60:.1f} min in all)")
     if not args.benchmark:
         return 0
-    from carpool.evaluation.benchmark import markdown_table, run_benchmark
+    from carpool.evaluation.benchmark import markdown_table, run_benchmark, write_results
 
     doc = run_benchmark([TASK], splits=args.splits, policies=(), models=models, episodes=args.episodes,
                         num_threads=args.threads, progress=False)
     doc["training"] = {args.name: records}
     doc["command"] = "python python/examples/train_robust.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    bench = out / "benchmark"
-    bench.mkdir(parents=True, exist_ok=True)
-    (bench / "results.json").write_text(json.dumps(doc, indent=2))
-    (bench / "results.md").write_text(markdown_table(doc))
+    write_results(doc, out / "benchmark")
     print(markdown_table(doc))
     print(f"wrote {out} ({time.perf_counter() - t_all:.0f} s in all)")
     return 0

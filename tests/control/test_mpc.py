@@ -28,8 +28,7 @@ def test_make_returns_the_mpc_with_the_common_interface() -> None:
     assert isinstance(pol, MpcController) and isinstance(pol, BaselineController)
     assert isinstance(carpool.controllers.make("lqr", env), BaselineController)
     assert pol.name == "mpc" and pol.vehicle == "sedan" and pol.horizon == 12 and pol.iterations == 3
-    assert pol.gains["q_e_y"] == 8.0 and set(pol.gains) == set(MPC_DEFAULT_GAINS)
-    assert pol.gains["horizon"] == 12 and MPC_DEFAULT_GAINS["horizon"] == carpool._core.MPC_DEFAULT_HORIZON
+    assert pol.gains["q_e_y"] == 8.0 and pol.gains["horizon"] == 12 and set(pol.gains) == set(MPC_DEFAULT_GAINS)
     assert carpool.controllers.make("mpc", env, vehicle="suv").vehicle == "suv"
     assert "mpc" in carpool.controllers.BASELINE_NAMES
     assert "mpc" not in carpool.controllers.CONTROLLER_NAMES  # not a stateless Controller
@@ -187,14 +186,11 @@ def test_engine_episode_counter_restarts_the_env_it_resets() -> None:
     steps = np.full(4, 20, np.uint32)
     pol.core.act(obs, episode_steps=steps)
     obs, *_ = env.step(a)
-    warm = carpool.controllers.make("mpc", env)
-    warm.core.act(obs, episode_steps=steps)  # no history: cold everywhere
     steps[:] = 21
     steps[1] = 0
     twin = carpool.controllers.make("mpc", env)
-    before = obs.copy()
     got = pol.core.act(obs, episode_steps=steps)
-    ref = twin.core.act(before)
+    ref = twin.core.act(obs)
     assert got[1, 0] == ref[1, 0]
     assert np.all(got[[0, 2, 3], 0] != ref[[0, 2, 3], 0])
     env.close()

@@ -55,7 +55,8 @@ def test_mpc_student_is_a_model_the_benchmark_scores(tmp_path):
     args = distill_mpc.parse_args(["--num-envs", "4", "--rollout-steps", "10", "--iterations", "2", "--epochs", "1",
                                    "--eval-episodes", "2", "--history", "2", "--out", str(tmp_path)])
     record = distill_mpc.distill_seed(args, 0, tmp_path / "seed0", log=lambda *_: None)
-    assert record["timesteps"] == 2 * 10 * 4 and len(record["history"]) == 2
+    # Every state the rollouts visited was labelled, and the last fit used them all.
+    assert [row["labels"] for row in record["history"]] == [10 * 4, 2 * 10 * 4]
     doc = run_benchmark(policies=[], models=[("student", str(tmp_path / "seed0" / "model.zip"))],
                         splits=["nominal"], episodes=2, progress=False)
     assert doc["results"][HARD]["nominal"]["student"]["episodes"] == 2

@@ -77,6 +77,7 @@ __all__ = [
     "run_benchmark",
     "save_task_overrides",
     "sb3_algorithm",
+    "write_results",
 ]
 
 DEFAULT_EPISODES = 256
@@ -480,6 +481,24 @@ def markdown_table(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def write_results(doc: dict[str, Any], out_dir: Path) -> list[Path]:
+    """Writes a benchmark document to ``out_dir`` (made if missing): ``results.json`` (the
+    whole document) and ``results.md`` (:func:`markdown_table`).
+
+    Args:
+        doc: What :func:`run_benchmark` returned (with any keys a caller added).
+        out_dir: The folder.
+
+    Returns:
+        The two files' paths.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = [out_dir / "results.json", out_dir / "results.md"]
+    written[0].write_text(json.dumps(doc, indent=2))
+    written[1].write_text(markdown_table(doc))
+    return written
+
+
 def plot(doc: dict[str, Any], out_dir: Path, title: str | None = None) -> list[Path]:
     """One PNG per task: lane departures and return, grouped by split, a bar per policy,
     each with its 95 % interval as an error bar. Returns the paths written."""
@@ -595,11 +614,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         gains=_gain_table(args.gains),
     )
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     doc["command"] = "python -m carpool.benchmark " + " ".join(sys.argv[1:] if argv is None else argv)
-    (out / "results.json").write_text(json.dumps(doc, indent=2))
-    (out / "results.md").write_text(markdown_table(doc))
-    written = [out / "results.json", out / "results.md"]
+    written = write_results(doc, out)
     if args.plot:
         written += plot(doc, out)
     print(markdown_table(doc))
